@@ -1,0 +1,131 @@
+"""Planar LiDAR geometry: raw LaserScan fields -> validated beams -> points.
+
+Frames: the laser frame has its origin at the LiDAR, x forward, y left. The
+rear-axle frame is the laser frame shifted back by the mount offset
+(x_rear = x_laser + lidar_x, y_rear = y_laser + lidar_y).
+
+Beam i has angle  angle_min + i * angle_increment  [rad]; the increment may be
+negative (clockwise scanners). Both LaserScan conventions for angle_max are
+accepted: angle_max = angle_min + (n - 1) inc (ROS REP) and angle_min + n inc.
+
+A beam is valid when its range r [m] is finite, r > max(range_min, 0) and
+r <= range_max. Everything else (NaN, +-inf, 0, negative, beyond range) is a
+dropout and is ignored, never interpreted as an obstacle at 0 m.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+MAX_BEAMS = 100_000
+
+
+class ScanError(ValueError):
+    """A scan whose fields cannot describe a planar LiDAR sweep."""
+
+
+@dataclass(frozen=True)
+class Scan:
+    """Valid beams of one scan.
+
+    Attributes:
+        ranges: valid ranges [m], shape (k,).
+        angles: their beam angles in the laser frame [rad], shape (k,).
+        x, y: the points in the laser frame [m], shape (k,).
+        n_beams: number of beams in the raw scan (valid or not).
+    """
+
+    ranges: np.ndarray
+    angles: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    n_beams: int
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.ranges.shape[0])
+
+
+@lru_cache(maxsize=16)
+def _beam_table(angle_min: float, angle_increment: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    angles = angle_min + angle_increment * np.arange(n, dtype=float)
+    angles.setflags(write=False)
+    c = np.cos(angles)
+    s = np.sin(angles)
+    c.setflags(write=False)
+    s.setflags(write=False)
+    return angles, c, s
+
+
+def beam_angles(angle_min: float, angle_increment: float, n: int) -> np.ndarray:
+    """Beam angles [rad] (read-only, cached per scan geometry)."""
+    return _beam_table(float(angle_min), float(angle_increment), int(n))[0]
+
+
+def _finite_number(value: object, name: str) -> float:
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ScanError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(out):
+        raise ScanError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def parse_scan(
+    ranges: object,
+    angle_min: object,
+    angle_increment: object,
+    *,
+    angle_max: object | None = None,
+    range_min: float = 0.0,
+    range_max: float = 30.0,
+) -> Scan:
+    """Validate LaserScan fields and return the valid beams.
+
+    Raises:
+        ScanError: empty scan, non-numeric ranges, non-finite or zero increment,
+            a sweep wider than 2 pi, or angle_max inconsistent with the count.
+    """
+    try:
+        r = np.asarray(ranges, dtype=float)
+    except (TypeError, ValueError):
+        raise ScanError("ranges must be a sequence of numbers") from None
+    if r.ndim != 1:
+        raise ScanError(f"ranges must be 1-D, got shape {r.shape}")
+    n = int(r.shape[0])
+    if n == 0:
+        raise ScanError("empty scan (0 beams)")
+    if n > MAX_BEAMS:
+        raise ScanError(f"scan has {n} beams, more than {MAX_BEAMS}")
+    a0 = _finite_number(angle_min, "angle_min")
+    inc = _finite_number(angle_increment, "angle_increment")
+    if n > 1 and (inc == 0.0 or abs(inc) < 1e-7):
+        raise ScanError(f"angle_increment must be non-zero, got {inc!r}")
+    if abs(a0) > 4.0 * math.pi:
+        raise ScanError(f"angle_min out of range: {a0!r}")
+    if abs(inc) * (n - 1) > 2.0 * math.pi * (1.0 + 1e-6):
+        raise ScanError(f"{n} beams x {inc!r} rad cover more than a full turn")
+    if angle_max is not None:
+        amax = _finite_number(angle_max, "angle_max")
+        # REP convention: last beam at angle_max; some drivers give angle_min + n*inc
+        err = abs(a0 + inc * (n - 1) - amax)
+        if n > 1 and err > 1.05 * abs(inc) + 1e-6:
+            raise ScanError(
+                f"angle_max {amax:.4f} inconsistent with angle_min {a0:.4f} + {n - 1} x {inc:.6f}"
+            )
+    rmin = max(float(range_min), 0.0) if math.isfinite(float(range_min)) else 0.0
+    rmax = float(range_max) if math.isfinite(float(range_max)) and range_max > 0 else math.inf
+
+    angles, c, s = _beam_table(a0, inc, n)
+    with np.errstate(invalid="ignore"):
+        valid = (r > rmin) & (r <= rmax)  # NaN compares False; +inf > rmax
+    if valid.all():
+        rv = r
+        return Scan(ranges=rv, angles=angles, x=rv * c, y=rv * s, n_beams=n)
+    rv = r[valid]
+    return Scan(ranges=rv, angles=angles[valid], x=rv * c[valid], y=rv * s[valid], n_beams=n)

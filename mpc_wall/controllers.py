@@ -1,0 +1,62 @@
+"""The seed's steering laws: PD on the wall estimate, front turn, wall seeking.
+
+PD (report section 2.3, with the physics corrected):
+    e     = distance - desired                       [m]
+    e_dot = d(distance)/dt = sign(b) v m / sqrt(1+m^2) [m/s]
+    delta = side (kp e + kd e_dot), clipped to +-max_steering_angle  [rad]
+A positive delta turns left; side +1 = wall on the left, so a wall that is too
+far (e > 0) is steered towards on both sides.
+
+Front turn (report section 2.4): a point within +-half_angle of the heading,
+closer than c_v v + c_d d, commands delta = -side max_steering_angle.
+
+Seeking: no wall on the followed side -> delta = side atan(L kappa_seek) at a
+reduced speed, so the car curves back towards where the wall should be.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from models.lidar import Scan
+from mpc_wall.config import FollowerConfig
+from mpc_wall.perception import WallEstimate
+
+
+def clip_steering(delta: float, limit: float) -> float:
+    """Clip a steering angle [rad] to +-limit; a non-finite angle becomes 0."""
+    if not math.isfinite(delta):
+        return 0.0
+    return max(-limit, min(limit, delta))
+
+
+def pd_steering(wall: WallEstimate, speed: float, cfg: FollowerConfig) -> tuple[float, float]:
+    """PD steering [rad] and distance error [m] from a valid wall estimate at speed [m/s]."""
+    error = wall.distance - cfg.desired_distance
+    error_rate = wall.distance_rate(speed)
+    delta = cfg.side * (cfg.pd.kp * error + cfg.pd.kd * error_rate)
+    return clip_steering(delta, cfg.vehicle.max_steering_angle), error
+
+
+def front_turn_triggered(scan: Scan, speed: float, cfg: FollowerConfig) -> bool:
+    """True when a point in the forward cone is closer than the trigger distance."""
+    ft = cfg.front_turn
+    if not ft.enabled:
+        return False
+    cone = np.abs(scan.angles) <= ft.half_angle
+    if not cone.any():
+        return False
+    return bool(np.min(scan.ranges[cone]) < ft.trigger_distance(speed, cfg.desired_distance))
+
+
+def front_turn_steering(cfg: FollowerConfig) -> float:
+    """Full steering away from the followed wall [rad]."""
+    return -cfg.side * cfg.vehicle.max_steering_angle
+
+
+def seek_command(cfg: FollowerConfig) -> tuple[float, float]:
+    """(steering [rad], speed [m/s]) that curves towards the followed side."""
+    delta = cfg.side * math.atan(cfg.vehicle.wheelbase * cfg.seek.curvature)
+    return clip_steering(delta, cfg.vehicle.max_steering_angle), cfg.velocity * cfg.seek.speed_factor

@@ -1,0 +1,169 @@
+"""The library API: `WallFollower.step(scan fields) -> DriveCommand`.
+
+Per scan:
+  1. parse and validate the scan (models.lidar); unusable -> speed 0
+     ("invalid_scan" for malformed fields, "no_returns" when no beam is valid);
+  2. perceive: the followed side wall and the wall ahead (mpc_wall.perception);
+  3. choose the law: the configured controller ("pd" or "mpc") on a valid wall,
+     the seed's front turn for the PD when a point is close ahead, wall seeking
+     ("no_wall") when the followed side has no trustworthy wall.
+`step` never raises on scan content, and the command is always finite and within
+the steering limit and 0 <= speed <= configured velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.lidar import Scan, ScanError, parse_scan
+from mpc_wall.config import FollowerConfig
+from mpc_wall.controllers import (
+    clip_steering,
+    front_turn_steering,
+    front_turn_triggered,
+    pd_steering,
+    seek_command,
+)
+from mpc_wall.perception import FrontWall, WallEstimate, detect_front_wall, fit_side_wall
+
+SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
+           "mpc", "mpc_shifted", "pd_fallback", "stop")
+
+
+@dataclass(frozen=True)
+class DriveCommand:
+    """One command for the car.
+
+    Attributes:
+        steering_angle: front wheel angle, positive left [rad].
+        speed: forward speed [m/s].
+        source: which law produced it (see SOURCES).
+        stamp: time stamp of the scan it answers [s].
+        distance_error: measured distance - desired [m] (nan without a wall).
+        wall: the side-wall estimate used (None if the scan was unusable).
+        front: the wall ahead (None if the scan was unusable).
+        solve_time: MPC solve time [s] (0 for other laws).
+        iterations: MPC solver iterations.
+        slack: largest soft-constraint violation in the MPC plan [m].
+        predicted_path: MPC plan (x, y) in the rear-axle frame [m], shape (N+1, 2), or None.
+    """
+
+    steering_angle: float
+    speed: float
+    source: str
+    stamp: float = 0.0
+    distance_error: float = math.nan
+    wall: WallEstimate | None = None
+    front: FrontWall | None = None
+    solve_time: float = 0.0
+    iterations: int = 0
+    slack: float = 0.0
+    predicted_path: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Percept:
+    """What the controllers see of one scan."""
+
+    scan: Scan
+    wall: WallEstimate
+    front: FrontWall
+    stamp: float
+    speed: float
+
+
+class WallFollower:
+    """Follow a wall from LiDAR scans (one verb: `step`)."""
+
+    def __init__(self, config: FollowerConfig) -> None:
+        if not isinstance(config, FollowerConfig):
+            raise ValueError("WallFollower needs a FollowerConfig")
+        self.config = config
+        self._mpc = None
+        if config.controller == "mpc":
+            from mpc_wall.mpc import MPCLaw  # the MPC is built once, here
+
+            self._mpc = MPCLaw(config)
+        self._last_steering = 0.0
+
+    def reset(self) -> None:
+        """Forget the controller's memory (warm starts, fallback counters)."""
+        self._last_steering = 0.0
+        if self._mpc is not None:
+            self._mpc.reset()
+
+    def step(
+        self,
+        ranges: object,
+        angle_min: float,
+        angle_increment: float,
+        stamp: float = 0.0,
+        *,
+        angle_max: float | None = None,
+        range_min: float = 0.0,
+        range_max: float | None = None,
+        speed: float | None = None,
+    ) -> DriveCommand:
+        """Answer one scan with a drive command.
+
+        Args:
+            ranges: beam ranges [m] (any length; NaN/inf/<=0 are dropouts).
+            angle_min: angle of the first beam [rad].
+            angle_increment: angle between beams [rad] (may be negative).
+            stamp: scan time [s].
+            angle_max: optional, checked for consistency with the count.
+            range_min, range_max: sensor limits [m] (range_max defaults to perception.range_max).
+            speed: measured speed [m/s]; defaults to the configured velocity.
+        """
+        cfg = self.config
+        t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
+        rmax = cfg.perception.range_max if range_max is None else range_max
+        try:
+            scan = parse_scan(ranges, angle_min, angle_increment, angle_max=angle_max,
+                              range_min=range_min, range_max=min(rmax, cfg.perception.range_max))
+        except ScanError:
+            return self._stopped("invalid_scan", t)
+        if scan.n_valid == 0:
+            return self._stopped("no_returns", t)
+        v = cfg.velocity if speed is None or not math.isfinite(speed) else min(abs(speed), cfg.vehicle.max_speed)
+        wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception)
+        front = detect_front_wall(scan, cfg.perception)
+        percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v)
+        if self._mpc is not None:
+            cmd = self._mpc.command(percept)
+        else:
+            cmd = self._pd_command(percept)
+        return self._bounded(cmd)
+
+    # -- laws -------------------------------------------------------------
+    def _pd_command(self, p: Percept, source: str = "pd") -> DriveCommand:
+        cfg = self.config
+        if front_turn_triggered(p.scan, p.speed, cfg):
+            error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
+            return DriveCommand(front_turn_steering(cfg), cfg.velocity, "front_turn", p.stamp, error,
+                                p.wall, p.front)
+        if not p.wall.valid:
+            delta, v = seek_command(cfg)
+            return DriveCommand(delta, v, "no_wall", p.stamp, math.nan, p.wall, p.front)
+        delta, error = pd_steering(p.wall, p.speed, cfg)
+        return DriveCommand(delta, cfg.velocity, source, p.stamp, error, p.wall, p.front)
+
+    def _stopped(self, source: str, stamp: float) -> DriveCommand:
+        return DriveCommand(clip_steering(self._last_steering, self.config.vehicle.max_steering_angle),
+                            0.0, source, stamp if math.isfinite(stamp) else 0.0)
+
+    def _bounded(self, cmd: DriveCommand) -> DriveCommand:
+        """Last line of defence: finite, within the steering limit and 0 <= speed <= velocity."""
+        cfg = self.config
+        delta = clip_steering(cmd.steering_angle, cfg.vehicle.max_steering_angle)
+        speed = cmd.speed if math.isfinite(cmd.speed) else 0.0
+        speed = max(0.0, min(cfg.velocity, speed))
+        self._last_steering = delta
+        if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
+            return cmd
+        from dataclasses import replace
+
+        return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)

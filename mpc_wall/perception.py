@@ -1,0 +1,288 @@
+"""Perception: one scan -> the followed side wall and the wall ahead.
+
+Laser frame (origin at the LiDAR, x forward, y left). A side wall is the line
+y = m x + b. Its perpendicular distance from the LiDAR and its angle relative
+to the car's heading are
+
+    distance = |b| / sqrt(1 + m^2)   [m]        (the seed report's m^2 - 1 is a slip)
+    angle    = atan(m)               [rad]
+
+Driving forward at speed v along x, the distance to the wall changes at
+
+    d(distance)/dt = sign(b) v m / sqrt(1 + m^2)   [m/s]
+
+(the report gives +v m / sqrt(1 + m^2) for a wall on the right; for a right
+wall b < 0 and a positive slope brings the wall closer, so the sign is minus).
+
+Side fit (the seed's): beams on the followed side (side +1 = left, -1 = right)
+within a sector, with range <= max(range_cut_factor * desired, min_fit_range),
+fitted by least squares with residual weights 1/R (np.polyfit(x, y, 1, w=1/R)).
+The robust default first finds the dominant line by a deterministic RANSAC
+over point pairs (perpendicular residuals), then runs the same weighted fit on
+its inliers: a doorway, a chair leg or a person next to the wall drop out.
+
+Front wall: beams within +-front_half_angle of the heading, up to
+front_range [m], fitted robustly in normal form n . p = c; it counts as a wall
+ahead when it faces the car (|angle of n| <= max_front_obliquity). Its
+distance ahead along the heading is c / n_x.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.lidar import Scan
+
+FIT_METHODS = ("robust", "lstsq")
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Wall-fit parameters.
+
+    Attributes:
+        method: "robust" (RANSAC + weighted LS, default) or "lstsq" (the seed's fit).
+        sector_min: start of the side sector, from the heading towards the side [rad].
+        sector_max: end of the side sector [rad] (> pi/2 looks behind the LiDAR).
+        range_cut_factor: side points farther than factor x desired distance are dropped.
+        min_fit_range: ... but the cut is never below this range [m].
+        min_points: fewest inliers for a valid wall.
+        inlier_threshold: RANSAC inlier band, perpendicular [m].
+        max_residual: weighted RMS residual above which the wall is not trusted [m].
+        front_half_angle: half-width of the front-wall sector [rad].
+        front_range: farthest range considered for the wall ahead [m].
+        max_front_obliquity: largest angle between the front wall's normal and the heading [rad].
+        range_max: beams beyond this are dropouts [m].
+    """
+
+    method: str = "robust"
+    sector_min: float = math.radians(10.0)
+    sector_max: float = math.radians(135.0)
+    range_cut_factor: float = 2.0
+    min_fit_range: float = 1.0
+    min_points: int = 5
+    inlier_threshold: float = 0.05
+    max_residual: float = 0.10
+    front_half_angle: float = math.radians(30.0)
+    front_range: float = 6.0
+    max_front_obliquity: float = math.radians(60.0)
+    range_max: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.method not in FIT_METHODS:
+            raise ValueError(f"PerceptionConfig.method must be one of {FIT_METHODS}, got {self.method!r}")
+        for name in ("sector_min", "sector_max", "range_cut_factor", "min_fit_range", "inlier_threshold",
+                     "max_residual", "front_half_angle", "front_range", "max_front_obliquity", "range_max"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"PerceptionConfig.{name} must be a finite number, got {value!r}")
+            if value < 0.0:
+                raise ValueError(f"PerceptionConfig.{name} must be >= 0, got {value!r}")
+        if not self.sector_min < self.sector_max <= math.pi:
+            raise ValueError("PerceptionConfig.sector_min < sector_max <= pi required")
+        if not isinstance(self.min_points, int) or self.min_points < 2:
+            raise ValueError("PerceptionConfig.min_points must be an int >= 2")
+        for name in ("inlier_threshold", "max_residual", "range_cut_factor", "front_range", "range_max"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"PerceptionConfig.{name} must be > 0")
+        if not 0.0 < self.front_half_angle < math.pi / 2:
+            raise ValueError("PerceptionConfig.front_half_angle must be in (0, pi/2)")
+
+
+@dataclass(frozen=True)
+class WallEstimate:
+    """The followed wall, y = slope x + intercept in the laser frame.
+
+    Attributes:
+        valid: enough consistent points were found.
+        side: +1 left, -1 right (the side searched).
+        slope: m [-]. intercept: b [m].
+        distance: perpendicular distance LiDAR -> wall [m] (nan if invalid).
+        angle: wall direction relative to the heading, atan(m) [rad].
+        n_points: inliers used in the fit.
+        residual: weighted RMS perpendicular residual of the inliers [m].
+        inlier_fraction: inliers / candidate points.
+    """
+
+    valid: bool
+    side: int
+    slope: float = 0.0
+    intercept: float = 0.0
+    distance: float = math.nan
+    angle: float = 0.0
+    n_points: int = 0
+    residual: float = math.nan
+    inlier_fraction: float = 0.0
+
+    def distance_rate(self, speed: float) -> float:
+        """d(distance)/dt when driving straight at speed [m/s] -> [m/s]."""
+        if not self.valid:
+            return 0.0
+        m = self.slope
+        return math.copysign(1.0, self.intercept) * speed * m / math.sqrt(1.0 + m * m)
+
+    def signed_distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance [m] of laser-frame points to the wall, positive on the car's side."""
+        m, b = self.slope, self.intercept
+        return math.copysign(1.0, b) * (b + m * np.asarray(x) - np.asarray(y)) / math.sqrt(1.0 + m * m)
+
+
+@dataclass(frozen=True)
+class FrontWall:
+    """The wall ahead, n . p = c in the laser frame (n unit, pointing away from the car).
+
+    Attributes:
+        valid: a wall facing the car was found.
+        normal_x, normal_y: unit normal n [-].
+        offset: c = distance LiDAR -> wall line [m] (nan if invalid).
+        distance_ahead: where the heading ray meets the wall, c / n_x [m].
+        n_points: inliers used.
+    """
+
+    valid: bool
+    normal_x: float = 1.0
+    normal_y: float = 0.0
+    offset: float = math.nan
+    distance_ahead: float = math.inf
+    n_points: int = 0
+
+
+def weighted_line_lstsq(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """np.polyfit(x, y, 1, w=w) in closed form: minimises sum (w (y - m x - b))^2 -> (m, b)."""
+    W = w * w
+    sw = W.sum()
+    mx = (W * x).sum() / sw
+    my = (W * y).sum() / sw
+    dx = x - mx
+    sxx = (W * dx * dx).sum()
+    if sxx <= 1e-12 * sw:
+        return math.inf, math.nan
+    m = float((W * dx * (y - my)).sum() / sxx)
+    return m, float(my - m * mx)
+
+
+def weighted_line_tls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
+    """Weighted total least squares line in normal form -> (n_x, n_y, c), n . p = c."""
+    sw = w.sum()
+    mx = (w * x).sum() / sw
+    my = (w * y).sum() / sw
+    dx = x - mx
+    dy = y - my
+    sxx = (w * dx * dx).sum()
+    syy = (w * dy * dy).sum()
+    sxy = (w * dx * dy).sum()
+    phi = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # direction of the line
+    nx, ny = -math.sin(phi), math.cos(phi)
+    return nx, ny, nx * mx + ny * my
+
+
+# Deterministic RANSAC hypotheses: pairs (i, j) as fractions of the point count.
+_PAIR_FRACTIONS = np.array(
+    [(a, a + s) for s in (0.15, 0.3, 0.5, 0.8) for a in np.linspace(0.0, 1.0 - s, 6)], dtype=float
+)
+
+
+_SCORE_POINTS = 64
+
+
+def ransac_inliers(x: np.ndarray, y: np.ndarray, threshold: float) -> np.ndarray:
+    """Boolean inlier mask of the dominant line among points ordered along the scan."""
+    n = x.shape[0]
+    idx = (_PAIR_FRACTIONS * (n - 1) + 0.5).astype(np.intp)
+    i, j = idx[:, 0], idx[:, 1]
+    keep = i != j
+    i, j = i[keep], j[keep]
+    dx = x[j] - x[i]
+    dy = y[j] - y[i]
+    norm = np.hypot(dx, dy)
+    good = norm > 1e-6
+    i, dx, dy, norm = i[good], dx[good], dy[good], norm[good]
+    if i.size == 0:
+        return np.ones(n, dtype=bool)
+    nx = -dy / norm
+    ny = dx / norm
+    c = nx * x[i] + ny * y[i]
+    # score the hypotheses on at most ~_SCORE_POINTS points (evenly strided), then
+    # return the winner's inliers among all points
+    step = max(1, n // _SCORE_POINTS)
+    xs, ys = x[::step], y[::step]
+    resid = np.abs(np.outer(nx, xs) + np.outer(ny, ys) - c[:, None])  # (hypotheses, points)
+    best = int(np.argmax((resid <= threshold).sum(axis=1)))
+    return np.abs(nx[best] * x + ny[best] * y - c[best]) <= threshold
+
+
+def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: PerceptionConfig) -> WallEstimate:
+    """Fit the followed wall on side +1 (left) / -1 (right)."""
+    a = scan.angles * side  # angle measured towards the followed side
+    cut = max(config.range_cut_factor * desired_distance, config.min_fit_range)
+    mask = (a >= config.sector_min) & (a <= config.sector_max) & (scan.ranges <= cut)
+    n_cand = int(np.count_nonzero(mask))
+    if n_cand < config.min_points:
+        return WallEstimate(valid=False, side=side, n_points=n_cand)
+    x = scan.x[mask]
+    y = scan.y[mask]
+    r = scan.ranges[mask]
+    if config.method == "robust":
+        inl = ransac_inliers(x, y, config.inlier_threshold)
+        if np.count_nonzero(inl) < config.min_points:
+            return WallEstimate(valid=False, side=side, n_points=int(np.count_nonzero(inl)))
+        m, b = weighted_line_lstsq(x[inl], y[inl], 1.0 / r[inl])
+        if math.isfinite(m):
+            # one refinement: inliers of the refined line
+            resid = np.abs(m * x + b - y) / math.sqrt(1.0 + m * m)
+            inl2 = resid <= config.inlier_threshold
+            if np.count_nonzero(inl2) >= config.min_points:
+                inl = inl2
+                m, b = weighted_line_lstsq(x[inl], y[inl], 1.0 / r[inl])
+    else:
+        inl = np.ones(n_cand, dtype=bool)
+        m, b = weighted_line_lstsq(x, y, 1.0 / r)
+    n_in = int(np.count_nonzero(inl))
+    if not (math.isfinite(m) and math.isfinite(b)) or b * side <= 0.0:
+        return WallEstimate(valid=False, side=side, n_points=n_in)
+    root = math.sqrt(1.0 + m * m)
+    xi, yi, wi = x[inl], y[inl], 1.0 / r[inl]
+    resid = (m * xi + b - yi) / root
+    rms = float(math.sqrt(float((wi * resid * resid).sum() / wi.sum())))
+    valid = n_in >= config.min_points and rms <= config.max_residual
+    return WallEstimate(
+        valid=valid,
+        side=side,
+        slope=m,
+        intercept=b,
+        distance=abs(b) / root,
+        angle=math.atan(m),
+        n_points=n_in,
+        residual=rms,
+        inlier_fraction=n_in / n_cand,
+    )
+
+
+def detect_front_wall(scan: Scan, config: PerceptionConfig) -> FrontWall:
+    """Find a wall ahead (a sharp inside corner) in the forward sector."""
+    mask = (np.abs(scan.angles) <= config.front_half_angle) & (scan.ranges <= config.front_range)
+    n_cand = int(np.count_nonzero(mask))
+    if n_cand < config.min_points:
+        return FrontWall(valid=False, n_points=n_cand)
+    x = scan.x[mask]
+    y = scan.y[mask]
+    # sequential RANSAC: the side walls also reach into the sector; skip lines
+    # that do not face the car and look again among the remaining points
+    for _ in range(3):
+        if x.shape[0] < config.min_points:
+            break
+        inl = ransac_inliers(x, y, config.inlier_threshold)
+        n_in = int(np.count_nonzero(inl))
+        if n_in < config.min_points:
+            break
+        xi, yi = x[inl], y[inl]
+        nx, ny, c = weighted_line_tls(xi, yi, 1.0 / np.maximum(np.hypot(xi, yi), 0.05))
+        if c < 0.0:
+            nx, ny, c = -nx, -ny, -c
+        if nx >= math.cos(config.max_front_obliquity) and c > 0.0:
+            return FrontWall(valid=True, normal_x=nx, normal_y=ny, offset=c, distance_ahead=c / nx, n_points=n_in)
+        x, y = x[~inl], y[~inl]
+    return FrontWall(valid=False, n_points=0)

@@ -1,0 +1,194 @@
+"""Safety check: scan + beam angles + speed + footprint -> stop or not.
+
+Geometry (rear-axle frame, x forward, y left; body from x = -rear_overhang to
+x = front_overhang, |y| <= width / 2):
+
+* Front zone: the rectangle ahead of the front bumper, |y| <= width/2 + lateral_margin.
+  Clearance c_f = min over its points of (x - front_overhang) [m].
+  Stop when c_f < d(v), the velocity-dependent stopping distance (safety.stopping).
+* Side zones: beside the body, front_overhang >= x >= -rear_overhang.
+  Clearance c_s = min (|y| - width/2) [m]. Stop when c_s < side_distance
+  (a fixed, smaller margin: someone walking towards the car).
+* A point inside the footprint is a contact: stop.
+* REP 117 range semantics: +inf = no return (free), -inf = closer than range_min
+  (an obstacle at the sensor: stop when the beam points into the front cone),
+  NaN = error (ignored, but when more than blind_fraction of the front-cone beams
+  are unusable the car is blind ahead and stops).
+
+`check_scan` is a pure function; `SafetyMonitor` adds release hysteresis.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models import VehicleParams
+from safety.stopping import StoppingDistance
+
+CLEAR = "clear"
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Safety-zone parameters.
+
+    Attributes:
+        stopping: stopping-distance model for the front zone.
+        side_distance: minimum lateral clearance of the body [m].
+        lateral_margin: front zone half-width beyond the body half-width [m].
+        blind_fraction: fraction of unusable front-cone beams that counts as blind (0..1].
+        release_margin: extra clearance needed to release a stop [m].
+        release_time: the clearance must hold this long before release [s].
+        range_max: beams beyond this are ignored [m].
+    """
+
+    stopping: StoppingDistance = field(default_factory=StoppingDistance)
+    side_distance: float = 0.05
+    lateral_margin: float = 0.05
+    blind_fraction: float = 0.5
+    release_margin: float = 0.10
+    release_time: float = 0.20
+    range_max: float = 30.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.stopping, StoppingDistance):
+            raise ValueError("SafetyConfig.stopping must be a StoppingDistance")
+        for name in ("side_distance", "lateral_margin", "blind_fraction", "release_margin",
+                     "release_time", "range_max"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"SafetyConfig.{name} must be a finite number, got {value!r}")
+            if value < 0.0:
+                raise ValueError(f"SafetyConfig.{name} must be >= 0, got {value!r}")
+        if not 0.0 < self.blind_fraction <= 1.0:
+            raise ValueError("SafetyConfig.blind_fraction must be in (0, 1]")
+        if self.range_max <= 0.0:
+            raise ValueError("SafetyConfig.range_max must be > 0")
+
+
+@dataclass(frozen=True)
+class SafetyVerdict:
+    """Result of one safety check.
+
+    Attributes:
+        stop: True when the car must stop now.
+        reason: "clear", "front", "side", "contact", "too_close", "blind" or "invalid_scan".
+        front_clearance: free distance ahead of the bumper [m] (inf if nothing seen).
+        side_clearance: lateral clearance of the body [m] (inf if nothing seen).
+        stopping_distance: d(v) used for the front zone [m].
+    """
+
+    stop: bool
+    reason: str
+    front_clearance: float
+    side_clearance: float
+    stopping_distance: float
+
+
+def check_scan(
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    speed: float,
+    vehicle: VehicleParams,
+    config: SafetyConfig,
+) -> SafetyVerdict:
+    """Pure safety check of one scan at speed [m/s]; never raises on scan content."""
+    v = abs(float(speed)) if math.isfinite(float(speed)) else vehicle.max_speed
+    d_stop = config.stopping.distance(v)
+    try:
+        r = np.asarray(ranges, dtype=float).ravel()
+        a = np.asarray(angles, dtype=float).ravel()
+    except (TypeError, ValueError):
+        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop)
+    if r.shape != a.shape or r.size == 0 or not np.all(np.isfinite(a)):
+        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop)
+
+    half_w = 0.5 * vehicle.width
+    bumper = vehicle.front_overhang
+    zone_w = half_w + config.lateral_margin
+    # beams whose rays cross the front zone within d_stop of the bumper
+    lidar_to_far = max(bumper + d_stop - vehicle.lidar_x, 1e-3)
+    cone = np.abs(a) <= math.atan2(zone_w, lidar_to_far)
+    with np.errstate(invalid="ignore"):
+        if cone.any():
+            if np.any(cone & (r == -np.inf)):
+                return SafetyVerdict(True, "too_close", 0.0, math.inf, d_stop)
+            unusable = ~(np.isfinite(r) & (r > 0.0)) & ~(r == np.inf)
+            if np.count_nonzero(cone & unusable) > config.blind_fraction * np.count_nonzero(cone):
+                return SafetyVerdict(True, "blind", 0.0, math.inf, d_stop)
+        ok = np.isfinite(r) & (r > 0.0) & (r <= config.range_max)
+    r = r[ok]
+    a = a[ok]
+    x = vehicle.lidar_x + r * np.cos(a)
+    y = vehicle.lidar_y + r * np.sin(a)
+    ay = np.abs(y)
+
+    along_body = (x >= -vehicle.rear_overhang) & (x <= bumper)
+    inside = along_body & (ay <= half_w)
+    if inside.any():
+        return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop)
+    front = (x > bumper) & (ay <= zone_w)
+    front_clear = float(np.min(x[front]) - bumper) if front.any() else math.inf
+    side = along_body & (ay > half_w)
+    side_clear = float(np.min(ay[side]) - half_w) if side.any() else math.inf
+
+    if front_clear < d_stop:
+        return SafetyVerdict(True, "front", front_clear, side_clear, d_stop)
+    if side_clear < config.side_distance:
+        return SafetyVerdict(True, "side", front_clear, side_clear, d_stop)
+    return SafetyVerdict(False, CLEAR, front_clear, side_clear, d_stop)
+
+
+class SafetyMonitor:
+    """`check_scan` with release hysteresis (one verb: `check`).
+
+    Once stopped, the stop holds until the front clearance exceeds the stopping
+    distance at the speed the car had when it stopped plus release_margin, and
+    the side clearance exceeds side_distance + release_margin, continuously for
+    release_time [s]. This keeps a car from creeping into an obstacle in
+    stop-go cycles.
+    """
+
+    def __init__(self, vehicle: VehicleParams, config: SafetyConfig | None = None) -> None:
+        self.vehicle = vehicle
+        self.config = config if config is not None else SafetyConfig()
+        self._stopped = False
+        self._stop_speed = 0.0
+        self._clear_since: float | None = None
+
+    @property
+    def stopped(self) -> bool:
+        return self._stopped
+
+    def reset(self) -> None:
+        self._stopped = False
+        self._stop_speed = 0.0
+        self._clear_since = None
+
+    def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float) -> SafetyVerdict:
+        """Check one scan at speed [m/s] and time stamp [s]; returns the latched verdict."""
+        verdict = check_scan(ranges, angles, speed, self.vehicle, self.config)
+        if verdict.stop:
+            if not self._stopped:
+                self._stop_speed = abs(float(speed)) if math.isfinite(float(speed)) else self.vehicle.max_speed
+            self._stopped = True
+            self._clear_since = None
+            return verdict
+        if not self._stopped:
+            return verdict
+        need_front = self.config.stopping.distance(self._stop_speed) + self.config.release_margin
+        need_side = self.config.side_distance + self.config.release_margin
+        t = float(stamp) if math.isfinite(float(stamp)) else None
+        if verdict.front_clearance >= need_front and verdict.side_clearance >= need_side and t is not None:
+            if self._clear_since is None or t < self._clear_since:
+                self._clear_since = t
+            if t - self._clear_since >= self.config.release_time:
+                self.reset()
+                return verdict
+        else:
+            self._clear_since = None
+        return SafetyVerdict(True, "hold", verdict.front_clearance, verdict.side_clearance,
+                             verdict.stopping_distance)

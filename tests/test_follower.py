@@ -1,0 +1,225 @@
+import math
+
+import numpy as np
+import pytest
+
+from models import VehicleParams
+from mpc_wall import DriveCommand, FollowerConfig, FrontTurnConfig, PDGains, SeekConfig, WallFollower
+from tests.scans import beam_angles, corner_scan, ray_to_line, wall_scan
+
+MAX_STEER = VehicleParams().max_steering_angle
+
+
+def pd_follower(side, velocity=1.0, desired=1.0, **kw):
+    return WallFollower(FollowerConfig(side=side, velocity=velocity, desired_distance=desired, controller="pd", **kw))
+
+
+def step_wall(follower, distance, wall_angle=0.0, n=1081):
+    angles, a0, inc = beam_angles(n)
+    r = wall_scan(angles, distance, wall_angle, follower.config.side)
+    return follower.step(r, a0, inc, 0.0)
+
+
+def test_library_api_as_documented():
+    cfg = FollowerConfig(side=-1, velocity=2.0, desired_distance=1.0, controller="pd", vehicle=VehicleParams())
+    cmd = WallFollower(cfg).step(*_straight(-1, 1.0), 0.0)
+    assert isinstance(cmd, DriveCommand)
+    assert cmd.source == "pd"
+    assert cmd.speed == 2.0
+    assert cmd.distance_error == pytest.approx(0.0, abs=1e-9)
+    assert cmd.steering_angle == pytest.approx(0.0, abs=1e-9)
+
+
+def _straight(side, d, n=1081):
+    angles, a0, inc = beam_angles(n)
+    return wall_scan(angles, d, 0.0, side), a0, inc
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_pd_steers_toward_a_far_wall_and_away_from_a_near_one(side):
+    f = pd_follower(side)
+    far = step_wall(f, 1.2)
+    near = step_wall(f, 0.8)
+    # positive steering turns left; the wall is on the left for side +1
+    assert np.sign(far.steering_angle) == side
+    assert np.sign(near.steering_angle) == -side
+    # proportional part, hand computed: kp * e = 2 * 0.2 = 0.4 -> clipped to the limit
+    assert abs(far.steering_angle) == pytest.approx(min(0.4, MAX_STEER))
+    small = step_wall(f, 1.05)
+    assert small.steering_angle == pytest.approx(side * 2.0 * 0.05, abs=1e-6)
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_pd_derivative_damps_approach(side):
+    """Parallel at the right distance but heading towards the wall: the D term steers away."""
+    f = pd_follower(side, velocity=1.0)
+    # the wall direction rotated by -side * 5 deg converges on the car's path
+    cmd = step_wall(f, 1.0, wall_angle=-side * math.radians(5.0))
+    est = cmd.wall
+    assert est.distance_rate(1.0) < 0.0
+    expected = side * (2.0 * 0.0 + 1.0 * est.distance_rate(1.0))
+    assert cmd.steering_angle == pytest.approx(expected, abs=1e-6)
+    assert np.sign(cmd.steering_angle) == -side
+
+
+def test_pd_gains_scale_the_law():
+    f = WallFollower(FollowerConfig(side=-1, velocity=1.0, desired_distance=1.0, controller="pd",
+                                    pd=PDGains(kp=1.0, kd=0.0)))
+    cmd = step_wall(f, 1.1)
+    assert cmd.steering_angle == pytest.approx(-0.1, abs=1e-6)
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_front_turn_triggers_at_the_documented_distance(side):
+    v, d = 1.0, 0.5
+    ft = FrontTurnConfig()
+    trigger = ft.c_v * v + ft.c_d * d  # 1.45 m
+    f = pd_follower(side, velocity=v, desired=d)
+    angles, a0, inc = beam_angles(1081)
+    just_inside = corner_scan(angles, d, trigger - 0.02, side)
+    just_outside = corner_scan(angles, d, trigger + 0.02, side)
+    cmd_in = f.step(just_inside, a0, inc, 0.0)
+    cmd_out = f.step(just_outside, a0, inc, 0.0)
+    assert cmd_in.source == "front_turn"
+    assert cmd_in.steering_angle == pytest.approx(-side * MAX_STEER)  # away from the followed wall
+    assert cmd_out.source == "pd"
+
+
+def test_front_turn_can_be_disabled():
+    f = pd_follower(-1, velocity=1.0, desired=0.5, front_turn=FrontTurnConfig(enabled=False))
+    angles, a0, inc = beam_angles(1081)
+    cmd = f.step(corner_scan(angles, 0.5, 0.8, -1), a0, inc, 0.0)
+    assert cmd.source == "pd"
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_no_wall_seeks_toward_the_followed_side_slowly(side):
+    f = pd_follower(side, velocity=2.0)
+    angles, a0, inc = beam_angles(1081)
+    r = wall_scan(angles, 1.0, 0.0, -side)  # only the opposite wall is visible
+    cmd = f.step(r, a0, inc, 0.0)
+    assert cmd.source == "no_wall"
+    assert np.sign(cmd.steering_angle) == side
+    kappa = SeekConfig().curvature
+    assert cmd.steering_angle == pytest.approx(side * math.atan(0.325 * kappa))
+    assert cmd.speed == pytest.approx(2.0 * SeekConfig().speed_factor)
+
+
+def _bad_scans():
+    n = 100
+    angles, a0, inc = beam_angles(n)
+    good = wall_scan(angles, 1.0, 0.0, -1)
+    return [
+        ("empty", [], a0, inc, "invalid_scan"),
+        ("all_nan", np.full(n, np.nan), a0, inc, "no_returns"),
+        ("all_inf", np.full(n, np.inf), a0, inc, "no_returns"),
+        ("all_neg_inf", np.full(n, -np.inf), a0, inc, "no_returns"),
+        ("all_zero", np.zeros(n), a0, inc, "no_returns"),
+        ("nan_angle_min", good, math.nan, inc, "invalid_scan"),
+        ("zero_increment", good, a0, 0.0, "invalid_scan"),
+        ("inf_increment", good, a0, math.inf, "invalid_scan"),
+        ("too_wide", good, a0, 0.5, "invalid_scan"),
+        ("strings", ["x"] * n, a0, inc, "invalid_scan"),
+        ("2d", np.ones((10, 10)), a0, inc, "invalid_scan"),
+        ("none", None, a0, inc, "invalid_scan"),
+    ]
+
+
+@pytest.mark.parametrize(("name", "ranges", "a0", "inc", "source"), _bad_scans(), ids=[b[0] for b in _bad_scans()])
+@pytest.mark.parametrize("side", [-1, 1])
+def test_bad_scans_give_a_finite_stop(name, ranges, a0, inc, source, side):
+    f = pd_follower(side, velocity=2.0)
+    f.step(*_straight(side, 1.2), 0.0)  # a previous steering command
+    cmd = f.step(ranges, a0, inc, 1.0)
+    assert cmd.source == source
+    assert cmd.speed == 0.0
+    assert math.isfinite(cmd.steering_angle)
+    assert abs(cmd.steering_angle) <= MAX_STEER
+
+
+def test_inconsistent_angle_max_is_rejected():
+    f = pd_follower(-1)
+    r, a0, inc = _straight(-1, 1.0)
+    cmd = f.step(r, a0, inc, 0.0, angle_max=a0 + inc * (len(r) - 1) + 0.3)
+    assert (cmd.source, cmd.speed) == ("invalid_scan", 0.0)
+
+
+def test_nan_stamp_and_partial_dropouts_still_follow():
+    f = pd_follower(-1)
+    r, a0, inc = _straight(-1, 1.0)
+    r = r.copy()
+    r[::3] = np.nan
+    r[1::7] = -np.inf
+    cmd = f.step(r, a0, inc, math.nan)
+    assert cmd.source == "pd"
+    assert cmd.stamp == 0.0
+    assert cmd.distance_error == pytest.approx(0.0, abs=1e-6)
+
+
+def test_float32_ranges_accepted():
+    f = pd_follower(1)
+    r, a0, inc = _straight(1, 0.9)
+    cmd = f.step(r.astype(np.float32), np.float32(a0), np.float32(inc), 0.0)
+    assert cmd.source == "pd"
+    assert cmd.distance_error == pytest.approx(-0.1, abs=1e-3)
+
+
+def test_wall_at_an_angle_ahead_is_a_wall_for_the_robust_fit():
+    """A step wall seen from before the step: the dominant line is the near section."""
+    f = pd_follower(-1, desired=0.8)
+    angles, a0, inc = beam_angles(1081)
+    near = ray_to_line(angles, 0.0, -1.0, 0.8)
+    r = near.copy()
+    x = np.where(np.isfinite(near), near, 0.0) * np.cos(angles)
+    ahead = x > 1.0
+    r[ahead] = ray_to_line(angles[ahead], 0.0, -1.0, 0.5)  # section sticking out ahead
+    cmd = f.step(r, a0, inc, 0.0)
+    assert cmd.wall.valid
+    assert cmd.wall.distance == pytest.approx(0.8, abs=0.01)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        (dict(side=0), "side"),
+        (dict(side=2), "side"),
+        (dict(side=True), "side"),
+        (dict(side="left"), "side"),
+        (dict(velocity=-0.1), "velocity"),
+        (dict(velocity=4.5), "velocity"),
+        (dict(velocity=math.nan), "velocity"),
+        (dict(desired_distance=0.0), "desired_distance"),
+        (dict(desired_distance=-1.0), "desired_distance"),
+        (dict(desired_distance=math.inf), "desired_distance"),
+        (dict(controller="lqr"), "controller"),
+        (dict(vehicle="mit"), "vehicle"),
+        (dict(pd="fast"), "pd"),
+    ],
+)
+def test_bad_config_raises_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        FollowerConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("factory", "field"),
+    [
+        (lambda: PDGains(kp=math.nan), "kp"),
+        (lambda: PDGains(kd=math.inf), "kd"),
+        (lambda: PDGains(kp=-1.0), "kp"),
+        (lambda: FrontTurnConfig(c_v=math.nan), "c_v"),
+        (lambda: FrontTurnConfig(half_angle=0.0), "half_angle"),
+        (lambda: FrontTurnConfig(enabled=1), "enabled"),
+        (lambda: SeekConfig(speed_factor=1.5), "speed_factor"),
+        (lambda: SeekConfig(curvature=-1.0), "curvature"),
+    ],
+)
+def test_bad_sub_configs(factory, field):
+    with pytest.raises(ValueError, match=field):
+        factory()
+
+
+def test_config_is_frozen():
+    cfg = FollowerConfig()
+    with pytest.raises(AttributeError):
+        cfg.velocity = 3.0  # type: ignore[misc]

@@ -1,0 +1,172 @@
+import math
+
+import numpy as np
+import pytest
+
+from models.lidar import ScanError, parse_scan
+from mpc_wall.perception import (
+    PerceptionConfig,
+    detect_front_wall,
+    fit_side_wall,
+    weighted_line_lstsq,
+)
+from tests.scans import beam_angles, corner_scan, ray_to_line, wall_scan
+
+ROBUST = PerceptionConfig()
+SEED = PerceptionConfig(method="lstsq")
+
+
+def scan_of(ranges, a0, inc, **kw):
+    return parse_scan(ranges, a0, inc, **kw)
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize("side", [-1, 1])
+@pytest.mark.parametrize("config", [ROBUST, SEED], ids=["robust", "lstsq"])
+@pytest.mark.parametrize(("distance", "wall_angle_deg"), [(0.5, 0.0), (1.0, 10.0), (0.8, -15.0)])
+def test_straight_wall_recovered_with_noise(n, side, config, distance, wall_angle_deg):
+    rng = np.random.default_rng(n + side)
+    angles, a0, inc = beam_angles(n)
+    r = wall_scan(angles, distance, math.radians(wall_angle_deg), side)
+    r = r + rng.normal(0.0, 0.01, n)
+    est = fit_side_wall(scan_of(r, a0, inc), side, desired_distance=distance, config=config)
+    assert est.valid
+    assert est.distance == pytest.approx(distance, abs=0.01)
+    # the wall direction is rotated by +a (counter-clockwise) on either side
+    assert math.degrees(est.angle) == pytest.approx(wall_angle_deg, abs=0.5)
+
+
+def test_geometry_is_the_physics_not_the_report_slip():
+    # y = m x + b with m = 0.5, b = -1: distance |b| / sqrt(1 + m^2); the report's m^2 - 1 would give 1/0.75
+    angles, a0, inc = beam_angles(1081)
+    m, b = 0.5, -1.0
+    r = ray_to_line(angles, -m / math.hypot(m, 1), 1 / math.hypot(m, 1), b / math.hypot(m, 1))
+    est = fit_side_wall(scan_of(r, a0, inc), -1, desired_distance=1.0, config=SEED)
+    assert est.slope == pytest.approx(m, abs=1e-9)
+    assert est.intercept == pytest.approx(b, abs=1e-9)
+    assert est.distance == pytest.approx(1.0 / math.sqrt(1.25), abs=1e-9)
+    assert est.angle == pytest.approx(math.atan(0.5))
+    # a right wall with positive slope comes closer as the car drives forward
+    assert est.distance_rate(2.0) == pytest.approx(-2.0 * 0.5 / math.sqrt(1.25))
+
+
+def test_distance_rate_matches_finite_difference():
+    angles, a0, inc = beam_angles(1081)
+    for side in (-1, 1):
+        r0 = wall_scan(angles, 1.0, math.radians(8.0), side)
+        est = fit_side_wall(scan_of(r0, a0, inc), side, 1.0, SEED)
+        v, dt = 1.5, 1e-3
+        # drive straight for dt: distance to the line changes by the rate
+        ahead = est.signed_distance(np.array([v * dt]), np.array([0.0]))[0]
+        assert (ahead - est.distance) / dt == pytest.approx(est.distance_rate(v), rel=1e-6)
+
+
+def test_weighted_lstsq_equals_numpy_polyfit():
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1, 2, 50)
+    y = 0.3 * x - 0.7 + rng.normal(0, 0.05, 50)
+    w = rng.uniform(0.2, 2.0, 50)
+    m, b = weighted_line_lstsq(x, y, w)
+    mp, bp = np.polyfit(x, y, 1, w=w)
+    assert (m, b) == pytest.approx((mp, bp), rel=1e-10)
+
+
+def test_outliers_do_not_move_the_robust_fit():
+    """A person (a cluster 0.4 m off the wall) and a doorway gap beside a right wall at 1 m."""
+    angles, a0, inc = beam_angles(1081)
+    r = wall_scan(angles, 1.0, 0.0, -1)
+    finite = np.where(np.isfinite(r), r, 0.0)
+    x, y = finite * np.cos(angles), finite * np.sin(angles)
+    person = (x > 0.2) & (x < 0.6) & (y < 0)
+    r = r.copy()
+    r[person] = np.hypot(x[person], 0.6)  # points at y = -0.6
+    door = (x > -0.8) & (x < -0.3) & (y < 0)
+    r[door] = np.inf
+    scan = scan_of(r, a0, inc)
+    robust = fit_side_wall(scan, -1, 1.0, ROBUST)
+    seed = fit_side_wall(scan, -1, 1.0, SEED)
+    assert robust.valid
+    assert robust.distance == pytest.approx(1.0, abs=0.005)
+    assert robust.angle == pytest.approx(0.0, abs=math.radians(0.5))
+    assert abs(seed.distance - 1.0) > 5 * abs(robust.distance - 1.0)  # the plain fit is bent
+
+
+def test_no_wall_on_the_followed_side_is_invalid():
+    angles, a0, inc = beam_angles(1081)
+    r = wall_scan(angles, 1.0, 0.0, +1)  # wall on the left only
+    est = fit_side_wall(scan_of(r, a0, inc), -1, 1.0, ROBUST)
+    assert not est.valid
+    assert math.isnan(est.distance)
+
+
+def test_front_wall_detected_in_a_corner():
+    angles, a0, inc = beam_angles(1081)
+    r = corner_scan(angles, side_distance=0.5, front_distance=2.0, side=-1)
+    front = detect_front_wall(scan_of(r, a0, inc), ROBUST)
+    assert front.valid
+    assert front.distance_ahead == pytest.approx(2.0, abs=0.01)
+    assert front.normal_x == pytest.approx(1.0, abs=1e-3)
+    # the side wall alone is not a wall ahead
+    r_side = wall_scan(angles, 0.5, 0.0, -1)
+    assert not detect_front_wall(scan_of(r_side, a0, inc), ROBUST).valid
+
+
+def test_oblique_front_wall_distance_along_heading():
+    angles, a0, inc = beam_angles(1081)
+    phi = math.radians(20.0)
+    r = ray_to_line(angles, math.cos(phi), math.sin(phi), 1.5)
+    front = detect_front_wall(scan_of(r, a0, inc), ROBUST)
+    assert front.valid
+    assert front.distance_ahead == pytest.approx(1.5 / math.cos(phi), abs=1e-6)
+
+
+@pytest.mark.parametrize("n", [100, 1080, 1081])
+def test_both_increment_conventions_give_the_same_points(n):
+    angles, a0, inc = beam_angles(n)
+    r = wall_scan(angles, 0.7, 0.1, -1)
+    fwd = scan_of(r, a0, inc, angle_max=a0 + inc * (n - 1))
+    alt = scan_of(r, a0, inc, angle_max=a0 + inc * n)  # angle_max = angle_min + n * increment
+    rev = scan_of(r[::-1], a0 + inc * (n - 1), -inc)  # clockwise scanner
+    for s in (alt, rev):
+        est = fit_side_wall(s, -1, 0.7, ROBUST)
+        ref = fit_side_wall(fwd, -1, 0.7, ROBUST)
+        assert est.distance == pytest.approx(ref.distance, abs=1e-9)
+        assert est.angle == pytest.approx(ref.angle, abs=1e-9)
+
+
+def test_invalid_beams_dropped():
+    r = np.array([np.nan, np.inf, -np.inf, 0.0, -1.0, 1.0, 50.0, 2.0])
+    s = parse_scan(r, -0.5, 0.1, range_max=30.0)
+    assert s.n_beams == 8
+    assert s.ranges.tolist() == [1.0, 2.0]
+    assert s.angles == pytest.approx([0.0, 0.2])
+    assert s.x == pytest.approx([1.0, 2 * math.cos(0.2)])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        (dict(ranges=[], angle_min=0.0, angle_increment=0.01), "empty"),
+        (dict(ranges=[1.0, 1.0], angle_min=0.0, angle_increment=0.0), "non-zero"),
+        (dict(ranges=[1.0, 1.0], angle_min=math.nan, angle_increment=0.01), "angle_min"),
+        (dict(ranges=[1.0, 1.0], angle_min=0.0, angle_increment=math.inf), "angle_increment"),
+        (dict(ranges=[1.0] * 100, angle_min=0.0, angle_increment=0.1), "full turn"),
+        (dict(ranges=[1.0] * 10, angle_min=0.0, angle_increment=0.1, angle_max=3.0), "inconsistent"),
+        (dict(ranges=[[1.0, 2.0]], angle_min=0.0, angle_increment=0.1), "1-D"),
+        (dict(ranges=["a", "b"], angle_min=0.0, angle_increment=0.1), "numbers"),
+        (dict(ranges=[1.0, 2.0], angle_min="x", angle_increment=0.1), "angle_min"),
+    ],
+)
+def test_bad_scan_fields_raise_scan_error(kwargs, match):
+    with pytest.raises(ScanError, match=match):
+        parse_scan(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("method", "svd"), ("sector_min", 2.5), ("min_points", 1), ("inlier_threshold", 0.0),
+     ("front_half_angle", 2.0), ("range_max", math.nan), ("max_residual", -1.0)],
+)
+def test_bad_perception_config(field, value):
+    with pytest.raises(ValueError, match=field):
+        PerceptionConfig(**{field: value})

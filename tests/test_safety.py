@@ -1,0 +1,155 @@
+import math
+
+import numpy as np
+import pytest
+
+from models import VehicleParams
+from safety import SafetyConfig, SafetyMonitor, StoppingDistance, check_scan
+from tests.scans import beam_angles, ray_to_line
+
+CAR = VehicleParams()
+BUMPER_FROM_LIDAR = CAR.front_overhang - CAR.lidar_x  # 0.175 m
+
+
+@pytest.mark.parametrize(("v", "expected"), [(0.0, 0.3), (0.3, 0.3), (0.6, 0.3), (1.0, 0.5), (2.0, 1.0), (4.0, 2.0)])
+def test_seed_stopping_distance(v, expected):
+    assert StoppingDistance().distance(v) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("v", [0.0, 0.5, 1.0, 2.0, 4.0])
+def test_physics_stopping_distance(v):
+    m = StoppingDistance(model="physics", d0=0.1, reaction_time=0.2, brake_decel=2.5)
+    assert m.distance(v) == pytest.approx(0.1 + 0.2 * v + v * v / 5.0)
+    h = 1e-6
+    assert m.slope(v + 1.0) == pytest.approx((m.distance(v + 1.0 + h) - m.distance(v + 1.0 - h)) / (2 * h), rel=1e-5)
+
+
+def test_seed_slope_is_zero_on_the_floor():
+    m = StoppingDistance()
+    assert m.slope(0.2) == 0.0
+    assert m.slope(2.0) == 0.5
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [(dict(model="magic"), "model"), (dict(min_distance=-0.1), "min_distance"), (dict(time_gain=math.nan), "time_gain"),
+     (dict(brake_decel=0.0), "brake_decel"), (dict(reaction_time="1"), "reaction_time")],
+)
+def test_bad_stopping_config(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        StoppingDistance(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [(dict(side_distance=-1.0), "side_distance"), (dict(blind_fraction=0.0), "blind_fraction"),
+     (dict(release_time=math.inf), "release_time"), (dict(stopping=1.0), "stopping")],
+)
+def test_bad_safety_config(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        SafetyConfig(**kwargs)
+
+
+def obstacle_ahead(clearance, n=1081):
+    """A wall across the path, `clearance` [m] ahead of the front bumper."""
+    angles, _, _ = beam_angles(n)
+    return ray_to_line(angles, 1.0, 0.0, BUMPER_FROM_LIDAR + clearance), angles
+
+
+def test_velocity_dependent_same_obstacle():
+    """0.7 m ahead: inside the 2 m/s stopping distance (1.0 m), outside the 0.3 m/s one (0.3 m)."""
+    r, a = obstacle_ahead(0.7)
+    fast = check_scan(r, a, 2.0, CAR, SafetyConfig())
+    slow = check_scan(r, a, 0.3, CAR, SafetyConfig())
+    assert fast.stop and fast.reason == "front"
+    assert fast.front_clearance == pytest.approx(0.7)
+    assert fast.stopping_distance == pytest.approx(1.0)
+    assert not slow.stop and slow.reason == "clear"
+
+
+@pytest.mark.parametrize("v", [0.5, 1.0, 2.0, 3.0, 4.0])
+def test_front_stop_threshold_at_each_speed(v):
+    d = StoppingDistance().distance(v)
+    r_in, a = obstacle_ahead(d - 0.01)
+    r_out, _ = obstacle_ahead(d + 0.01)
+    assert check_scan(r_in, a, v, CAR, SafetyConfig()).stop
+    assert not check_scan(r_out, a, v, CAR, SafetyConfig()).stop
+
+
+def test_obstacle_beside_the_path_does_not_stop_but_side_intrusion_does():
+    angles, _, _ = beam_angles(1081)
+    # a post 0.3 m to the right of the centre line, 0.5 m ahead of the LiDAR: outside the front zone
+    r = np.full(angles.shape, np.inf)
+    post = np.abs(angles - math.atan2(-0.3, 0.5)) < 0.01
+    r[post] = math.hypot(0.5, 0.3)
+    v = check_scan(r, angles, 2.0, CAR, SafetyConfig())
+    assert not v.stop
+    # someone beside the car, 3 cm from the body
+    r2 = ray_to_line(angles, 0.0, 1.0, CAR.width / 2 + 0.03)
+    x_rear = CAR.lidar_x + np.where(np.isfinite(r2), r2, 0.0) * np.cos(angles)
+    r2[(x_rear > CAR.front_overhang) | (x_rear < 0.0)] = np.inf  # a person 0.45 m long, beside the body
+    side = check_scan(r2, angles, 0.5, CAR, SafetyConfig())
+    assert side.stop and side.reason == "side"
+    assert side.side_clearance == pytest.approx(0.03, abs=1e-9)
+
+
+def test_following_a_wall_at_the_desired_distance_is_clear():
+    angles, _, _ = beam_angles(1081)
+    r = ray_to_line(angles, 0.0, -1.0, 0.5)
+    assert not check_scan(r, angles, 2.0, CAR, SafetyConfig()).stop
+
+
+def test_rep117_semantics():
+    angles, _, _ = beam_angles(1081)
+    free = np.full(angles.shape, np.inf)
+    assert not check_scan(free, angles, 2.0, CAR, SafetyConfig()).stop  # +inf: nothing there
+    too_close = free.copy()
+    too_close[540] = -np.inf  # straight ahead, closer than range_min
+    assert check_scan(too_close, angles, 0.5, CAR, SafetyConfig()).reason == "too_close"
+    blind = np.full(angles.shape, np.nan)
+    assert check_scan(blind, angles, 0.5, CAR, SafetyConfig()).reason == "blind"
+
+
+@pytest.mark.parametrize(
+    ("ranges", "angles"),
+    [([], []), ([1.0, 2.0], [0.0]), ([1.0], [math.nan]), ("abc", [0.0, 1.0, 2.0]), (None, None)],
+)
+def test_invalid_scan_stops(ranges, angles):
+    v = check_scan(ranges, angles, 1.0, CAR, SafetyConfig())
+    assert v.stop and v.reason == "invalid_scan"
+
+
+def test_nan_speed_is_treated_as_top_speed():
+    r, a = obstacle_ahead(1.5)  # clear at 2 m/s, not at 4 m/s (2.0 m)
+    assert check_scan(r, a, math.nan, CAR, SafetyConfig()).stop
+
+
+def test_contact_inside_footprint():
+    angles, _, _ = beam_angles(1081)
+    r = np.full(angles.shape, np.inf)
+    r[540] = 0.1  # 0.1 m ahead of the LiDAR, still over the body
+    assert check_scan(r, angles, 0.0, CAR, SafetyConfig()).reason == "contact"
+
+
+def test_monitor_hysteresis_releases_only_after_clear_for_release_time():
+    mon = SafetyMonitor(CAR, SafetyConfig(release_margin=0.1, release_time=0.2))
+    close, a = obstacle_ahead(0.8)
+    v = mon.check(close, a, 2.0, 0.0)
+    assert v.stop and mon.stopped
+    # car now stopped: 0.8 m is clear at 0 m/s, but the stop holds (needs d(2 m/s) + 0.1 = 1.1 m)
+    held = mon.check(close, a, 0.0, 0.1)
+    assert held.stop and held.reason == "hold"
+    far, _ = obstacle_ahead(1.2)
+    assert mon.check(far, a, 0.0, 0.2).stop  # clear since 0.2
+    assert mon.check(far, a, 0.0, 0.3).stop  # 0.1 s clear
+    released = mon.check(far, a, 0.0, 0.45)  # 0.25 s clear
+    assert not released.stop and not mon.stopped
+
+
+def test_monitor_nan_stamp_never_releases():
+    mon = SafetyMonitor(CAR)
+    close, a = obstacle_ahead(0.2)
+    mon.check(close, a, 1.0, 0.0)
+    far, _ = obstacle_ahead(3.0)
+    for _ in range(5):
+        assert mon.check(far, a, 0.0, math.nan).stop
