@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from models import VehicleParams
+from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.perception import PerceptionConfig
 from safety import SafetyConfig
 
@@ -102,27 +103,27 @@ class FollowerConfig:
         side: followed side, +1 left / -1 right.
         velocity: commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
         desired_distance: LiDAR-to-wall distance to hold [m] (> 0).
-        controller: "pd" (the seed) or "mpc".
+        controller: "mpc" (default, mpc_wall.mpc) or "pd" (the seed).
         vehicle: vehicle geometry and limits.
         pd: PD gains (also the MPC's fallback law).
         front_turn: the seed's sharp-corner heuristic.
         seek: wall seeking.
         perception: wall fits.
         safety: safety zones and stopping distance (also the MPC's constraint).
-        mpc: MPC settings (mpc_wall.mpc.MPCConfig); None = defaults.
+        mpc: MPC settings (mpc_wall.mpc_config.MPCConfig); None = the defaults.
     """
 
     side: int = -1
     velocity: float = 1.0
     desired_distance: float = 1.0
-    controller: str = "pd"
+    controller: str = "mpc"
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     pd: PDGains = field(default_factory=PDGains)
     front_turn: FrontTurnConfig = field(default_factory=FrontTurnConfig)
     seek: SeekConfig = field(default_factory=SeekConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
-    mpc: Any = None
+    mpc: MPCConfig | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.side, bool) or self.side not in (-1, 1):
@@ -142,3 +143,7 @@ class FollowerConfig:
                            ("perception", PerceptionConfig), ("safety", SafetyConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"FollowerConfig.{name} must be a {kind.__name__}")
+        if self.mpc is None:
+            object.__setattr__(self, "mpc", MPCConfig())
+        elif not isinstance(self.mpc, MPCConfig):
+            raise ValueError("FollowerConfig.mpc must be an MPCConfig (or None for the defaults)")

@@ -141,13 +141,15 @@ class WallFollower:
     # -- laws -------------------------------------------------------------
     def _pd_command(self, p: Percept, source: str = "pd") -> DriveCommand:
         cfg = self.config
-        if front_turn_triggered(p.scan, p.speed, cfg):
-            error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
-            return DriveCommand(front_turn_steering(cfg), cfg.velocity, "front_turn", p.stamp, error,
-                                p.wall, p.front)
         if not p.wall.valid:
+            # the followed wall ended (outside corner, doorway) or is not seen yet: curve towards it;
+            # the front turn would steer away from it at the far wall of a corridor that bends
             delta, v = seek_command(cfg)
             return DriveCommand(delta, v, "no_wall", p.stamp, math.nan, p.wall, p.front)
+        error = p.wall.distance - cfg.desired_distance
+        if front_turn_triggered(p.scan, p.speed, cfg):
+            return DriveCommand(front_turn_steering(cfg), cfg.velocity, "front_turn", p.stamp, error,
+                                p.wall, p.front)
         delta, error = pd_steering(p.wall, p.speed, cfg)
         return DriveCommand(delta, cfg.velocity, source, p.stamp, error, p.wall, p.front)
 

@@ -52,6 +52,8 @@ class PerceptionConfig:
         min_points: fewest inliers for a valid wall.
         inlier_threshold: RANSAC inlier band, perpendicular [m].
         max_residual: weighted RMS residual above which the wall is not trusted [m].
+        max_wall_angle: a side fit steeper than this relative to the heading is not a wall to
+            follow (it is the far wall of a corridor that bends, seen past an outside corner) [rad].
         front_half_angle: half-width of the front-wall sector [rad].
         front_range: farthest range considered for the wall ahead [m].
         max_front_obliquity: largest angle between the front wall's normal and the heading [rad].
@@ -66,6 +68,7 @@ class PerceptionConfig:
     min_points: int = 5
     inlier_threshold: float = 0.05
     max_residual: float = 0.10
+    max_wall_angle: float = math.radians(60.0)
     front_half_angle: float = math.radians(30.0)
     front_range: float = 6.0
     max_front_obliquity: float = math.radians(60.0)
@@ -75,7 +78,7 @@ class PerceptionConfig:
         if self.method not in FIT_METHODS:
             raise ValueError(f"PerceptionConfig.method must be one of {FIT_METHODS}, got {self.method!r}")
         for name in ("sector_min", "sector_max", "range_cut_factor", "min_fit_range", "inlier_threshold",
-                     "max_residual", "front_half_angle", "front_range", "max_front_obliquity", "range_max"):
+                     "max_residual", "max_wall_angle", "front_half_angle", "front_range", "max_front_obliquity", "range_max"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ValueError(f"PerceptionConfig.{name} must be a finite number, got {value!r}")
@@ -88,6 +91,8 @@ class PerceptionConfig:
         for name in ("inlier_threshold", "max_residual", "range_cut_factor", "front_range", "range_max"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"PerceptionConfig.{name} must be > 0")
+        if not 0.0 < self.max_wall_angle <= math.pi / 2:
+            raise ValueError("PerceptionConfig.max_wall_angle must be in (0, pi/2]")
         if not 0.0 < self.front_half_angle < math.pi / 2:
             raise ValueError("PerceptionConfig.front_half_angle must be in (0, pi/2)")
 
@@ -247,14 +252,15 @@ def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: Percep
     xi, yi, wi = x[inl], y[inl], 1.0 / r[inl]
     resid = (m * xi + b - yi) / root
     rms = float(math.sqrt(float((wi * resid * resid).sum() / wi.sum())))
-    valid = n_in >= config.min_points and rms <= config.max_residual
+    angle = math.atan(m)
+    valid = n_in >= config.min_points and rms <= config.max_residual and abs(angle) <= config.max_wall_angle
     return WallEstimate(
         valid=valid,
         side=side,
         slope=m,
         intercept=b,
         distance=abs(b) / root,
-        angle=math.atan(m),
+        angle=angle,
         n_points=n_in,
         residual=rms,
         inlier_fraction=n_in / n_cand,

@@ -3,9 +3,15 @@
 Geometry (rear-axle frame, x forward, y left; body from x = -rear_overhang to
 x = front_overhang, |y| <= width / 2):
 
-* Front zone: the rectangle ahead of the front bumper, |y| <= width/2 + lateral_margin.
-  Clearance c_f = min over its points of (x - front_overhang) [m].
-  Stop when c_f < d(v), the velocity-dependent stopping distance (safety.stopping).
+* Front zone: the band swept by the front bumper (half-width w_z = width/2 + lateral_margin)
+  along the path the car is on. Driving straight it is the rectangle x > front_overhang,
+  |y| <= w_z, with clearance x - front_overhang. Turning at steering delta the rear axle
+  moves on a circle of radius R = L / tan(delta) about C = (0, R); the zone is the annulus
+  |R| - w_z <= |p - C| <= sqrt(b^2 + (|R| + w_z)^2) (b = front_overhang) ahead of the
+  bumper, and the clearance is the arc length R_b * angle(bumper -> p) about C with
+  R_b = sqrt(b^2 + R^2). A straight rectangle misses what a car at full lock drives into.
+  Clearance c_f = min over the zone [m]. Stop when c_f < d(v), the velocity-dependent
+  stopping distance (safety.stopping).
 * Side zones: beside the body, front_overhang >= x >= -rear_overhang.
   Clearance c_s = min (|y| - width/2) [m]. Stop when c_s < side_distance
   (a fixed, smaller margin: someone walking towards the car).
@@ -88,15 +94,49 @@ class SafetyVerdict:
     stopping_distance: float
 
 
+# below this path curvature [1/m] the zone is the straight rectangle
+_STRAIGHT_CURVATURE = 1e-3
+
+
+def front_clearance(x: np.ndarray, y: np.ndarray, curvature: float, bumper: float, zone_w: float) -> float:
+    """Smallest clearance [m] of rear-axle-frame points in the zone swept by the bumper on a path of
+    curvature [1/m] (positive = left turn); inf when none is in the zone."""
+    if abs(curvature) < _STRAIGHT_CURVATURE:
+        front = (x > bumper) & (np.abs(y) <= zone_w)
+        return float(np.min(x[front]) - bumper) if front.any() else math.inf
+    radius = 1.0 / abs(curvature)
+    yl = y if curvature > 0.0 else -y  # mirror a right turn into a left turn
+    dy = yl - radius
+    rho = np.hypot(x, dy)
+    r_in = max(radius - zone_w, 0.0)
+    r_out = math.hypot(bumper, radius + zone_w)
+    in_band = (rho >= r_in) & (rho <= r_out)
+    if not in_band.any():
+        return math.inf
+    # angle about C travelled from the bumper centre to the point (counter-clockwise)
+    bumper_angle = math.atan2(-radius, bumper)
+    ahead = np.mod(np.arctan2(dy[in_band], x[in_band]) - bumper_angle, 2.0 * math.pi)
+    forward = ahead < math.pi
+    if not forward.any():
+        return math.inf
+    return float(np.min(ahead[forward]) * math.hypot(bumper, radius))
+
+
 def check_scan(
     ranges: np.ndarray,
     angles: np.ndarray,
     speed: float,
     vehicle: VehicleParams,
     config: SafetyConfig,
+    steering: float = 0.0,
 ) -> SafetyVerdict:
-    """Pure safety check of one scan at speed [m/s]; never raises on scan content."""
+    """Pure safety check of one scan at speed [m/s] and steering [rad]; never raises on scan content."""
     v = abs(float(speed)) if math.isfinite(float(speed)) else vehicle.max_speed
+    try:
+        delta = float(steering)
+    except (TypeError, ValueError):
+        delta = 0.0
+    delta = max(-vehicle.max_steering_angle, min(vehicle.max_steering_angle, delta)) if math.isfinite(delta) else 0.0
     d_stop = config.stopping.distance(v)
     try:
         r = np.asarray(ranges, dtype=float).ravel()
@@ -130,8 +170,8 @@ def check_scan(
     inside = along_body & (ay <= half_w)
     if inside.any():
         return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop)
-    front = (x > bumper) & (ay <= zone_w)
-    front_clear = float(np.min(x[front]) - bumper) if front.any() else math.inf
+    front_clear = front_clearance(x[~along_body], y[~along_body], math.tan(delta) / vehicle.wheelbase,
+                                  bumper, zone_w)
     side = along_body & (ay > half_w)
     side_clear = float(np.min(ay[side]) - half_w) if side.any() else math.inf
 
@@ -168,9 +208,10 @@ class SafetyMonitor:
         self._stop_speed = 0.0
         self._clear_since = None
 
-    def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float) -> SafetyVerdict:
-        """Check one scan at speed [m/s] and time stamp [s]; returns the latched verdict."""
-        verdict = check_scan(ranges, angles, speed, self.vehicle, self.config)
+    def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float,
+              steering: float = 0.0) -> SafetyVerdict:
+        """Check one scan at speed [m/s], time stamp [s] and steering [rad]; returns the latched verdict."""
+        verdict = check_scan(ranges, angles, speed, self.vehicle, self.config, steering)
         if verdict.stop:
             if not self._stopped:
                 self._stop_speed = abs(float(speed)) if math.isfinite(float(speed)) else self.vehicle.max_speed

@@ -1,0 +1,36 @@
+"""Offline simulator for the wall follower (no ROS): worlds, LiDAR, car, scenarios, metrics, report.
+
+Split like f1tenth_gym: sim.world / sim.occupancy (worlds), sim.lidar (ray casting),
+sim.dynamics (the car), sim.collision (footprint), sim.env (`Simulator.step` and the
+closed loop), sim.scenarios, sim.metrics, sim.report, sim.cli (`mpc-wall`).
+"""
+
+from sim.dynamics import Car, CarState, DynamicsConfig
+from sim.env import Observation, SimConfig, Simulator, run_episode
+from sim.lidar import LIDAR_PRESETS, Lidar, LidarConfig, lidar_preset
+from sim.occupancy import OccupancyMap, builtin_map, load_map
+from sim.scenarios import Scenario, make_scenario, scenario_names
+from sim.world import MovingBox, Scene, SegmentWorld
+
+__all__ = [
+    "LIDAR_PRESETS",
+    "Car",
+    "CarState",
+    "DynamicsConfig",
+    "Lidar",
+    "LidarConfig",
+    "MovingBox",
+    "Observation",
+    "OccupancyMap",
+    "Scenario",
+    "Scene",
+    "SegmentWorld",
+    "SimConfig",
+    "Simulator",
+    "builtin_map",
+    "lidar_preset",
+    "load_map",
+    "make_scenario",
+    "run_episode",
+    "scenario_names",
+]

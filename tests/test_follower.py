@@ -223,3 +223,16 @@ def test_config_is_frozen():
     cfg = FollowerConfig()
     with pytest.raises(AttributeError):
         cfg.velocity = 3.0  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_outside_corner_curves_towards_the_lost_wall_not_away(side):
+    """The followed wall has ended (a corridor bending towards the followed side) and the far wall of
+    the new corridor is straight ahead, inside the front-turn distance: seek towards the side."""
+    f = pd_follower(side, velocity=1.0, desired=0.5)
+    angles, a0, inc = beam_angles(1081)
+    r = ray_to_line(angles, 1.0, 0.0, 1.0)  # wall 1 m ahead, nothing on the followed side
+    r = np.minimum(r, ray_to_line(angles, 0.0, -float(side), 1.5))  # the opposite wall
+    cmd = f.step(r, a0, inc, 0.0)
+    assert cmd.source == "no_wall"
+    assert np.sign(cmd.steering_angle) == side

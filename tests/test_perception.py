@@ -170,3 +170,13 @@ def test_bad_scan_fields_raise_scan_error(kwargs, match):
 def test_bad_perception_config(field, value):
     with pytest.raises(ValueError, match=field):
         PerceptionConfig(**{field: value})
+
+
+def test_a_wall_across_the_path_is_not_a_side_wall():
+    """Past an outside corner only the far wall of the new corridor is on the followed side, ahead:
+    its fit is steep (here 75 deg) and must not be followed."""
+    angles, a0, inc = beam_angles(1081)
+    r = wall_scan(angles, 0.9, math.radians(75.0), -1)
+    est = fit_side_wall(scan_of(r, a0, inc), -1, 1.0, ROBUST)
+    assert not est.valid
+    assert math.degrees(est.angle) == pytest.approx(75.0, abs=0.5)

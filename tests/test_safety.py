@@ -153,3 +153,35 @@ def test_monitor_nan_stamp_never_releases():
     far, _ = obstacle_ahead(3.0)
     for _ in range(5):
         assert mon.check(far, a, 0.0, math.nan).stop
+
+
+@pytest.mark.parametrize("turn", [1, -1])
+def test_front_zone_follows_the_steering_arc(turn):
+    """A post on the bumper's arc, 0.5 m of arc ahead, at full lock: the straight rectangle misses it
+    (it is beside the path), the swept zone finds it at the hand-computed arc length."""
+    delta = turn * CAR.max_steering_angle
+    R = CAR.wheelbase / math.tan(abs(delta))
+    b = CAR.front_overhang
+    Rb = math.hypot(b, R)
+    theta = math.atan2(-R, b) + 0.5 / Rb
+    px, py = Rb * math.cos(theta), turn * (R + Rb * math.sin(theta))  # rear-axle frame
+    assert abs(py) > CAR.width / 2 + SafetyConfig().lateral_margin  # outside the straight rectangle
+    lx, ly = px - CAR.lidar_x, py
+    angles, _, _ = beam_angles(1081)
+    r = np.full(angles.shape, np.inf)
+    beam = int(np.argmin(np.abs(angles - math.atan2(ly, lx))))
+    r[beam] = math.hypot(lx, ly)
+    straight = check_scan(r, angles, 2.0, CAR, SafetyConfig(), steering=0.0)
+    turning = check_scan(r, angles, 2.0, CAR, SafetyConfig(), steering=delta)
+    assert not straight.stop
+    assert turning.stop and turning.reason == "front"
+    assert turning.front_clearance == pytest.approx(0.5, abs=0.01)  # beam quantisation
+    # turning the other way the post is not on the path
+    assert not check_scan(r, angles, 2.0, CAR, SafetyConfig(), steering=-delta).stop
+
+
+def test_arc_zone_reduces_to_the_rectangle_for_tiny_steering():
+    r, a = obstacle_ahead(0.7)
+    v0 = check_scan(r, a, 2.0, CAR, SafetyConfig(), steering=0.0)
+    v1 = check_scan(r, a, 2.0, CAR, SafetyConfig(), steering=1e-3)  # R = 325 m: the arc branch
+    assert v1.front_clearance == pytest.approx(v0.front_clearance, abs=1e-3)

@@ -1,0 +1,115 @@
+"""Solver timing benchmark: `python -m benchmarks.bench_mpc [--quick]`.
+
+Prints per-step latency of the full WallFollower.step (perception + linearise +
+solve) median / p99 / max [ms], median / max iterations, and the closed-loop cost
+on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the
+default OSQP MPC, the same QP through casadi.conic (osqp, qpoases, daqp), the
+ipopt NMPC and the PD law; N in {10, 20, 40}; 100 and 1081 beams.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import casadi as ca
+import numpy as np
+
+from benchmarks.scenarios import closed_loop, inside_corner
+from mpc_wall.config import FollowerConfig
+from mpc_wall.follower import WallFollower
+from mpc_wall.mpc import MPCLaw, QPResult
+from mpc_wall.mpc_config import MPCConfig
+from mpc_wall.nmpc_reference import NMPCLaw
+
+
+class CasadiConicBackend:
+    """The same sparse QP solved by casadi.conic(plugin) (benchmark only)."""
+
+    def __init__(self, plugin: str) -> None:
+        self.plugin = plugin
+
+    def setup(self, P, q, A, lo, hi, cfg: MPCConfig) -> None:
+        Pfull = P + P.T
+        Pfull.setdiag(P.diagonal())
+        self.P = ca.DM(Pfull.tocsc())
+        self.A_pattern = A.tocsc().copy()
+        opts = {"osqp": {"osqp": {"verbose": False, "max_iter": cfg.max_iter, "eps_abs": cfg.eps_abs,
+                                  "eps_rel": cfg.eps_rel}},
+                "qpoases": {"printLevel": "none", "sparse": True},
+                "daqp": {}}.get(self.plugin, {})
+        self.solver = ca.conic("qp", self.plugin, {"h": self.P.sparsity(), "a": ca.DM(self.A_pattern).sparsity()},
+                               {"error_on_fail": False, **opts})
+
+    def solve(self, q, Ax, lo, hi, x_warm, y_warm) -> QPResult:
+        self.A_pattern.data = Ax
+        t0 = time.perf_counter()
+        kw = {"h": self.P, "g": q, "a": ca.DM(self.A_pattern), "lba": np.maximum(lo, -1e20), "uba": np.minimum(hi, 1e20)}
+        if x_warm is not None:
+            kw["x0"] = x_warm
+        sol = self.solver(**kw)
+        stats = self.solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+        return QPResult(ok, str(stats.get("return_status", "")), x if ok else None,
+                        np.asarray(sol["lam_a"]).ravel() if ok else None,
+                        int(stats.get("iter_count", 0) or 0), time.perf_counter() - t0)
+
+
+def run_variant(name: str, n_steps: int, beams: int, duration: float) -> dict:
+    ctrl = "pd" if name == "pd" else "mpc"
+    cfg = FollowerConfig(controller=ctrl, velocity=1.0, mpc=MPCConfig(horizon_steps=n_steps))
+    f = WallFollower(cfg)
+    if name == "ipopt":
+        f._mpc = NMPCLaw(cfg)
+    elif name.startswith("conic_"):
+        f._mpc = MPCLaw(cfg, backend=CasadiConicBackend(name[6:]))
+    times: list[float] = []
+    step = f.step
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        out = step(*a, **k)
+        times.append(time.perf_counter() - t0)
+        return out
+
+    f.step = timed  # type: ignore[method-assign]
+    sc = replace(inside_corner(), duration=duration)
+    run = closed_loop(cfg, sc, n_beams=beams, follower=f)
+    t = np.array(times[5:]) * 1e3
+    it = np.array([c.iterations for c in run.commands])
+    srcs = {c.source for c in run.commands}
+    return {"name": name, "N": n_steps if ctrl == "mpc" else "-", "beams": beams, "median": np.median(t),
+            "p99": np.percentile(t, 99), "max": t.max(), "it_med": int(np.median(it)), "it_max": int(it.max()),
+            "cost": run.cost(cfg, 0.025), "mean_e": float(np.mean(np.abs(run.error))), "sources": ",".join(sorted(srcs))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true", help="shorter closed loops, fewer variants")
+    args = ap.parse_args()
+    duration = 4.0 if args.quick else 9.0
+    variants = ["osqp", "conic_osqp", "conic_qpoases"]
+    if ca.has_conic("daqp"):
+        variants.append("conic_daqp")
+    variants.append("ipopt")
+    rows = []
+    for beams in (100, 1081):
+        rows.append(run_variant("pd", 20, beams, duration))
+        for n in (10, 20, 40):
+            for v in variants:
+                if args.quick and v != "osqp" and n != 20:
+                    continue
+                rows.append(run_variant(v, n, beams, duration))
+    head = f"{'variant':15s} {'N':>3s} {'beams':>5s} {'med ms':>7s} {'p99 ms':>7s} {'max ms':>7s} " \
+           f"{'it med':>6s} {'it max':>6s} {'cost':>9s} {'mean|e|':>8s}  sources"
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{r['name']:15s} {str(r['N']):>3s} {r['beams']:5d} {r['median']:7.3f} {r['p99']:7.3f} {r['max']:7.2f} "
+              f"{r['it_med']:6d} {r['it_max']:6d} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,980 @@
+r"""Wall-following MPC: kinematic bicycle (CasADi) + one sparse QP per scan (OSQP).
+
+Optimal control problem (rear-axle frame at the scan instant: x forward, y left)
+--------------------------------------------------------------------------------
+State   s = (x [m], y [m], theta [rad], delta [rad], v [m/s])
+Input   u = (delta_dot [rad/s], a [m/s^2])
+
+Dynamics (kinematic bicycle, rear-axle reference, L = vehicle.wheelbase [m]):
+
+    x' = v cos(theta),  y' = v sin(theta),  theta' = v tan(delta) / L,
+    delta' = delta_dot,  v' = a
+
+discretised with RK4 (MPCConfig.integrator_substeps sub-steps) over the
+non-uniform steps dt_0 .. dt_{N-1} (MPCConfig.steps; default N = 20 steps
+growing linearly from 0.04 s to 0.16 s, T = 2.0 s: fine steps where the servo
+acts, long steps to see a corner; at 4 m/s the horizon covers 8 m, more than the
+2.0 m seed stopping distance plus a 1.45 m full-lock 90 deg corner; at 1 m/s
+2.0 m = 0.5 m + 1.45 m).
+
+Geometry (from perception, mapped into the rear-axle frame): the followed wall
+in normal form D(p) = n . p - c (distance, positive on the car's side), its
+direction w, and optionally its end point p_e (an outside corner / doorway).
+Beyond the end ((p - p_e) . w > 0) the distance is |p - p_e|: the plan follows a
+circle of radius d_des around the wall end, and the heading reference is the
+circle's tangent. A wall ahead (front-wall detector) is the half-plane
+n_f . p <= c_f.
+
+Cost (stage weights per second, times dt_k; 0.5 z'Pz + q'z in the QP):
+
+    sum_{k=0}^{N-1} dt_k [ w_lat (D(p_lidar,k) - d_des)^2 + w_head (theta_k - theta_ref,k)^2
+                           + w_steer delta_k^2 + w_rate delta_dot_k^2
+                           + w_speed (v_k - v_cmd)^2 + w_acc a_k^2 ]
+    + terminal: (e_N, psi_N, delta_N)' P_T (e_N, psi_N, delta_N) + terminal_factor w_speed dt (v_N - v_cmd)^2
+    + sum_k rho_1 s_k + rho_2 s_k^2                         (exact L1 + L2 slack penalty)
+
+where p_lidar is the LiDAR position (the desired distance is LiDAR-to-wall,
+the seed's / MIT grader's convention), e = D(p_lidar) - d_des, psi = theta -
+theta_ref and P_T is the discrete Riccati cost-to-go of the linearised lateral
+dynamics at the commanded velocity (MPCConfig.terminal = "riccati").
+
+Constraints, k = 1..N (hard):  |delta_k| <= vehicle.max_steering_angle [rad],
+|delta_dot| <= vehicle.max_steering_rate [rad/s], 0 <= v_k <= cfg.velocity [m/s],
+-min(max_decel, vehicle.max_decel) <= a <= vehicle.max_accel [m/s^2]
+(a = 0 without speed modulation). Soft (slack s >= 0 in metres):
+
+    side:  D(p_rear,k) + s_side,k >= m_lat,  D(p_bumper,k) + s_side,k >= m_lat,
+           m_lat = vehicle.width / 2 + safety.side_distance            [m]
+    ahead: n_f . (p_k + (front_overhang + d_stop(v_k)) h(theta_k)) - s_front,k <= c_f - m_lat
+
+d_stop is cfg.safety.stopping (linearised with StoppingDistance.slope): the
+point one stopping distance ahead of the bumper along the heading must stay in
+the free half-plane, so the plan turns early at an inside corner and slows down
+(bounded deceleration) when the turn cannot be made at the commanded speed.
+
+Solution (real-time iteration): the previous plan's inputs, shifted by the time
+since the last scan, are rolled out from the current state; dynamics,
+distances and the stop point are linearised around that rollout (one CasADi
+call gives the rollout and all A_k, B_k via map/mapaccum), and the QP, set up
+once with a fixed sparsity pattern, only gets new values and bounds. The
+initial state is the current pose propagated by MPCConfig.delay with the
+current command. Every solve is bounded (max_iter, time_limit) and its status
+checked; on failure: warm start reset, the shifted previous plan
+("mpc_shifted"), then the PD law ("pd_fallback"), then "stop".
+When the wall is lost, a remembered wall end (outside corner) is followed
+around for MPCConfig.lost_wall_time; without one the seek law ("no_wall").
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import casadi as ca
+import numpy as np
+import osqp
+import scipy.linalg
+import scipy.sparse as sp
+
+from models.bicycle import arc_step
+from models.lidar import Scan
+from mpc_wall.config import FollowerConfig
+from mpc_wall.controllers import (
+    clip_steering,
+    front_turn_steering,
+    front_turn_triggered,
+    pd_steering,
+    seek_command,
+)
+from mpc_wall.follower import DriveCommand, Percept
+from mpc_wall.mpc_config import MPCConfig
+from mpc_wall.perception import FrontWall, WallEstimate
+from safety.stopping import StoppingDistance
+
+__all__ = ["MPCConfig", "MPCLaw", "MPCPlan", "MPCProblem", "OSQPBackend", "QPResult", "WallGeometry",
+           "FrontConstraint", "find_wall_end", "stopping_distance_vec"]
+
+NX, NU = 5, 2
+IX, IY, ITH, IDL, IV = range(NX)  # state components
+IRATE, IACC = range(NU)  # input components
+
+
+# --------------------------------------------------------------------------- model
+def bicycle_ode(s: ca.SX, u: ca.SX, wheelbase: float) -> ca.SX:
+    """Continuous dynamics s' = f(s, u) (see the module docstring)."""
+    return ca.vertcat(s[IV] * ca.cos(s[ITH]), s[IV] * ca.sin(s[ITH]), s[IV] * ca.tan(s[IDL]) / wheelbase,
+                      u[IRATE], u[IACC])
+
+
+def step_function(wheelbase: float, substeps: int) -> ca.Function:
+    """F(s, u, dt) -> s+ : RK4 with `substeps` sub-steps (SX)."""
+    s = ca.SX.sym("s", NX)
+    u = ca.SX.sym("u", NU)
+    dt = ca.SX.sym("dt")
+    h = dt / substeps
+    x = s
+    for _ in range(substeps):
+        k1 = bicycle_ode(x, u, wheelbase)
+        k2 = bicycle_ode(x + 0.5 * h * k1, u, wheelbase)
+        k3 = bicycle_ode(x + 0.5 * h * k2, u, wheelbase)
+        k4 = bicycle_ode(x + h * k3, u, wheelbase)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("F", [s, u, dt], [x], ["s", "u", "dt"], ["s_next"])
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """CasADi functions of the discrete model, built once.
+
+    Attributes:
+        step: F(s, u, dt) -> s+.
+        jac: J(s, u, dt) -> (A nonzeros, B nonzeros, c = F - A s - B u).
+        rollout_and_jacobians: [s0, vec(U)] -> [vec(S (5,N+1)), vec(A_nz (nnzA,N)), vec(B_nz (nnzB,N)), vec(c (5,N))].
+        a_rows, a_cols, b_rows, b_cols: structural nonzeros of A = dF/ds and B = dF/du.
+    """
+
+    step: ca.Function
+    jac: ca.Function
+    rollout_and_jacobians: ca.Function
+    a_rows: np.ndarray
+    a_cols: np.ndarray
+    b_rows: np.ndarray
+    b_cols: np.ndarray
+
+
+def build_linearisation(wheelbase: float, substeps: int, steps: np.ndarray) -> Linearisation:
+    """Discrete dynamics, Jacobians (mapped over the horizon) and the rollout, as one SX function.
+
+    The step lengths are baked in; the horizon function takes one vector
+    [s0 (5), vec(U) (2N)] and returns one vector [vec(S), vec(A_nz), vec(B_nz), vec(c)]
+    (column-major), so a call costs one conversion each way.
+    """
+    n_steps = int(steps.shape[0])
+    F = step_function(wheelbase, substeps)
+    s = ca.SX.sym("s", NX)
+    u = ca.SX.sym("u", NU)
+    dt = ca.SX.sym("dt")
+    sn = F(s, u, dt)
+    A = ca.jacobian(sn, s)
+    B = ca.jacobian(sn, u)
+    c = sn - ca.mtimes(A, s) - ca.mtimes(B, u)
+    a_sp, b_sp = A.sparsity(), B.sparsity()
+    J = ca.Function("J", [s, u, dt], [ca.vertcat(*A.nonzeros()), ca.vertcat(*B.nonzeros()), c])
+    arg = ca.SX.sym("arg", NX + NU * n_steps)
+    s0 = arg[:NX]
+    U = ca.reshape(arg[NX:], NU, n_steps)
+    D = ca.DM(np.asarray(steps, dtype=float)).T
+    S_rest = F.mapaccum("roll", n_steps)(s0, U, D)
+    S = ca.horzcat(s0, S_rest)
+    Anz, Bnz, C = J.map(n_steps)(S[:, :n_steps], U, D)
+    out = ca.vertcat(ca.vec(S), ca.vec(Anz), ca.vec(Bnz), ca.vec(C))
+    fun = ca.Function("rollout_and_jacobians", [arg], [out], {"cse": True})
+    ar, ac = a_sp.get_triplet()
+    br, bc = b_sp.get_triplet()
+    return Linearisation(F, J, fun, np.asarray(ar), np.asarray(ac), np.asarray(br), np.asarray(bc))
+
+
+# --------------------------------------------------------------------------- geometry
+@dataclass(frozen=True)
+class WallGeometry:
+    """The followed wall in the rear-axle frame.
+
+    D(p) = normal . p - offset is the distance of p to the wall line, positive
+    on the car's side [m]; direction is the wall's unit direction, forward for
+    the follower. With an end point (end_x, end_y finite), points beyond it
+    ((p - end) . direction > 0) are at distance |p - end| (outside corner).
+    With a wall ahead (turn_* finite, the half-plane turn_normal . p <=
+    turn_offset), the followed wall continues into it (inside corner): the
+    distance is min(D(p), turn_offset - turn_normal . p).
+    """
+
+    side: int
+    normal_x: float
+    normal_y: float
+    offset: float
+    end_x: float = math.nan
+    end_y: float = math.nan
+    turn_normal_x: float = math.nan
+    turn_normal_y: float = math.nan
+    turn_offset: float = math.nan
+
+    @property
+    def direction(self) -> tuple[float, float]:
+        """Unit wall direction (forward along the followed wall)."""
+        return -self.side * self.normal_y, self.side * self.normal_x
+
+    @property
+    def has_end(self) -> bool:
+        return math.isfinite(self.end_x) and math.isfinite(self.end_y)
+
+    @property
+    def has_turn(self) -> bool:
+        return math.isfinite(self.turn_offset)
+
+    @staticmethod
+    def from_laser(wall: WallEstimate, lidar_x: float, lidar_y: float,
+                   end: tuple[float, float] | None = None, front: FrontWall | None = None) -> WallGeometry:
+        """From the perception's y = m x + b (laser frame), an optional laser-frame end point and wall ahead."""
+        s = wall.side
+        r = math.sqrt(1.0 + wall.slope * wall.slope)
+        nx, ny = s * wall.slope / r, -s / r
+        c = -s * wall.intercept / r + nx * lidar_x + ny * lidar_y
+        ex, ey = (end[0] + lidar_x, end[1] + lidar_y) if end is not None else (math.nan, math.nan)
+        tx = ty = tc = math.nan
+        if front is not None and front.valid:
+            tx, ty = front.normal_x, front.normal_y
+            tc = front.offset + tx * lidar_x + ty * lidar_y
+        return WallGeometry(s, nx, ny, c, ex, ey, tx, ty, tc)
+
+    def moved(self, px: float, py: float, pth: float) -> WallGeometry:
+        """The same walls seen from the pose (px, py, pth) of this frame [m, m, rad]."""
+        c, s = math.cos(pth), math.sin(pth)
+
+        def rot(ax: float, ay: float) -> tuple[float, float]:
+            return c * ax + s * ay, -s * ax + c * ay
+
+        nx, ny = rot(self.normal_x, self.normal_y)
+        off = self.offset - (self.normal_x * px + self.normal_y * py)
+        ex, ey = rot(self.end_x - px, self.end_y - py) if self.has_end else (math.nan, math.nan)
+        tx = ty = tc = math.nan
+        if self.has_turn:
+            tx, ty = rot(self.turn_normal_x, self.turn_normal_y)
+            tc = self.turn_offset - (self.turn_normal_x * px + self.turn_normal_y * py)
+        return WallGeometry(self.side, nx, ny, off, ex, ey, tx, ty, tc)
+
+    def _pieces(self, px: np.ndarray, py: np.ndarray):
+        """(distance, gradient x, gradient y, heading reference, mask beyond end, mask on the turn wall)."""
+        d = self.normal_x * px + self.normal_y * py - self.offset
+        gx = np.full_like(d, self.normal_x)
+        gy = np.full_like(d, self.normal_y)
+        wx, wy = self.direction
+        ref = np.full_like(d, math.atan2(wy, wx))
+        if self.has_end:
+            dx, dy = px - self.end_x, py - self.end_y
+            beyond = dx * wx + dy * wy > 0.0
+            if beyond.any():
+                rad = np.maximum(np.hypot(dx, dy), 1e-6)
+                d = np.where(beyond, rad, d)
+                gx = np.where(beyond, dx / rad, gx)
+                gy = np.where(beyond, dy / rad, gy)
+                ref = np.where(beyond, np.arctan2(self.side * dx, -self.side * dy), ref)
+        if self.has_turn:
+            dt_ = self.turn_offset - (self.turn_normal_x * px + self.turn_normal_y * py)
+            on = dt_ < d
+            if on.any():
+                d = np.where(on, dt_, d)
+                gx = np.where(on, -self.turn_normal_x, gx)
+                gy = np.where(on, -self.turn_normal_y, gy)
+                ref = np.where(on, math.atan2(-self.side * self.turn_normal_x, self.side * self.turn_normal_y), ref)
+        return d, gx, gy, ref
+
+    def distance(self, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distance D [m] of points to the walls and its gradient (dD/dx, dD/dy), vectorised."""
+        d, gx, gy, _ = self._pieces(px, py)
+        return d, gx, gy
+
+    def heading_reference(self, px: np.ndarray, py: np.ndarray, near: np.ndarray) -> np.ndarray:
+        """Direction of the nearest wall piece (circle tangent beyond the end) [rad], unwrapped next to `near`."""
+        ref = self._pieces(px, py)[3]
+        return near + np.mod(ref - near + math.pi, 2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class FrontConstraint:
+    """The wall ahead as the free half-plane normal . p <= offset (rear-axle frame, normal away from the car)."""
+
+    normal_x: float
+    normal_y: float
+    offset: float
+
+    @staticmethod
+    def from_laser(front: FrontWall, lidar_x: float, lidar_y: float) -> FrontConstraint:
+        return FrontConstraint(front.normal_x, front.normal_y,
+                               front.offset + front.normal_x * lidar_x + front.normal_y * lidar_y)
+
+
+@dataclass(frozen=True)
+class MPCProblem:
+    """One OCP instance.
+
+    Attributes:
+        x0: initial state (x, y, theta, delta, v) in the rear-axle frame [m, m, rad, rad, m/s].
+        wall: the followed wall.
+        front: the wall ahead, or None.
+        v_ref: commanded velocity [m/s].
+    """
+
+    x0: np.ndarray
+    wall: WallGeometry
+    front: FrontConstraint | None
+    v_ref: float
+
+
+@dataclass(frozen=True)
+class MPCPlan:
+    """A solved horizon.
+
+    Attributes:
+        times: stage times from the solve instant [s], shape (N+1,).
+        states: (N+1, 5) states; inputs: (N, 2) inputs.
+        slack: largest soft-constraint violation [m].
+        iterations: solver iterations. solve_time: solver time [s].
+    """
+
+    times: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    slack: float
+    iterations: int
+    solve_time: float
+
+    def state_at(self, t: float) -> np.ndarray:
+        """Linear interpolation of the states at time t [s] (clamped to the horizon)."""
+        t = min(max(t, 0.0), float(self.times[-1]))
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        k = min(k, self.times.shape[0] - 2)
+        a = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+        return (1.0 - a) * self.states[k] + a * self.states[k + 1]
+
+
+def stopping_distance_vec(model: StoppingDistance, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """StoppingDistance.distance and .slope, vectorised over speeds [m/s] -> ([m], [s])."""
+    v = np.abs(v)
+    if model.model == "seed":
+        lin = model.time_gain * v
+        return np.maximum(model.min_distance, lin), np.where(lin > model.min_distance, model.time_gain, 0.0)
+    return (model.d0 + v * model.reaction_time + v * v / (2.0 * model.brake_decel),
+            model.reaction_time + v / model.brake_decel)
+
+
+def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float) -> tuple[float, float] | None:
+    """End of the followed wall (laser frame [m]) when it is an occlusion edge, else None.
+
+    Walking the beams on the followed side from behind towards the heading, the
+    wall ends at the first on-line beam followed by two off-line beams, if the
+    next beam sees something at least `jump` [m] farther (or nothing: a gap of
+    dropouts): an outside corner or a doorway. A continuous surface after the
+    last wall beam (an inside corner turning into the wall ahead, clutter in
+    front of the wall) is not an end.
+    """
+    if not wall.valid or scan.n_valid < 4:
+        return None
+    s = wall.side
+    a = scan.angles
+    inc = float(a[-1] - a[0])
+    fwd = 1 if (inc > 0.0) == (s < 0) else -1
+    sa = s * a
+    keep = (sa > 0.0) & (sa <= math.pi)
+    r = scan.ranges[keep][::fwd]
+    x = scan.x[keep][::fwd]
+    y = scan.y[keep][::fwd]
+    ang = a[keep][::fwd]
+    if r.shape[0] < 4:
+        return None
+    root = math.sqrt(1.0 + wall.slope * wall.slope)
+    on = np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root
+    if not on.any():
+        return None
+    first = int(np.argmax(on))
+    edge = on[first:-2] & ~on[first + 1:-1] & ~on[first + 2:]
+    if not edge.any():
+        return None
+    j = first + int(np.argmax(edge))
+    step = abs(inc) / max(scan.n_beams - 1, 1)
+    gap = abs(float(ang[j + 1] - ang[j])) > 3.0 * step + 1e-9
+    if gap or r[j + 1] > r[j] + jump:
+        return float(x[j]), float(y[j])
+    return None
+
+
+# --------------------------------------------------------------------------- QP backend
+@dataclass(frozen=True)
+class QPResult:
+    """Outcome of one QP solve.
+
+    Attributes:
+        ok: solved (or solved inaccurate) with a finite solution.
+        status: solver status text.
+        x, y: primal / dual solution (None on failure).
+        iterations: solver iterations.
+        solve_time: solver time [s].
+    """
+
+    ok: bool
+    status: str
+    x: np.ndarray | None = None
+    y: np.ndarray | None = None
+    iterations: int = 0
+    solve_time: float = 0.0
+
+
+class QPBackend(Protocol):
+    """A sparse QP min 0.5 z'Pz + q'z s.t. lo <= Az <= hi, set up once, updated per solve."""
+
+    def setup(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lo: np.ndarray, hi: np.ndarray,
+              cfg: MPCConfig) -> None: ...
+
+    def solve(self, q: np.ndarray, Ax: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              x_warm: np.ndarray | None, y_warm: np.ndarray | None) -> QPResult: ...
+
+
+_OSQP_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+
+
+class OSQPBackend:
+    """OSQP 1.x: setup once, then update(q, l, u, Ax) + warm start + solve."""
+
+    def __init__(self) -> None:
+        self._solver: osqp.OSQP | None = None
+
+    def setup(self, P, q, A, lo, hi, cfg: MPCConfig) -> None:
+        self._solver = osqp.OSQP()
+        self._solver.setup(P, q, A, lo, hi, verbose=False, warm_starting=True, polishing=False,
+                           max_iter=cfg.max_iter, time_limit=cfg.time_limit, eps_abs=cfg.eps_abs,
+                           eps_rel=cfg.eps_rel, adaptive_rho=True, check_termination=10)
+
+    def solve(self, q, Ax, lo, hi, x_warm, y_warm) -> QPResult:
+        solver = self._solver
+        if solver is None:
+            return QPResult(False, "not set up")
+        solver.update(q=q, l=lo, u=hi, Ax=Ax)
+        if x_warm is not None:
+            solver.warm_start(x=x_warm, y=y_warm)
+        else:
+            solver.warm_start(x=np.zeros(q.shape[0]), y=np.zeros(lo.shape[0]))
+        res = solver.solve(raise_error=False)
+        info = res.info
+        ok = info.status_val in _OSQP_OK and res.x is not None and bool(np.all(np.isfinite(res.x)))
+        return QPResult(ok, str(info.status), res.x if ok else None, res.y if ok else None,
+                        int(info.iter), float(info.solve_time + info.update_time))
+
+
+# --------------------------------------------------------------------------- the QP
+class _Layout:
+    """Index helpers: decision vector z = [S (N+1 x 5), U (N x 2), E (N+1), s_side (N), s_front (N)]
+    and the constraint rows [init (5), dynamics (5N), lateral output (N+1), side rear (N),
+    side bumper (N), front (N), box (nz)]."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.s0 = 0
+        self.u0 = NX * (n + 1)
+        self.e0 = self.u0 + NU * n
+        self.ss0 = self.e0 + n + 1
+        self.sf0 = self.ss0 + n
+        self.nz = self.sf0 + n
+        self.r_init = 0
+        self.r_dyn = NX
+        self.r_out = self.r_dyn + NX * n
+        self.r_side_rear = self.r_out + n + 1
+        self.r_side_bump = self.r_side_rear + n
+        self.r_front = self.r_side_bump + n
+        self.r_box = self.r_front + n
+        self.nc = self.r_box + self.nz
+
+    # variables
+    def state(self, k, i):
+        return self.s0 + np.asarray(k) * NX + i
+
+    def input(self, k, j):
+        return self.u0 + np.asarray(k) * NU + j
+
+    def lateral(self, k):
+        return self.e0 + np.asarray(k)
+
+    def slack_side(self, k):  # k = 1..N
+        return self.ss0 + np.asarray(k) - 1
+
+    def slack_front(self, k):  # k = 1..N
+        return self.sf0 + np.asarray(k) - 1
+
+    # views of a solution
+    def states_of(self, z: np.ndarray) -> np.ndarray:
+        return z[self.s0:self.u0].reshape(self.n + 1, NX)
+
+    def inputs_of(self, z: np.ndarray) -> np.ndarray:
+        return z[self.u0:self.e0].reshape(self.n, NU)
+
+    def slacks_of(self, z: np.ndarray) -> np.ndarray:
+        return z[self.ss0:self.nz]
+
+
+def riccati_terminal(lin: Linearisation, cfg: FollowerConfig, dt: float) -> np.ndarray | None:
+    """Terminal cost P_T on (e, psi, delta) from the discrete ARE at the commanded velocity (None at standstill).
+
+    Linearises the model for straight driving along a wall on the followed side
+    (A, B from the CasADi Jacobian), maps (y, theta, delta) to (e, psi, delta)
+    with e = D(p_lidar) - d_des, and solves the DARE with Q = dt diag(w_lat,
+    w_head, w_steer), R = dt w_rate.
+    """
+    m = cfg.mpc
+    v = cfg.velocity
+    if v < 0.05:
+        return None
+    A_nz, B_nz, _ = lin.jac(np.array([0.0, 0.0, 0.0, 0.0, v]), np.zeros(NU), dt)
+    A = np.zeros((NX, NX))
+    B = np.zeros((NX, NU))
+    A[lin.a_rows, lin.a_cols] = np.asarray(A_nz).ravel()
+    B[lin.b_rows, lin.b_cols] = np.asarray(B_nz).ravel()
+    lat = [IY, ITH, IDL]
+    Ar = A[np.ix_(lat, lat)]
+    Br = B[np.ix_(lat, [IRATE])]
+    s = cfg.side
+    lx = cfg.vehicle.lidar_x
+    T = np.array([[-s, -s * lx, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    Ti = np.linalg.inv(T)
+    Ae, Be = T @ Ar @ Ti, T @ Br
+    Q = dt * np.diag([m.w_lateral, m.w_heading, max(m.w_steering, 1e-9)])
+    R = dt * np.array([[m.w_steering_rate]])
+    try:
+        P = scipy.linalg.solve_discrete_are(Ae, Be, Q, R)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return 0.5 * (P + P.T) if np.all(np.isfinite(P)) else None
+
+
+class QPMPC:
+    """The sparse QP of the module docstring, built once; `solve(problem, U_ref)` per scan."""
+
+    def __init__(self, cfg: FollowerConfig, backend: QPBackend | None = None) -> None:
+        self.cfg = cfg
+        m = cfg.mpc
+        veh = cfg.vehicle
+        self.dt = m.steps
+        self.n = n = self.dt.shape[0]
+        self.times = np.concatenate(([0.0], np.cumsum(self.dt)))
+        self.lin = build_linearisation(veh.wheelbase, m.integrator_substeps, self.dt)
+        self.L = L = _Layout(n)
+        self.margin = 0.5 * veh.width + cfg.safety.side_distance
+        self.decel = min(m.max_decel, veh.max_decel)
+        self.backend: QPBackend = backend if backend is not None else OSQPBackend()
+        self._build_pattern()
+        self._build_cost()
+        self._build_box()
+        l0 = np.zeros(L.nc)
+        u0 = np.zeros(L.nc)
+        l0[L.r_box:] = self.box_l
+        u0[L.r_box:] = self.box_u
+        self.backend.setup(self.P, self.q_const.copy(), self.A0, l0, u0, m)
+
+    # -- setup ---------------------------------------------------------------
+    def _build_pattern(self) -> None:
+        L, n, lin = self.L, self.n, self.lin
+        k = np.arange(n)
+        k1 = np.arange(1, n + 1)
+        ka = np.arange(n + 1)
+        rows, cols, self._slices = [], [], {}
+
+        def block(name: str, r: np.ndarray, c: np.ndarray) -> None:
+            start = sum(x.size for x in rows)
+            rows.append(np.asarray(r).ravel())
+            cols.append(np.asarray(c).ravel())
+            self._slices[name] = slice(start, start + rows[-1].size)
+
+        block("init", L.r_init + np.arange(NX), L.state(0, np.arange(NX)))
+        dyn_row = L.r_dyn + k[None, :] * NX  # (1, N)
+        block("dyn_next", dyn_row + np.arange(NX)[:, None], L.state(k[None, :] + 1, np.arange(NX)[:, None]))
+        block("dyn_A", dyn_row + lin.a_rows[:, None], L.state(k[None, :], lin.a_cols[:, None]))
+        block("dyn_B", dyn_row + lin.b_rows[:, None], L.input(k[None, :], lin.b_cols[:, None]))
+        out_row = L.r_out + ka
+        block("out", np.vstack([out_row] * 4),
+              np.vstack([L.state(ka, IX), L.state(ka, IY), L.state(ka, ITH), L.lateral(ka)]))
+        sr = L.r_side_rear + k1 - 1
+        block("side_rear", np.vstack([sr] * 3), np.vstack([L.state(k1, IX), L.state(k1, IY), L.slack_side(k1)]))
+        sb = L.r_side_bump + k1 - 1
+        block("side_bump", np.vstack([sb] * 4),
+              np.vstack([L.state(k1, IX), L.state(k1, IY), L.state(k1, ITH), L.slack_side(k1)]))
+        fr = L.r_front + k1 - 1
+        block("front", np.vstack([fr] * 5), np.vstack([L.state(k1, IX), L.state(k1, IY), L.state(k1, ITH),
+                                                        L.state(k1, IV), L.slack_front(k1)]))
+        block("box", L.r_box + np.arange(L.nz), np.arange(L.nz))
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        nnz = r.size
+        tagged = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (r, c)), shape=(L.nc, L.nz)).tocsc()
+        if tagged.nnz != nnz:
+            raise RuntimeError("duplicate entries in the QP constraint pattern")
+        self._perm = tagged.data.astype(np.intp) - 1  # csc data = values[perm]
+        self._vals = np.zeros(nnz)
+        v = self._vals
+        v[self._slices["init"]] = 1.0
+        v[self._slices["dyn_next"]] = 1.0
+        v[self._slices["box"]] = 1.0
+        v[self._slices["side_rear"]] = 1.0  # placeholders, all non-zero
+        v[self._slices["side_bump"]] = 1.0
+        v[self._slices["front"]] = 1.0
+        v[self._slices["out"]] = 1.0
+        v[self._slices["dyn_A"]] = 1.0
+        v[self._slices["dyn_B"]] = 1.0
+        self.A0 = sp.csc_matrix((v[self._perm], tagged.indices, tagged.indptr), shape=tagged.shape)
+
+    def _build_cost(self) -> None:
+        cfg, m, L, n = self.cfg, self.cfg.mpc, self.L, self.n
+        dt = self.dt
+        d = np.zeros(L.nz)
+        k = np.arange(1, n)  # stage states 1..N-1 (state 0 is fixed)
+        d[L.state(k, ITH)] = m.w_heading * dt[k]
+        d[L.state(k, IDL)] = m.w_steering * dt[k]
+        d[L.lateral(k)] = m.w_lateral * dt[k]
+        ku = np.arange(n)
+        d[L.input(ku, IRATE)] = m.w_steering_rate * dt
+        d[L.input(ku, IACC)] = m.w_accel * dt
+        self.w_speed = np.zeros(n + 1)
+        if m.speed_modulation:
+            self.w_speed[1:n] = m.w_speed * dt[1:]
+            self.w_speed[n] = m.terminal_factor * m.w_speed * dt[-1]
+            d[L.state(np.arange(n + 1), IV)] = self.w_speed
+        d[L.ss0:L.nz] = m.slack_l2
+        P = sp.diags(2.0 * d).tolil()
+        PT = riccati_terminal(self.lin, cfg, float(dt[-1])) if m.terminal == "riccati" else None
+        if PT is None:
+            f = m.terminal_factor
+            PT = np.diag([f * m.w_lateral, f * m.w_heading, f * m.w_steering])
+        self.PT = PT
+        idx = [L.lateral(n), L.state(n, ITH), L.state(n, IDL)]
+        for a in range(3):
+            for b in range(3):
+                P[idx[a], idx[b]] = P[idx[a], idx[b]] + 2.0 * PT[a, b]
+        self._terminal_idx = np.array(idx, dtype=np.intp)
+        self.P = sp.triu(P.tocsc(), format="csc")
+        self.q_const = np.zeros(L.nz)
+        self.q_const[L.ss0:L.nz] = m.slack_l1
+        self._w_head = d[L.state(np.arange(n + 1), ITH)]
+
+    def _build_box(self) -> None:
+        cfg, L, n = self.cfg, self.L, self.n
+        veh = cfg.vehicle
+        lo = np.full(L.nz, -np.inf)
+        hi = np.full(L.nz, np.inf)
+        k1 = np.arange(1, n + 1)
+        lo[L.state(k1, IDL)], hi[L.state(k1, IDL)] = -veh.max_steering_angle, veh.max_steering_angle
+        lo[L.state(k1, IV)], hi[L.state(k1, IV)] = 0.0, cfg.velocity
+        k = np.arange(n)
+        lo[L.input(k, IRATE)], hi[L.input(k, IRATE)] = -veh.max_steering_rate, veh.max_steering_rate
+        if cfg.mpc.speed_modulation:
+            lo[L.input(k, IACC)], hi[L.input(k, IACC)] = -self.decel, veh.max_accel
+        else:
+            lo[L.input(k, IACC)], hi[L.input(k, IACC)] = 0.0, 0.0
+        lo[L.ss0:L.nz] = 0.0
+        self.box_l, self.box_u = lo, hi
+
+    # -- per scan ------------------------------------------------------------
+    def linearise(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Rollout of inputs U (N, 2) from x0 and the Jacobians along it -> (S (N+1,5), A_nz, B_nz, c (N,5))."""
+        n, lin = self.n, self.lin
+        out = np.asarray(lin.rollout_and_jacobians(np.concatenate((x0, U.ravel())))).ravel()
+        i1 = NX * (n + 1)
+        i2 = i1 + lin.a_rows.size * n
+        i3 = i2 + lin.b_rows.size * n
+        S = out[:i1].reshape(n + 1, NX)
+        Anz = out[i1:i2].reshape(n, -1).T
+        Bnz = out[i2:i3].reshape(n, -1).T
+        C = out[i3:].reshape(n, NX)
+        return S, Anz, Bnz, C
+
+    def assemble(self, prob: MPCProblem, S: np.ndarray, Anz: np.ndarray, Bnz: np.ndarray, C: np.ndarray):
+        """QP values (Ax in CSC order), q, l, u around the reference rollout S."""
+        cfg, L, n, sl = self.cfg, self.L, self.n, self._slices
+        veh = cfg.vehicle
+        v = self._vals
+        v[sl["dyn_A"]] = -Anz.ravel()
+        v[sl["dyn_B"]] = -Bnz.ravel()
+        x, y, th, vel = S[:, IX], S[:, IY], S[:, ITH], S[:, IV]
+        ct, st = np.cos(th), np.sin(th)
+        wall = prob.wall
+        lo = np.empty(L.nc)
+        hi = np.empty(L.nc)
+        lo[L.r_init:L.r_dyn] = hi[L.r_init:L.r_dyn] = prob.x0
+        lo[L.r_dyn:L.r_out] = hi[L.r_dyn:L.r_out] = C.ravel()
+        # lateral output at the LiDAR, k = 0..N
+        lx, ly = veh.lidar_x, veh.lidar_y
+        plx, ply = x + lx * ct - ly * st, y + lx * st + ly * ct
+        dpx, dpy = -lx * st - ly * ct, lx * ct - ly * st
+        d, gx, gy = wall.distance(plx, ply)
+        gth = gx * dpx + gy * dpy
+        v[sl["out"]] = np.concatenate((gx, gy, gth, np.full(n + 1, -1.0)))
+        lo[L.r_out:L.r_side_rear] = hi[L.r_out:L.r_side_rear] = (gx * x + gy * y + gth * th - d
+                                                                  + cfg.desired_distance)
+        # side clearance, rear axle and bumper, k = 1..N
+        xs, ys, ths, cs, ss = x[1:], y[1:], th[1:], ct[1:], st[1:]
+        d, gx, gy = wall.distance(xs, ys)
+        v[sl["side_rear"]] = np.concatenate((gx, gy, np.ones(n)))
+        lo[L.r_side_rear:L.r_side_bump] = self.margin - d + gx * xs + gy * ys
+        fo = veh.front_overhang
+        d, gx, gy = wall.distance(xs + fo * cs, ys + fo * ss)
+        gth = fo * (-gx * ss + gy * cs)
+        v[sl["side_bump"]] = np.concatenate((gx, gy, gth, np.ones(n)))
+        lo[L.r_side_bump:L.r_front] = self.margin - d + gx * xs + gy * ys + gth * ths
+        hi[L.r_side_rear:L.r_front] = np.inf
+        # wall ahead: stop point in the free half-plane, k = 1..N
+        lo[L.r_front:L.r_box] = -np.inf
+        front = prob.front
+        if front is not None:
+            nx, ny = front.normal_x, front.normal_y
+            ds, slope = stopping_distance_vec(cfg.safety.stopping, vel[1:])
+            reach = fo + ds
+            nh = nx * cs + ny * ss
+            ndh = -nx * ss + ny * cs
+            fth = reach * ndh
+            fv = slope * nh
+            v[sl["front"]] = np.concatenate((np.full(n, nx), np.full(n, ny), fth, fv, np.full(n, -1.0)))
+            hi[L.r_front:L.r_box] = (front.offset - self.margin - reach * nh + fth * ths + fv * vel[1:])
+        else:
+            hi[L.r_front:L.r_box] = np.inf
+        lo[L.r_box:] = self.box_l
+        hi[L.r_box:] = self.box_u
+        # linear cost: heading and speed references, terminal offset
+        q = self.q_const.copy()
+        href = wall.heading_reference(plx, ply, th)
+        q[L.state(np.arange(n + 1), ITH)] -= 2.0 * self._w_head * href
+        if cfg.mpc.speed_modulation:
+            q[L.state(np.arange(n + 1), IV)] -= 2.0 * self.w_speed * prob.v_ref
+        q[self._terminal_idx] -= 2.0 * self.PT @ np.array([0.0, href[-1], 0.0])
+        return v[self._perm], q, lo, hi
+
+    def warm_primal(self, S: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Primal warm start from the reference rollout (lateral outputs and slacks left at 0)."""
+        z = np.zeros(self.L.nz)
+        z[self.L.s0:self.L.u0] = S.ravel()
+        z[self.L.u0:self.L.e0] = U.ravel()
+        return z
+
+    def solve(self, prob: MPCProblem, U_ref: np.ndarray, y_warm: np.ndarray | None,
+              warm: bool = True) -> tuple[QPResult, MPCPlan | None]:
+        """One real-time iteration: rollout + linearise + QP."""
+        S, Anz, Bnz, C = self.linearise(prob.x0, U_ref)
+        Ax, q, lo, hi = self.assemble(prob, S, Anz, Bnz, C)
+        xw = self.warm_primal(S, U_ref) if warm else None
+        res = self.backend.solve(q, Ax, lo, hi, xw, y_warm if warm else None)
+        if not res.ok or res.x is None:
+            return res, None
+        z = res.x
+        states = self.L.states_of(z).copy()
+        inputs = self.L.inputs_of(z).copy()
+        slack = float(max(0.0, np.max(self.L.slacks_of(z))))
+        return res, MPCPlan(self.times, states, inputs, slack, res.iterations, res.solve_time)
+
+
+# --------------------------------------------------------------------------- the law
+@dataclass
+class _Memory:
+    """What the law remembers between scans (rear-axle frame of the last scan)."""
+
+    plan: MPCPlan | None = None  # warm start / fallback plan
+    y: np.ndarray | None = None  # dual warm start
+    stamp: float = math.nan
+    steering: float = 0.0  # last commanded steering [rad]
+    speed: float = 0.0  # last commanded speed [m/s]
+    wall: WallGeometry | None = None
+    wall_age: float = 0.0  # time since the remembered wall was last seen [s]
+    failures: int = 0
+    fallback_plan: MPCPlan | None = None
+    fallback_age: float = 0.0
+
+
+class MPCLaw:
+    """The MPC steering/speed law for WallFollower (`command(percept) -> DriveCommand`).
+
+    Args:
+        cfg: the follower configuration (cfg.mpc holds the MPC settings).
+        backend: the QP solver (default OSQPBackend); tests inject failing ones.
+    """
+
+    def __init__(self, cfg: FollowerConfig, backend: QPBackend | None = None) -> None:
+        if not isinstance(cfg, FollowerConfig):
+            raise ValueError("MPCLaw needs a FollowerConfig")
+        self.cfg = cfg
+        self.mcfg: MPCConfig = cfg.mpc
+        self.qp = self._make_qp(backend)
+        self.n = self.qp.n
+        self._fail_next = 0
+        self.mem = _Memory()
+        self.last_plan: MPCPlan | None = None
+        self.last_result: QPResult | None = None
+
+    def _make_qp(self, backend: QPBackend | None):
+        return QPMPC(self.cfg, backend)
+
+    # -- public --------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget warm starts, remembered walls and fallback counters."""
+        self.mem = _Memory()
+        self.last_plan = None
+        self.last_result = None
+
+    def fail_next(self, count: int = 1) -> None:
+        """Test seam: treat the next `count` solves as failed."""
+        self._fail_next = int(count)
+
+    def solve(self, prob: MPCProblem, U_ref: np.ndarray | None = None) -> MPCPlan | None:
+        """Solve one instance (warm-started from the stored plan unless U_ref is given); None on failure.
+
+        Called repeatedly on the same instance this iterates the SQP (real-time iteration) to convergence.
+        """
+        if U_ref is None:
+            U_ref = self.last_plan.inputs if self.last_plan is not None else np.zeros((self.n, NU))
+        plan = self._solve_checked(prob, U_ref, self.mem.y if self.last_plan is not None else None)
+        if plan is not None:
+            self.last_plan = plan
+        return plan
+
+    def command(self, p: Percept) -> DriveCommand:
+        """Answer one percept (never None, never raises on content)."""
+        cfg, mem, m = self.cfg, self.mem, self.mcfg
+        elapsed = self._elapsed(p.stamp)
+        pose = self._moved_pose(elapsed)
+        geom = self._geometry(p, pose, elapsed)
+        error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
+        if geom is None:
+            delta, v = seek_command(cfg)
+            self._forget_plan()
+            return self._emit(DriveCommand(delta, v, "no_wall", p.stamp, math.nan, p.wall, p.front), p.stamp)
+        v_meas = min(max(p.speed, 0.0), cfg.velocity)
+        x0 = self._initial_state(v_meas)
+        front = (FrontConstraint.from_laser(p.front, cfg.vehicle.lidar_x, cfg.vehicle.lidar_y)
+                 if p.front.valid else None)
+        prob = MPCProblem(x0, geom, front, cfg.velocity)
+        U_ref = self._shifted_inputs(elapsed)
+        y_warm = mem.y if U_ref is not None else None
+        if U_ref is None:
+            U_ref = np.zeros((self.n, NU))
+        plan = self._solve_checked(prob, U_ref, y_warm)
+        if plan is not None:
+            mem.failures = 0
+            self.last_plan = mem.plan = mem.fallback_plan = plan
+            mem.fallback_age = 0.0
+            delta = float(plan.states[1, IDL])
+            speed = float(plan.states[1, IV]) if m.speed_modulation else cfg.velocity
+            return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front,
+                                           plan.solve_time, plan.iterations, plan.slack,
+                                           plan.states[:, :2].copy()), p.stamp)
+        return self._emit(self._fallback(p, error, elapsed), p.stamp)
+
+    # -- internals -------------------------------------------------------------
+    def _solve_checked(self, prob: MPCProblem, U_ref: np.ndarray, y_warm: np.ndarray | None) -> MPCPlan | None:
+        t0 = time.perf_counter()
+        if self._fail_next > 0:
+            self._fail_next -= 1
+            self.last_result = QPResult(False, "injected failure")
+            return None
+        try:
+            res, plan = self.qp.solve(prob, U_ref, y_warm)
+        except Exception as exc:  # noqa: BLE001 - any solver error is a failed solve
+            self.last_result = QPResult(False, f"exception: {exc!r}", solve_time=time.perf_counter() - t0)
+            return None
+        self.last_result = res
+        if plan is None:
+            return None
+        if not (np.all(np.isfinite(plan.states)) and np.all(np.isfinite(plan.inputs))):
+            self.last_result = replace(res, ok=False, status="non-finite plan")
+            return None
+        self.mem.y = res.y
+        return plan
+
+    def _elapsed(self, stamp: float) -> float:
+        last = self.mem.stamp
+        if math.isfinite(stamp) and math.isfinite(last) and stamp > last:
+            return min(stamp - last, float(self.qp.times[-1]))
+        return 0.025 if math.isfinite(last) or self.mem.plan is not None else 0.0
+
+    def _moved_pose(self, elapsed: float) -> tuple[float, float, float]:
+        """Pose of the car now in the last scan's frame (from the plan, else the last command)."""
+        if elapsed <= 0.0:
+            return 0.0, 0.0, 0.0
+        plan = self.mem.plan
+        d = self.mcfg.delay
+        if plan is not None and elapsed >= d:
+            s = plan.state_at(elapsed - d)
+            return float(s[IX]), float(s[IY]), float(s[ITH])
+        s = arc_step(np.zeros(3), self.mem.speed, self.mem.steering, elapsed, self.cfg.vehicle.wheelbase)
+        return float(s[0]), float(s[1]), float(s[2])
+
+    def _geometry(self, p: Percept, pose: tuple[float, float, float], elapsed: float) -> WallGeometry | None:
+        cfg, mem, m = self.cfg, self.mem, self.mcfg
+        veh = cfg.vehicle
+        if p.wall.valid:
+            end = find_wall_end(p.scan, p.wall, max(3.0 * cfg.perception.inlier_threshold, 0.1), m.end_jump)
+            geom = WallGeometry.from_laser(p.wall, veh.lidar_x, veh.lidar_y, end, p.front)
+            mem.wall, mem.wall_age = geom, 0.0
+            return geom
+        if mem.wall is None:
+            return None
+        mem.wall = mem.wall.moved(*pose)
+        mem.wall_age += elapsed
+        limit = m.lost_wall_time if mem.wall.has_end else min(m.lost_wall_time, 0.5)
+        if mem.wall_age > limit:
+            mem.wall = None
+            return None
+        return mem.wall
+
+    def _initial_state(self, v_meas: float) -> np.ndarray:
+        """Current state propagated by the delay with the current command."""
+        veh, mem = self.cfg.vehicle, self.mem
+        delta = clip_steering(mem.steering, veh.max_steering_angle)
+        pose = np.zeros(3)
+        if self.mcfg.delay > 0.0:
+            pose = arc_step(pose, v_meas, delta, self.mcfg.delay, veh.wheelbase)
+        return np.array([pose[0], pose[1], pose[2], delta, v_meas])
+
+    def _shifted_inputs(self, elapsed: float) -> np.ndarray | None:
+        """The stored plan's inputs at t_k + elapsed (the last one held) or None without a plan."""
+        plan = self.mem.plan
+        if plan is None:
+            return None
+        t = self.qp.times[:-1] + elapsed
+        k = np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, self.n - 1)
+        U = plan.inputs[k].copy()
+        U[t >= plan.times[-1] - 1e-12, IRATE] = 0.0
+        return U
+
+    def _forget_plan(self) -> None:
+        self.mem.plan = None
+        self.mem.y = None
+        self.last_plan = None
+
+    def _fallback(self, p: Percept, error: float, elapsed: float) -> DriveCommand:
+        """MPC failed: reset the warm start, then shifted plan -> PD -> stop."""
+        cfg, mem, m = self.cfg, self.mem, self.mcfg
+        mem.failures += 1
+        self._forget_plan()
+        res = self.last_result
+        st = res.solve_time if res is not None else 0.0
+        it = res.iterations if res is not None else 0
+        fb = mem.fallback_plan
+        if fb is not None:
+            mem.fallback_age += elapsed
+        if mem.failures <= m.max_shifted_steps and fb is not None and mem.fallback_age < fb.times[-1]:
+            s_now = fb.state_at(mem.fallback_age)
+            s_next = fb.state_at(mem.fallback_age + float(self.qp.dt[0]))
+            path = fb.states[:, :2] - s_now[:2]
+            c, s = math.cos(s_now[ITH]), math.sin(s_now[ITH])
+            path = np.column_stack((c * path[:, 0] + s * path[:, 1], -s * path[:, 0] + c * path[:, 1]))
+            speed = float(s_next[IV]) if m.speed_modulation else cfg.velocity
+            return DriveCommand(float(s_next[IDL]), speed, "mpc_shifted", p.stamp, error, p.wall, p.front,
+                                st, it, fb.slack, path)
+        mem.fallback_plan = None
+        if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
+            if front_turn_triggered(p.scan, p.speed, cfg):
+                delta, v = front_turn_steering(cfg), cfg.velocity
+            elif p.wall.valid:
+                delta, _ = pd_steering(p.wall, p.speed, cfg)
+                v = cfg.velocity
+            else:
+                delta, v = seek_command(cfg)
+            return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
+        return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
+                            error, p.wall, p.front, st, it)
+
+    def _emit(self, cmd: DriveCommand, stamp: float) -> DriveCommand:
+        veh = self.cfg.vehicle
+        delta = clip_steering(cmd.steering_angle, veh.max_steering_angle)
+        speed = cmd.speed if math.isfinite(cmd.speed) else 0.0
+        speed = max(0.0, min(self.cfg.velocity, speed))
+        if delta != cmd.steering_angle or speed != cmd.speed:
+            cmd = replace(cmd, steering_angle=delta, speed=speed)
+        self.mem.steering, self.mem.speed = delta, speed
+        if math.isfinite(stamp):
+            self.mem.stamp = stamp
+        return cmd

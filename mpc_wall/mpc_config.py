@@ -1,0 +1,158 @@
+"""MPC settings (a frozen, validated dataclass; kept apart from mpc.py so that
+mpc_wall.config can import it without importing CasADi/OSQP).
+
+The optimal control problem itself is stated in mpc_wall/mpc.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+TERMINAL_COSTS = ("riccati", "diagonal")
+
+
+def _number(name: str, value: object, *, positive: bool = False, nonnegative: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"MPCConfig.{name} must be a finite number, got {value!r}")
+    if positive and value <= 0.0:
+        raise ValueError(f"MPCConfig.{name} must be > 0, got {value!r}")
+    if nonnegative and value < 0.0:
+        raise ValueError(f"MPCConfig.{name} must be >= 0, got {value!r}")
+
+
+def _integer(name: str, value: object, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"MPCConfig.{name} must be an int >= {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Settings of the wall-following MPC (mpc_wall.mpc.MPCLaw).
+
+    Horizon (non-uniform: short steps first for the steering servo, long steps
+    later to see the corner):
+        horizon_steps: N, number of steps (>= 2). Ignored when time_steps is given.
+        horizon_time: T = sum of the steps [s]. 2.0 s covers, at 4 m/s, the seed
+            stopping distance (2.0 m) plus a 90 deg full-lock corner (1.45 m arc)
+            with margin (8 m of travel), and at 1 m/s the 0.5 m stopping distance
+            plus the corner (2.0 m).
+        dt_ratio: last step / first step [-] (>= 1); steps grow linearly.
+        time_steps: explicit step lengths [s] (overrides the three above).
+
+    Weights (stage weights are per second of horizon, multiplied by dt_k):
+        w_lateral: (LiDAR-to-wall distance - desired)^2 [1/(m^2 s)].
+        w_heading: (heading - wall direction)^2 [1/(rad^2 s)].
+        w_steering: steering angle^2 [1/(rad^2 s)].
+        w_steering_rate: steering rate^2 [s/rad^2].
+        w_speed: (speed - commanded velocity)^2 [s/m^2] (speed modulation only).
+        w_accel: acceleration^2 [s^3/m^2].
+        terminal: "riccati" (the discrete LQR cost-to-go of the lateral dynamics
+            at the commanded velocity and the last step; falls back to
+            "diagonal" at standstill) or "diagonal".
+        terminal_factor: diagonal terminal weight = factor x stage weight [s].
+        slack_l1: exact L1 penalty on soft-constraint violations [1/m].
+        slack_l2: L2 penalty on soft-constraint violations [1/m^2].
+
+    Behaviour:
+        speed_modulation: speed is a state with acceleration as input, and the
+            plan may slow down for corners; off = constant commanded velocity.
+        max_decel: largest planned deceleration, positive [m/s^2] (also capped
+            by vehicle.max_decel).
+        delay: compute + actuation latency; the initial state is propagated by
+            it with the current command before solving [s].
+        integrator_substeps: RK4 sub-steps per horizon step.
+
+    Solver (OSQP) and fallback:
+        max_iter: ADMM iteration cap per solve.
+        time_limit: wall-clock cap per solve [s].
+        eps_abs, eps_rel: OSQP tolerances.
+        max_shifted_steps: consecutive failed solves answered from the shifted
+            previous plan ("mpc_shifted") before the PD law takes over.
+        max_pd_steps: further failed solves answered by the PD law
+            ("pd_fallback") before the car stops ("stop").
+
+    Outside corners:
+        lost_wall_time: how long a remembered wall end (outside corner) is
+            still followed around after the wall is lost [s].
+        end_jump: range jump beyond the last wall beam that marks the wall's
+            end (an occlusion edge: outside corner or doorway) [m].
+    """
+
+    horizon_steps: int = 20
+    horizon_time: float = 2.0
+    dt_ratio: float = 4.0
+    time_steps: tuple[float, ...] | None = None
+    w_lateral: float = 30.0
+    w_heading: float = 3.0
+    w_steering: float = 1.0
+    w_steering_rate: float = 0.05
+    w_speed: float = 2.0
+    w_accel: float = 0.1
+    terminal: str = "riccati"
+    terminal_factor: float = 5.0
+    slack_l1: float = 1000.0
+    slack_l2: float = 10000.0
+    speed_modulation: bool = True
+    max_decel: float = 3.0
+    delay: float = 0.02
+    integrator_substeps: int = 1
+    max_iter: int = 4000
+    time_limit: float = 0.01
+    eps_abs: float = 1e-4
+    eps_rel: float = 1e-4
+    max_shifted_steps: int = 3
+    max_pd_steps: int = 40
+    lost_wall_time: float = 2.0
+    end_jump: float = 0.3
+
+    def __post_init__(self) -> None:
+        _integer("horizon_steps", self.horizon_steps, 2)
+        _number("horizon_time", self.horizon_time, positive=True)
+        _number("dt_ratio", self.dt_ratio, positive=True)
+        if self.dt_ratio < 1.0:
+            raise ValueError(f"MPCConfig.dt_ratio must be >= 1, got {self.dt_ratio!r}")
+        if self.time_steps is not None:
+            try:
+                steps = tuple(float(s) for s in self.time_steps)  # type: ignore[union-attr]
+            except (TypeError, ValueError):
+                raise ValueError(f"MPCConfig.time_steps must be a sequence of numbers, got {self.time_steps!r}") from None
+            if len(steps) < 2 or not all(math.isfinite(s) and s > 0.0 for s in steps):
+                raise ValueError("MPCConfig.time_steps must hold >= 2 finite steps > 0 [s]")
+            object.__setattr__(self, "time_steps", steps)
+        for name in ("w_lateral", "w_heading", "w_steering", "w_speed", "w_accel", "terminal_factor",
+                     "slack_l1", "slack_l2", "max_decel", "delay", "lost_wall_time", "end_jump"):
+            _number(name, getattr(self, name), nonnegative=True)
+        _number("w_steering_rate", self.w_steering_rate, positive=True)
+        _number("w_accel", self.w_accel, nonnegative=True)
+        if self.speed_modulation and self.w_accel <= 0.0:
+            raise ValueError("MPCConfig.w_accel must be > 0 with speed_modulation")
+        if self.terminal not in TERMINAL_COSTS:
+            raise ValueError(f"MPCConfig.terminal must be one of {TERMINAL_COSTS}, got {self.terminal!r}")
+        if not isinstance(self.speed_modulation, bool):
+            raise ValueError(f"MPCConfig.speed_modulation must be a bool, got {self.speed_modulation!r}")
+        if self.delay > 0.5:
+            raise ValueError(f"MPCConfig.delay must be <= 0.5 s, got {self.delay!r}")
+        _integer("integrator_substeps", self.integrator_substeps, 1)
+        _integer("max_iter", self.max_iter, 1)
+        _number("time_limit", self.time_limit, positive=True)
+        _number("eps_abs", self.eps_abs, positive=True)
+        _number("eps_rel", self.eps_rel, nonnegative=True)
+        _integer("max_shifted_steps", self.max_shifted_steps, 0)
+        _integer("max_pd_steps", self.max_pd_steps, 0)
+
+    @property
+    def steps(self) -> np.ndarray:
+        """The horizon step lengths dt_k [s], shape (N,)."""
+        if self.time_steps is not None:
+            return np.asarray(self.time_steps, dtype=float)
+        n = self.horizon_steps
+        ramp = np.linspace(1.0, self.dt_ratio, n)
+        return self.horizon_time * ramp / ramp.sum()
+
+    @property
+    def n_steps(self) -> int:
+        """N [-]."""
+        return len(self.time_steps) if self.time_steps is not None else self.horizon_steps

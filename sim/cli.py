@@ -1,0 +1,123 @@
+"""`mpc-wall`: the offline simulator's command line.
+
+    mpc-wall compare [--quick] [--out DIR] [--jobs N]      MPC vs PD report (DIR/report.md, results.json, plots/)
+    mpc-wall sim --scenario NAME --controller pd|mpc [--plot FILE] [--record FILE.mcap]
+    mpc-wall bench-sim                                     simulated seconds per wall second
+    mpc-wall list                                          scenario names
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from sim.report import compare
+
+    controllers = args.controllers.split(",") if args.controllers else None
+    scenarios = args.scenarios.split(",") if args.scenarios else None
+    payload = compare(args.out, quick=args.quick, jobs=args.jobs, scenarios=scenarios, controllers=controllers,
+                      grid=not args.no_grid, progress=not args.no_progress, seed=args.seed)
+    n_fail = sum(1 for m in payload["runs"] if m.get("failed"))
+    print(f"wrote {args.out}/report.md, results.json, plots/ ({len(payload['runs'])} runs, {n_fail} failed)")
+    return 0
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from sim.env import SimConfig, run_episode
+    from sim.metrics import summarise
+    from sim.report import run_task, write_plots
+    from sim.scenarios import make_scenario
+
+    scenario = make_scenario(args.scenario)
+    cfg = SimConfig(seed=args.seed + scenario.seed, keep_scans=bool(args.record))
+    if args.record:
+        log = run_episode(scenario, args.controller, cfg)
+        from sim.record import write_bag
+
+        lid = scenario.lidar
+        bag = write_bag(log, args.record, lid.range_min, lid.range_max)
+        print(f"recorded {bag}")
+        metrics = summarise(log, scenario)
+    else:
+        metrics = None
+    if args.plot or metrics is None:
+        result = run_task((args.scenario, args.controller, args.seed))
+        metrics = metrics or result["metrics"]
+        if args.plot:
+            import shutil
+            import tempfile
+            from pathlib import Path
+
+            with tempfile.TemporaryDirectory() as tmp:
+                write_plots(Path(tmp), [result])
+                shutil.copyfile(Path(tmp) / "plots" / f"path_{args.scenario}.png", args.plot)
+                err = Path(tmp) / "plots" / f"error_{args.scenario}.png"
+                if err.exists():
+                    root, ext = os.path.splitext(args.plot)
+                    shutil.copyfile(err, f"{root}_error{ext or '.png'}")
+            print(f"plotted {args.plot}")
+    print(json.dumps(metrics, indent=1))
+    return 1 if metrics.get("error") else 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from sim.bench import main as bench_main
+
+    return bench_main(args.rest)
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from sim.scenarios import SUITE, grid_names
+
+    for name in SUITE:
+        print(name)
+    for name in grid_names():
+        print(name)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mpc-wall", description="Offline wall-following simulator and the MPC-vs-PD "
+                                 "comparison.")
+    sub = ap.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("compare", help="run MPC and PD over the scenario suite and the front-turn grid")
+    c.add_argument("--quick", action="store_true", help="a subset that finishes in a few minutes on 2 cores")
+    c.add_argument("--out", default="report", help="output directory (default: report)")
+    c.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    c.add_argument("--scenarios", default="", help="comma-separated scenario names instead of the suite")
+    c.add_argument("--controllers", default="", help="comma-separated controllers (default: pd and, if it works, mpc)")
+    c.add_argument("--no-grid", action="store_true", help="skip the front-turn grid")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.add_argument("--seed", type=int, default=0)
+    c.set_defaults(func=_cmd_compare)
+    s = sub.add_parser("sim", help="run one scenario")
+    s.add_argument("--scenario", required=True, help="a name from `mpc-wall list`")
+    s.add_argument("--controller", default="pd", choices=("pd", "mpc"))
+    s.add_argument("--plot", default="", help="write the path plot here (PNG; the error plot goes next to it)")
+    s.add_argument("--record", default="", help="record scan/drive/odom as a rosbag2 MCAP (needs rosbags)")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_cmd_sim)
+    b = sub.add_parser("bench-sim", help="simulator speed benchmark")
+    b.add_argument("rest", nargs=argparse.REMAINDER)
+    b.set_defaults(func=_cmd_bench)
+    a = sub.add_parser("list", help="list scenario names")
+    a.set_defaults(func=_cmd_list)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as exc:
+        print(f"mpc-wall: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

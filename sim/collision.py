@@ -1,0 +1,124 @@
+"""Footprint collision and clearance against the world.
+
+Footprint (rear-axle frame, x forward, y left): the rectangle
+    -rear_overhang <= x <= length - rear_overhang,   |y| <= width / 2      [m]
+
+Segment worlds: segments are moved into the body frame, p_b = R(-theta) (p - x_rear),
+and clipped against the box (Liang-Barsky): segment a + u (b - a), u in [0, 1],
+overlaps the box iff the intersection of the slab intervals is non-empty. The
+clearance of a disjoint segment is attained at a segment end (point-to-box
+distance) or at a box corner (point-to-segment distance).
+
+Occupancy grids: the box is sampled on a res/2 lattice (collision = any sample in
+an occupied or unknown cell); the clearance is min over the outline samples of
+D - res/2 (distance transform, accurate to about one cell).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from models import VehicleParams
+from sim.world import Scene, point_segment_distance
+
+
+def footprint_box(vehicle: VehicleParams) -> tuple[float, float, float]:
+    """(x_back, x_front, half_width) of the body in the rear-axle frame [m]."""
+    return -vehicle.rear_overhang, vehicle.front_overhang, 0.5 * vehicle.width
+
+
+def footprint_corners(pose: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """World corners (4, 2) [m] of the body at rear-axle pose (x, y, theta)."""
+    xb, xf, hw = footprint_box(vehicle)
+    local = np.array([[xb, -hw], [xf, -hw], [xf, hw], [xb, hw]])
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.column_stack([pose[0] + c * local[:, 0] - s * local[:, 1], pose[1] + s * local[:, 0] + c * local[:, 1]])
+
+
+def _to_body(pose: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    dx0 = segments[:, 0] - pose[0]
+    dy0 = segments[:, 1] - pose[1]
+    dx1 = segments[:, 2] - pose[0]
+    dy1 = segments[:, 3] - pose[1]
+    return np.column_stack([c * dx0 + s * dy0, -s * dx0 + c * dy0, c * dx1 + s * dy1, -s * dx1 + c * dy1])
+
+
+def segments_hit_box(seg_body: np.ndarray, xb: float, xf: float, hw: float) -> np.ndarray:
+    """Liang-Barsky: which body-frame segments overlap the box [xb, xf] x [-hw, hw]."""
+    x0, y0 = seg_body[:, 0], seg_body[:, 1]
+    dx, dy = seg_body[:, 2] - x0, seg_body[:, 3] - y0
+    lo = np.zeros(x0.shape[0])
+    hi = np.ones(x0.shape[0])
+    ok = np.ones(x0.shape[0], dtype=bool)
+    for p0, d, a, b in ((x0, dx, xb, xf), (y0, dy, -hw, hw)):
+        par = np.abs(d) < 1e-15
+        ok &= ~par | ((p0 >= a) & (p0 <= b))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ua = (a - p0) / d
+            ub = (b - p0) / d
+        u_in = np.where(par, -np.inf, np.minimum(ua, ub))
+        u_out = np.where(par, np.inf, np.maximum(ua, ub))
+        lo = np.maximum(lo, u_in)
+        hi = np.minimum(hi, u_out)
+    return ok & (lo <= hi)
+
+
+def _box_segment_clearance(seg_body: np.ndarray, xb: float, xf: float, hw: float) -> float:
+    if seg_body.shape[0] == 0:
+        return math.inf
+    if segments_hit_box(seg_body, xb, xf, hw).any():
+        return 0.0
+    ends = np.vstack([seg_body[:, :2], seg_body[:, 2:]])
+    ddx = np.maximum(np.maximum(xb - ends[:, 0], ends[:, 0] - xf), 0.0)
+    ddy = np.maximum(np.abs(ends[:, 1]) - hw, 0.0)
+    d_ends = float(np.min(np.hypot(ddx, ddy)))
+    corners = np.array([[xb, -hw], [xf, -hw], [xf, hw], [xb, hw]])
+    d_corners = float(point_segment_distance(corners, seg_body).min())
+    return min(d_ends, d_corners)
+
+
+class Footprint:
+    """Collision and clearance of the car body (one verb: `clearance`; 0 = collision)."""
+
+    def __init__(self, vehicle: VehicleParams) -> None:
+        self.vehicle = vehicle
+        self.box = footprint_box(vehicle)
+        self._grid_cache: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    def _samples(self, res: float) -> tuple[np.ndarray, np.ndarray]:
+        if self._grid_cache is None or self._grid_cache[0] != res:
+            xb, xf, hw = self.box
+            step = 0.5 * res
+            xs = np.linspace(xb, xf, max(2, math.ceil((xf - xb) / step) + 1))
+            ys = np.linspace(-hw, hw, max(2, math.ceil(2 * hw / step) + 1))
+            gx, gy = np.meshgrid(xs, ys)
+            area = np.column_stack([gx.ravel(), gy.ravel()])
+            edge = (np.isclose(area[:, 0], xb) | np.isclose(area[:, 0], xf) | np.isclose(np.abs(area[:, 1]), hw))
+            self._grid_cache = (res, area, area[edge])
+        return self._grid_cache[1], self._grid_cache[2]
+
+    def clearance(self, pose: np.ndarray, scene: Scene, t: float) -> float:
+        """Distance [m] from the body to the nearest obstacle at time t [s]; 0 when touching."""
+        xb, xf, hw = self.box
+        segs = scene.segments_at(t)
+        d_seg = _box_segment_clearance(_to_body(pose, segs), xb, xf, hw) if segs.shape[0] else math.inf
+        if not scene.is_grid or d_seg == 0.0:
+            return d_seg
+        grid = scene.static
+        area, edge = self._samples(grid.resolution)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        ax = pose[0] + c * area[:, 0] - s * area[:, 1]
+        ay = pose[1] + s * area[:, 0] + c * area[:, 1]
+        if grid.is_occupied(ax, ay).any():
+            return 0.0
+        ex = pose[0] + c * edge[:, 0] - s * edge[:, 1]
+        ey = pose[1] + s * edge[:, 0] + c * edge[:, 1]
+        d_grid = max(float(grid.distance_at(ex, ey).min()) - 0.5 * grid.resolution, 0.0)
+        return min(d_seg, d_grid)
+
+    def collides(self, pose: np.ndarray, scene: Scene, t: float) -> bool:
+        """True when the body touches an obstacle at time t [s]."""
+        return self.clearance(pose, scene, t) <= 0.0

@@ -1,0 +1,266 @@
+"""MPC tests against oracles (LQR, ipopt NMPC, geometry), fault injection and config validation."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from benchmarks.scenarios import SCENARIOS, closed_loop, inside_corner
+from mpc_wall.config import FollowerConfig
+from mpc_wall.follower import WallFollower
+from mpc_wall.mpc import (
+    IDL,
+    IRATE,
+    ITH,
+    IV,
+    IX,
+    IY,
+    FrontConstraint,
+    MPCLaw,
+    MPCProblem,
+    QPResult,
+    WallGeometry,
+    stopping_distance_vec,
+)
+from mpc_wall.mpc_config import MPCConfig
+from mpc_wall.nmpc_reference import NMPCReference
+from safety.stopping import StoppingDistance
+
+
+def right_wall(distance: float) -> WallGeometry:
+    """Right wall y = -distance (rear-axle frame) as D(p) = y + distance."""
+    return WallGeometry(-1, 0.0, 1.0, -distance)
+
+
+# (a) unconstrained linear case: Riccati terminal cost -> the LQR gain
+def test_riccati_terminal_reproduces_lqr_gain():
+    dt, v, n = 0.05, 1.0, 10
+    mcfg = MPCConfig(time_steps=(dt,) * n, speed_modulation=False, terminal="riccati", delay=0.0,
+                     eps_abs=1e-10, eps_rel=1e-10, max_iter=20000, time_limit=1.0)
+    cfg = FollowerConfig(controller="mpc", velocity=v, mpc=mcfg)
+    veh = cfg.vehicle
+    L, lx, s = veh.wheelbase, veh.lidar_x, cfg.side
+    # oracle: exact ZOH discretisation of (e, psi, delta) with input steering rate
+    Ac = np.array([[0.0, -s * v, -s * lx * v / L], [0.0, 0.0, v / L], [0.0, 0.0, 0.0]])
+    Bc = np.array([[0.0], [0.0], [1.0]])
+    M = scipy.linalg.expm(np.block([[Ac, Bc], [np.zeros((1, 4))]]) * dt)
+    Ad, Bd = M[:3, :3], M[:3, 3:]
+    Q = dt * np.diag([mcfg.w_lateral, mcfg.w_heading, mcfg.w_steering])
+    R = dt * np.array([[mcfg.w_steering_rate]])
+    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
+    d = cfg.desired_distance
+    eps = 1e-4
+    gains = []
+    for i in range(3):
+        law = MPCLaw(cfg)
+        z = np.zeros(3)
+        z[i] = eps
+        e0, psi0, delta0 = z
+        # e = -s (y + lx sin theta) for the wall y = -d on the right: choose y0 for the requested e0
+        y0 = e0 - lx * math.sin(psi0)
+        prob = MPCProblem(np.array([0.0, y0, psi0, delta0, v]), right_wall(d), None, v)
+        for _ in range(3):  # re-linearise at the solution (the problem is only nearly linear)
+            plan = law.solve(prob)
+            assert plan is not None
+        gains.append(-plan.inputs[0, IRATE] / eps)
+    np.testing.assert_allclose(np.array(gains), K.ravel(), rtol=2e-3, atol=1e-3)
+
+
+# (b) the QP (iterated RTI) matches the ipopt NMPC on the same instance
+@pytest.mark.parametrize("with_corner", [False, True])
+def test_qp_matches_ipopt_nmpc(with_corner):
+    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=MPCConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000,
+                                                                       time_limit=1.0))
+    if with_corner:
+        wall = WallGeometry(-1, 0.0, 1.0, -1.0, turn_normal_x=1.0, turn_normal_y=0.0, turn_offset=3.5)
+        front = FrontConstraint(1.0, 0.0, 3.5)
+    else:
+        wall, front = right_wall(1.0), None
+    prob = MPCProblem(np.array([0.0, 0.15, 0.05, 0.0, 2.0]), wall, front, 2.0)
+    law = MPCLaw(cfg)
+    for _ in range(10):
+        plan = law.solve(prob)
+    res, ref = NMPCReference(cfg).solve(prob, np.zeros((law.n, 2)))
+    assert res.ok and ref is not None
+    assert abs(plan.states[1, IDL] - ref.states[1, IDL]) < 2e-3
+    assert np.max(np.abs(plan.states[:, IDL] - ref.states[:, IDL])) < 1e-2
+    assert np.max(np.hypot(*(plan.states[:, :2] - ref.states[:, :2]).T)) < 2e-2
+
+
+# (c) hard limits over closed loops
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_limits_never_exceeded(name):
+    cfg = FollowerConfig(controller="mpc", velocity=2.0)
+    veh = cfg.vehicle
+    run = closed_loop(cfg, SCENARIOS[name](), n_beams=271)
+    delta = np.array([c.steering_angle for c in run.commands])
+    speed = np.array([c.speed for c in run.commands])
+    assert np.all(np.abs(delta) <= veh.max_steering_angle + 1e-12)
+    assert np.all((speed >= 0.0) & (speed <= cfg.velocity + 1e-12))
+    dt = np.diff(run.t)
+    mpc = np.array([c.source == "mpc" for c in run.commands])
+    both = mpc[1:] & mpc[:-1]
+    rate = np.abs(np.diff(delta)) / dt
+    # commanded steering may move max_rate x (first step + elapsed) per scan; the plan itself at most max_rate
+    assert np.all(rate[both] <= veh.max_steering_rate * (1.0 + cfg.mpc.steps[0] / dt[0]) + 1e-9)
+    for c in run.commands:
+        assert c.predicted_path is None or c.predicted_path.shape == (cfg.mpc.n_steps + 1, 2)
+    assert min(run.clearance) > 0.0
+
+
+def test_plan_respects_rate_limit():
+    cfg = FollowerConfig(controller="mpc", velocity=2.0)
+    law = MPCLaw(cfg)
+    plan = law.solve(MPCProblem(np.array([0.0, 0.6, 0.3, 0.0, 2.0]), right_wall(1.0), None, 2.0))
+    # the plan holds the limits to the OSQP tolerance (commands are clipped exactly, see the closed-loop test)
+    rate = np.diff(plan.states[:, IDL]) / cfg.mpc.steps
+    assert np.all(np.abs(rate) <= cfg.vehicle.max_steering_rate * 1.01)
+    assert np.all(np.abs(plan.states[:, IDL]) <= cfg.vehicle.max_steering_angle + 1e-2)
+
+
+# (d) corner instance: the predicted path keeps the clearance to the wall ahead
+def test_predicted_path_keeps_corner_clearance():
+    cfg = FollowerConfig(controller="mpc", velocity=2.0)
+    veh = cfg.vehicle
+    wall = WallGeometry(-1, 0.0, 1.0, -1.0, turn_normal_x=1.0, turn_normal_y=0.0, turn_offset=4.0)
+    prob = MPCProblem(np.array([0.0, 0.0, 0.0, 0.0, 2.0]), wall, FrontConstraint(1.0, 0.0, 4.0), 2.0)
+    law = MPCLaw(cfg)
+    for _ in range(3):
+        plan = law.solve(prob)
+    assert plan.slack < 1e-3
+    margin = 0.5 * veh.width + cfg.safety.side_distance
+    x, y, th, v = plan.states[:, IX], plan.states[:, IY], plan.states[:, ITH], plan.states[:, IV]
+    ds, _ = stopping_distance_vec(cfg.safety.stopping, v)
+    stop_x = x + (veh.front_overhang + ds) * np.cos(th)
+    assert np.all(stop_x[1:] <= 4.0 - margin + 1e-2)
+    assert np.all(y[1:] + 1.0 >= margin - 1e-2)
+    assert th[-1] > 0.5  # it turns left, away from the followed wall, before the corner
+
+
+def test_stopping_distance_vectorised_matches_scalar():
+    for model in (StoppingDistance(), StoppingDistance(model="physics")):
+        v = np.linspace(0.0, 4.0, 41)
+        d, s = stopping_distance_vec(model, v)
+        np.testing.assert_allclose(d, [model.distance(x) for x in v])
+        np.testing.assert_allclose(s, [model.slope(x) for x in v])
+
+
+# (e) fault injection walks the chain in order
+class FailingBackend:
+    """Solves with OSQP until `fail` is set, then reports failures (or raises)."""
+
+    def __init__(self, raise_error: bool = False) -> None:
+        from mpc_wall.mpc import OSQPBackend
+
+        self.inner = OSQPBackend()
+        self.fail = False
+        self.raise_error = raise_error
+
+    def setup(self, *args):
+        self.inner.setup(*args)
+
+    def solve(self, *args):
+        if self.fail:
+            if self.raise_error:
+                raise RuntimeError("solver crashed")
+            return QPResult(False, "max iter reached (injected)")
+        return self.inner.solve(*args)
+
+
+@pytest.mark.parametrize("raise_error", [False, True])
+def test_injected_failure_walks_fallback_chain(raise_error):
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=3))
+    backend = FailingBackend(raise_error)
+    follower = WallFollower(cfg)
+    follower._mpc = MPCLaw(cfg, backend=backend)
+
+    def hook(f, t):
+        backend.fail = t >= 0.25
+
+    run = closed_loop(cfg, SCENARIOS["straight"](), n_beams=271, follower=follower, step_hook=hook)
+    sources = [c.source for c in run.commands]
+    first_fail = next(i for i, c in enumerate(run.commands) if run.t[i] >= 0.25)
+    assert set(sources[:first_fail]) <= {"mpc", "mpc_shifted"}
+    assert sources[first_fail:first_fail + 8] == ["mpc_shifted"] * 2 + ["pd_fallback"] * 3 + ["stop"] * 3
+    assert all(c.speed == 0.0 for c in run.commands[first_fail + 5:])
+
+
+def test_fail_next_seam_and_recovery():
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1))
+    follower = WallFollower(cfg)
+    seen = []
+
+    def hook(f, t):
+        if abs(t - 0.25) < 1e-9:
+            f._mpc.fail_next(3)
+
+    run = closed_loop(cfg, SCENARIOS["straight"](), n_beams=271, follower=follower, step_hook=hook)
+    seen = [c.source for c in run.commands]
+    i = next(k for k, t in enumerate(run.t) if t >= 0.25 - 1e-9)
+    assert seen[i:i + 3] == ["mpc_shifted", "pd_fallback", "stop"]
+    assert "mpc" in seen[i + 3:i + 10]  # recovers once the solver works again (cold start)
+
+
+# (f) speed drops before a sharp corner and recovers after it
+def test_speed_drops_before_corner_and_recovers():
+    cfg = FollowerConfig(controller="mpc", velocity=3.5)
+    run = closed_loop(cfg, inside_corner(), n_beams=271)
+    speed = np.array(run.speed)
+    pose = np.array(run.pose)
+    k_min = int(np.argmin(speed))
+    assert speed[k_min] < 0.9 * cfg.velocity
+    assert pose[k_min, 0] < 8.0 and pose[k_min, 1] < 2.5  # at the corner, before the new leg
+    assert speed[-1] > 0.95 * cfg.velocity
+    assert min(run.clearance) > 0.0
+    assert {c.source for c in run.commands} <= {"mpc", "mpc_shifted"}
+
+
+def test_outside_corner_is_followed_around():
+    cfg = FollowerConfig(controller="mpc", velocity=1.0)
+    run = closed_loop(cfg, SCENARIOS["outside_corner"](), n_beams=1081)
+    x, y, th = run.pose[-1]
+    assert abs(th + math.pi / 2) < 0.15  # heading down the new wall
+    assert abs(x - 7.0) < 0.15  # at the desired distance from it (wall x = 6)
+    assert np.mean(np.abs(run.error)) < 0.05
+
+
+# (g) bad MPCConfig values
+@pytest.mark.parametrize("field,value", [
+    ("horizon_steps", 1), ("horizon_steps", 2.5), ("horizon_time", 0.0), ("horizon_time", math.nan),
+    ("dt_ratio", 0.5), ("time_steps", (0.1,)), ("time_steps", (0.1, -0.1)), ("w_lateral", -1.0),
+    ("w_steering_rate", 0.0), ("terminal", "lqr"), ("slack_l1", math.inf), ("speed_modulation", 1),
+    ("max_decel", -1.0), ("delay", 1.0), ("max_iter", 0), ("time_limit", 0.0), ("max_shifted_steps", -1),
+    ("integrator_substeps", 0), ("eps_abs", 0.0),
+])
+def test_bad_mpc_config_names_field(field, value):
+    with pytest.raises(ValueError, match=f"MPCConfig.{field}"):
+        MPCConfig(**{field: value})
+
+
+def test_follower_config_mpc_default_and_type():
+    assert isinstance(FollowerConfig().mpc, MPCConfig)
+    with pytest.raises(ValueError, match="FollowerConfig.mpc"):
+        FollowerConfig(mpc={"horizon_steps": 10})
+
+
+def test_default_horizon_covers_corner_at_top_speed():
+    m = MPCConfig()
+    stop = StoppingDistance()
+    arc = 0.5 * math.pi * FollowerConfig().vehicle.min_turning_radius
+    assert float(np.sum(m.steps)) * 4.0 >= stop.distance(4.0) + arc
+    assert float(np.sum(m.steps)) * 1.0 >= stop.distance(1.0) + arc - 1e-9
+    assert m.steps[0] < m.steps[-1]
+
+
+def test_law_returns_commands_for_no_wall():
+    cfg = FollowerConfig(controller="mpc")
+    f = WallFollower(cfg)
+    cmd = f.step(np.full(271, np.inf), -2.35, 4.7 / 270)
+    assert cmd.source in ("no_returns", "no_wall")
+    cmd = f.step(np.full(271, 20.0), -2.35, 4.7 / 270)
+    assert cmd.source == "no_wall" and math.isfinite(cmd.steering_angle)
+    _ = IV
