@@ -173,7 +173,8 @@ class FailingBackend:
 
 @pytest.mark.parametrize("raise_error", [False, True])
 def test_injected_failure_walks_fallback_chain(raise_error):
-    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=3))
+    # a generous time limit: only the injected failures may fail (the wall clock of a loaded CI must not)
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=3, time_limit=1.0))
     backend = FailingBackend(raise_error)
     follower = WallFollower(cfg)
     follower._mpc = MPCLaw(cfg, backend=backend)
@@ -190,7 +191,7 @@ def test_injected_failure_walks_fallback_chain(raise_error):
 
 
 def test_fail_next_seam_and_recovery():
-    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1))
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1, time_limit=1.0))
     follower = WallFollower(cfg)
     seen = []
 
@@ -207,7 +208,7 @@ def test_fail_next_seam_and_recovery():
 
 # (f) speed drops before a sharp corner and recovers after it
 def test_speed_drops_before_corner_and_recovers():
-    cfg = FollowerConfig(controller="mpc", velocity=3.5)
+    cfg = FollowerConfig(controller="mpc", velocity=3.5, mpc=MPCConfig(time_limit=1.0))
     run = closed_loop(cfg, inside_corner(), n_beams=271)
     speed = np.array(run.speed)
     pose = np.array(run.pose)
