@@ -5,7 +5,7 @@ rear-axle frame is the laser frame shifted back by the mount offset
 (x_rear = x_laser + lidar_x, y_rear = y_laser + lidar_y).
 
 Beam i has angle  angle_min + i * angle_increment  [rad]; the increment may be
-negative (clockwise scanners). Both LaserScan conventions for angle_max are
+negative (clockwise scanners): `Scan` always lists the beams in ascending angle. Both LaserScan conventions for angle_max are
 accepted: angle_max = angle_min + (n - 1) inc (ROS REP) and angle_min + n inc.
 
 A beam is valid when its range r [m] is finite, r > max(range_min, 0) and
@@ -30,7 +30,7 @@ class ScanError(ValueError):
 
 @dataclass(frozen=True)
 class Scan:
-    """Valid beams of one scan.
+    """Valid beams of one scan, in ascending angle order.
 
     Attributes:
         ranges: valid ranges [m], shape (k,).
@@ -118,6 +118,11 @@ def parse_scan(
             raise ScanError(
                 f"angle_max {amax:.4f} inconsistent with angle_min {a0:.4f} + {n - 1} x {inc:.6f}"
             )
+    if inc < 0.0:
+        # clockwise scanner: present the beams in ascending angle order (same points)
+        r = r[::-1]
+        a0 = a0 + inc * (n - 1)
+        inc = -inc
     rmin = max(float(range_min), 0.0) if math.isfinite(float(range_min)) else 0.0
     rmax = float(range_max) if math.isfinite(float(range_max)) and range_max > 0 else math.inf
 

@@ -18,11 +18,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from models.lidar import Scan
 from mpc_wall.config import FollowerConfig
-from mpc_wall.perception import WallEstimate
+from mpc_wall.perception import WallEstimate, sector_slice
 
 
 def clip_steering(delta: float, limit: float) -> float:
@@ -45,10 +43,10 @@ def front_turn_triggered(scan: Scan, speed: float, cfg: FollowerConfig) -> bool:
     ft = cfg.front_turn
     if not ft.enabled:
         return False
-    cone = np.abs(scan.angles) <= ft.half_angle
-    if not cone.any():
+    cone = scan.ranges[sector_slice(scan, -ft.half_angle, ft.half_angle)]
+    if cone.shape[0] == 0:
         return False
-    return bool(np.min(scan.ranges[cone]) < ft.trigger_distance(speed, cfg.desired_distance))
+    return bool(cone.min() < ft.trigger_distance(speed, cfg.desired_distance))
 
 
 def front_turn_steering(cfg: FollowerConfig) -> float:

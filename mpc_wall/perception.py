@@ -156,29 +156,32 @@ class FrontWall:
 
 
 def weighted_line_lstsq(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float]:
-    """np.polyfit(x, y, 1, w=w) in closed form: minimises sum (w (y - m x - b))^2 -> (m, b)."""
+    """np.polyfit(x, y, 1, w=w) in closed form: minimises sum (w (y - m x - b))^2 -> (m, b).
+
+    Centred moments from dot products (a handful of BLAS calls: this is on the per-scan path).
+    """
     W = w * w
-    sw = W.sum()
-    mx = (W * x).sum() / sw
-    my = (W * y).sum() / sw
-    dx = x - mx
-    sxx = (W * dx * dx).sum()
-    if sxx <= 1e-12 * sw:
+    sw = float(W.sum())
+    Wx = W * x
+    mx = float(Wx.sum()) / sw
+    my = float(W @ y) / sw
+    sxx = float(Wx @ x) - sw * mx * mx
+    if sxx <= 1e-12 * sw * max(1.0, mx * mx):
         return math.inf, math.nan
-    m = float((W * dx * (y - my)).sum() / sxx)
-    return m, float(my - m * mx)
+    m = (float(Wx @ y) - sw * mx * my) / sxx
+    return m, my - m * mx
 
 
 def weighted_line_tls(x: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
     """Weighted total least squares line in normal form -> (n_x, n_y, c), n . p = c."""
-    sw = w.sum()
-    mx = (w * x).sum() / sw
-    my = (w * y).sum() / sw
-    dx = x - mx
-    dy = y - my
-    sxx = (w * dx * dx).sum()
-    syy = (w * dy * dy).sum()
-    sxy = (w * dx * dy).sum()
+    sw = float(w.sum())
+    wx = w * x
+    wy = w * y
+    mx = float(wx.sum()) / sw
+    my = float(wy.sum()) / sw
+    sxx = float(wx @ x) - sw * mx * mx
+    syy = float(wy @ y) - sw * my * my
+    sxy = float(wx @ y) - sw * mx * my
     phi = 0.5 * math.atan2(2.0 * sxy, sxx - syy)  # direction of the line
     nx, ny = -math.sin(phi), math.cos(phi)
     return nx, ny, nx * mx + ny * my
@@ -219,39 +222,59 @@ def ransac_inliers(x: np.ndarray, y: np.ndarray, threshold: float) -> np.ndarray
     return np.abs(nx[best] * x + ny[best] * y - c[best]) <= threshold
 
 
+def sector_slice(scan: Scan, lo: float, hi: float) -> slice:
+    """Beams with lo <= angle <= hi [rad] (Scan angles ascend): a slice, no mask."""
+    a = scan.angles
+    return slice(int(a.searchsorted(lo, "left")), int(a.searchsorted(hi, "right")))
+
+
 def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: PerceptionConfig) -> WallEstimate:
     """Fit the followed wall on side +1 (left) / -1 (right)."""
-    a = scan.angles * side  # angle measured towards the followed side
+    if side > 0:
+        sector = sector_slice(scan, config.sector_min, config.sector_max)
+    else:
+        sector = sector_slice(scan, -config.sector_max, -config.sector_min)
     cut = max(config.range_cut_factor * desired_distance, config.min_fit_range)
-    mask = (a >= config.sector_min) & (a <= config.sector_max) & (scan.ranges <= cut)
-    n_cand = int(np.count_nonzero(mask))
+    r = scan.ranges[sector]
+    near = r <= cut
+    x = scan.x[sector][near]
+    y = scan.y[sector][near]
+    r = r[near]
+    n_cand = int(r.shape[0])
     if n_cand < config.min_points:
         return WallEstimate(valid=False, side=side, n_points=n_cand)
-    x = scan.x[mask]
-    y = scan.y[mask]
-    r = scan.ranges[mask]
-    if config.method == "robust":
-        inl = ransac_inliers(x, y, config.inlier_threshold)
+    w = 1.0 / r
+    thr = config.inlier_threshold
+    m, b = weighted_line_lstsq(x, y, w)
+    inl = None
+    if config.method == "lstsq":
+        inl = np.ones(n_cand, dtype=bool)
+    elif math.isfinite(m):
+        root = math.sqrt(1.0 + m * m)
+        resid = np.abs(m * x + b - y)
+        if float(resid.max()) <= thr * root:
+            inl = np.ones(n_cand, dtype=bool)  # a clean wall: every point is an inlier already
+    if inl is None:
+        inl = ransac_inliers(x, y, thr)
         if np.count_nonzero(inl) < config.min_points:
             return WallEstimate(valid=False, side=side, n_points=int(np.count_nonzero(inl)))
-        m, b = weighted_line_lstsq(x[inl], y[inl], 1.0 / r[inl])
+        m, b = weighted_line_lstsq(x[inl], y[inl], w[inl])
         if math.isfinite(m):
             # one refinement: inliers of the refined line
-            resid = np.abs(m * x + b - y) / math.sqrt(1.0 + m * m)
-            inl2 = resid <= config.inlier_threshold
+            inl2 = np.abs(m * x + b - y) <= thr * math.sqrt(1.0 + m * m)
             if np.count_nonzero(inl2) >= config.min_points:
                 inl = inl2
-                m, b = weighted_line_lstsq(x[inl], y[inl], 1.0 / r[inl])
-    else:
-        inl = np.ones(n_cand, dtype=bool)
-        m, b = weighted_line_lstsq(x, y, 1.0 / r)
+                m, b = weighted_line_lstsq(x[inl], y[inl], w[inl])
     n_in = int(np.count_nonzero(inl))
     if not (math.isfinite(m) and math.isfinite(b)) or b * side <= 0.0:
         return WallEstimate(valid=False, side=side, n_points=n_in)
     root = math.sqrt(1.0 + m * m)
-    xi, yi, wi = x[inl], y[inl], 1.0 / r[inl]
+    if n_in == n_cand:
+        xi, yi, wi = x, y, w
+    else:
+        xi, yi, wi = x[inl], y[inl], w[inl]
     resid = (m * xi + b - yi) / root
-    rms = float(math.sqrt(float((wi * resid * resid).sum() / wi.sum())))
+    rms = math.sqrt(float((wi * resid) @ resid) / float(wi.sum()))
     angle = math.atan(m)
     valid = n_in >= config.min_points and rms <= config.max_residual and abs(angle) <= config.max_wall_angle
     return WallEstimate(
@@ -269,26 +292,40 @@ def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: Percep
 
 def detect_front_wall(scan: Scan, config: PerceptionConfig) -> FrontWall:
     """Find a wall ahead (a sharp inside corner) in the forward sector."""
-    mask = (np.abs(scan.angles) <= config.front_half_angle) & (scan.ranges <= config.front_range)
-    n_cand = int(np.count_nonzero(mask))
-    if n_cand < config.min_points:
-        return FrontWall(valid=False, n_points=n_cand)
-    x = scan.x[mask]
-    y = scan.y[mask]
+    sector = sector_slice(scan, -config.front_half_angle, config.front_half_angle)
+    r = scan.ranges[sector]
+    near = r <= config.front_range
+    x = scan.x[sector][near]
+    y = scan.y[sector][near]
+    r = r[near]
+    if x.shape[0] < config.min_points:
+        return FrontWall(valid=False, n_points=int(x.shape[0]))
+    w = 1.0 / np.maximum(r, 0.05)
+    thr = config.inlier_threshold
+    cos_max = math.cos(config.max_front_obliquity)
+    # fast path: everything ahead is one wall facing the car
+    nx, ny, c = weighted_line_tls(x, y, w)
+    if c < 0.0:
+        nx, ny, c = -nx, -ny, -c
+    if float(np.abs(nx * x + ny * y - c).max()) <= thr:
+        if nx >= cos_max and c > 0.0:
+            return FrontWall(valid=True, normal_x=nx, normal_y=ny, offset=c, distance_ahead=c / nx,
+                             n_points=int(x.shape[0]))
+        return FrontWall(valid=False, n_points=0)  # one line, and it does not face the car
     # sequential RANSAC: the side walls also reach into the sector; skip lines
     # that do not face the car and look again among the remaining points
     for _ in range(3):
         if x.shape[0] < config.min_points:
             break
-        inl = ransac_inliers(x, y, config.inlier_threshold)
+        inl = ransac_inliers(x, y, thr)
         n_in = int(np.count_nonzero(inl))
         if n_in < config.min_points:
             break
-        xi, yi = x[inl], y[inl]
-        nx, ny, c = weighted_line_tls(xi, yi, 1.0 / np.maximum(np.hypot(xi, yi), 0.05))
+        nx, ny, c = weighted_line_tls(x[inl], y[inl], w[inl])
         if c < 0.0:
             nx, ny, c = -nx, -ny, -c
-        if nx >= math.cos(config.max_front_obliquity) and c > 0.0:
+        if nx >= cos_max and c > 0.0:
             return FrontWall(valid=True, normal_x=nx, normal_y=ny, offset=c, distance_ahead=c / nx, n_points=n_in)
-        x, y = x[~inl], y[~inl]
+        out = ~inl
+        x, y, w = x[out], y[out], w[out]
     return FrontWall(valid=False, n_points=0)
