@@ -56,7 +56,7 @@ def assert_safe(cmd, cfg):
         assert cmd.speed == 0.0
 
 
-@pytest.fixture(scope="module", params=["pd"])
+@pytest.fixture(scope="module", params=["pd", "mpc"])
 def follower(request):
     return WallFollower(FollowerConfig(side=-1, velocity=2.0, desired_distance=0.8, controller=request.param))
 
