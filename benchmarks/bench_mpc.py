@@ -52,9 +52,11 @@ class CasadiConicBackend:
         stats = self.solver.stats()
         x = np.asarray(sol["x"]).ravel()
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
+        # casadi.conic reports "iter_count" (qpoases); its osqp and daqp interfaces report -1 (not available)
+        it = stats.get("iter_count", -1)
+        it = int(it) if isinstance(it, (int, float)) and it >= 0 else -1
         return QPResult(ok, str(stats.get("return_status", "")), x if ok else None,
-                        np.asarray(sol["lam_a"]).ravel() if ok else None,
-                        int(stats.get("iter_count", 0) or 0), time.perf_counter() - t0)
+                        np.asarray(sol["lam_a"]).ravel() if ok else None, it, time.perf_counter() - t0)
 
 
 def run_variant(name: str, n_steps: int, beams: int, duration: float) -> dict:
@@ -78,7 +80,7 @@ def run_variant(name: str, n_steps: int, beams: int, duration: float) -> dict:
     sc = replace(inside_corner(), duration=duration)
     run = closed_loop(cfg, sc, n_beams=beams, follower=f)
     t = np.array(times[5:]) * 1e3
-    it = np.array([c.iterations for c in run.commands])
+    it = np.array([c.iterations for c in run.commands if c.source == "mpc"] or [0])
     srcs = {c.source for c in run.commands}
     return {"name": name, "N": n_steps if ctrl == "mpc" else "-", "beams": beams, "median": np.median(t),
             "p99": np.percentile(t, 99), "max": t.max(), "it_med": int(np.median(it)), "it_max": int(it.max()),
@@ -91,8 +93,10 @@ def main() -> None:
     args = ap.parse_args()
     duration = 4.0 if args.quick else 9.0
     variants = ["osqp", "conic_osqp", "conic_qpoases"]
-    if ca.has_conic("daqp"):
-        variants.append("conic_daqp")
+    # DAQP is a dual active-set method that factors the Hessian and needs it positive definite;
+    # the MPC's Hessian is only semidefinite (positions x, y, the initial state and the speed
+    # without modulation carry no quadratic cost), so every solve fails. Not run.
+    print("conic_daqp: skipped (DAQP needs a positive definite Hessian; the MPC QP's is semidefinite)")
     variants.append("ipopt")
     rows = []
     for beams in (100, 1081):
@@ -107,8 +111,10 @@ def main() -> None:
     print(head)
     print("-" * len(head))
     for r in rows:
+        itm = "-" if r["it_max"] < 0 else str(r["it_med"])
+        itx = "-" if r["it_max"] < 0 else str(r["it_max"])
         print(f"{r['name']:15s} {str(r['N']):>3s} {r['beams']:5d} {r['median']:7.3f} {r['p99']:7.3f} {r['max']:7.2f} "
-              f"{r['it_med']:6d} {r['it_max']:6d} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
+              f"{itm:>6s} {itx:>6s} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
 
 
 if __name__ == "__main__":

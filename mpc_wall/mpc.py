@@ -43,14 +43,26 @@ Constraints, k = 1..N (hard):  |delta_k| <= vehicle.max_steering_angle [rad],
 -min(max_decel, vehicle.max_decel) <= a <= vehicle.max_accel [m/s^2]
 (a = 0 without speed modulation). Soft (slack s >= 0 in metres):
 
-    side:  D(p_rear,k) + s_side,k >= m_lat,  D(p_bumper,k) + s_side,k >= m_lat,
-           m_lat = vehicle.width / 2 + safety.side_distance            [m]
-    ahead: n_f . (p_k + (front_overhang + d_stop(v_k)) h(theta_k)) - s_front,k <= c_f - m_lat
+    side:  D(p_rear,k) + s_side,k >= m_lat,
+           D(p_k + r_k h(theta_k + r_k tan(delta_k) / (2 L))) + s_side,k >= m_lat + stop_buffer,
+           m_lat = vehicle.width / 2 + safety.side_distance,  r_k = front_overhang + d_stop(v_k)   [m]
+    ahead: n_f . (p_k + r_k h(theta_k)) - s_front,k <= c_f - m_lat
 
-d_stop is cfg.safety.stopping (linearised with StoppingDistance.slope): the
-point one stopping distance ahead of the bumper along the heading must stay in
-the free half-plane, so the plan turns early at an inside corner and slows down
-(bounded deceleration) when the turn cannot be made at the commanded speed.
+d_stop is cfg.safety.stopping (linearised with StoppingDistance.slope). The
+side row's second point is the end of the safety monitor's front zone: one
+stopping distance beyond the bumper along the arc the car is on (its chord
+direction theta + r kappa / 2): steering towards the followed wall must not
+bring it into the monitor's front zone (at d_des = 0.25 m the body edge is only
+0.10 m from the wall), and since D is linear along the chord, rear axle + stop
+point also bound the bumper. Ahead, the stop point must stay in the free
+half-plane, so the plan turns early at an inside corner and slows down (bounded
+deceleration) when the turn cannot be made at the commanded speed. Speed floor
+(MPCProblem.v_min, hard): while a wall is ahead and a full-lock turn away from
+the followed wall started now would keep the stop point free,
+v_k >= min(v_corner, v_0 + a_max t_k), v_corner = min(velocity,
+MPCConfig.corner_min_speed): inside the horizon slowing down is cheaper than the
+turn (its lateral cost lies beyond the horizon), and a stopped kinematic car
+cannot turn; when the front is really blocked the floor is 0.
 
 Solution (real-time iteration): the previous plan's inputs, shifted by the time
 since the last scan, are rolled out from the current state; dynamics,
@@ -58,11 +70,24 @@ distances and the stop point are linearised around that rollout (one CasADi
 call gives the rollout and all A_k, B_k via map/mapaccum), and the QP, set up
 once with a fixed sparsity pattern, only gets new values and bounds. The
 initial state is the current pose propagated by MPCConfig.delay with the
-current command. Every solve is bounded (max_iter, time_limit) and its status
+current command. Linearised around a straight rollout, turning has no
+first-order effect on the distance to a wall straight ahead (d cos(theta) /
+d theta = 0 at theta = 0): when a wall is ahead and the plan hardly turns but
+slows down or uses slack, a second QP is solved around a full-lock turn away
+from the followed wall and the plan with the lower objective wins. A cold start
+(no plan) is linearised around an acceleration towards the commanded speed,
+not around standstill (where steering does nothing). Every solve is bounded (max_iter, time_limit) and its status
 checked; on failure: warm start reset, the shifted previous plan
 ("mpc_shifted"), then the PD law ("pd_fallback"), then "stop".
-When the wall is lost, a remembered wall end (outside corner) is followed
-around for MPCConfig.lost_wall_time; without one the seek law ("no_wall").
+Wall ends (find_wall_end): an occlusion edge after which the same wall line does
+not continue (on-line beams beyond a gap spanning MPCConfig.end_min_extent mean a
+doorway / side corridor / dropouts, not an end), within 4 m. An end is remembered
+(moved with the plan) while the fitted wall is the same line and the scan does not
+show it continuing: past the corner the end is no longer an occlusion edge. With
+an end, the wall ahead is not the followed wall's continuation (no inside-corner
+piece in D; it stays a safety constraint). When the wall is lost, a remembered
+wall end is followed around for MPCConfig.lost_wall_time; without one the seek
+law ("no_wall").
 """
 
 from __future__ import annotations
@@ -304,12 +329,15 @@ class MPCProblem:
         wall: the followed wall.
         front: the wall ahead, or None.
         v_ref: commanded velocity [m/s].
+        v_min: speed floor of the plan [m/s] (reached from x0 at the acceleration limit;
+            0 = may stop). The law sets it while a turnable corner is ahead.
     """
 
     x0: np.ndarray
     wall: WallGeometry
     front: FrontConstraint | None
     v_ref: float
+    v_min: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -321,6 +349,8 @@ class MPCPlan:
         states: (N+1, 5) states; inputs: (N, 2) inputs.
         slack: largest soft-constraint violation [m].
         iterations: solver iterations. solve_time: solver time [s].
+        objective: QP objective including the constant terms of the references [-]
+            (the OCP cost of the linearised problem; compares candidate plans).
     """
 
     times: np.ndarray
@@ -329,6 +359,7 @@ class MPCPlan:
     slack: float
     iterations: int
     solve_time: float
+    objective: float = math.nan
 
     def state_at(self, t: float) -> np.ndarray:
         """Linear interpolation of the states at time t [s] (clamped to the horizon)."""
@@ -349,7 +380,22 @@ def stopping_distance_vec(model: StoppingDistance, v: np.ndarray) -> tuple[np.nd
             model.reaction_time + v / model.brake_decel)
 
 
-def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float) -> tuple[float, float] | None:
+def _continues(on: np.ndarray, along: np.ndarray, min_extent: float) -> bool:
+    """Does a run of consecutive on-line beams span >= min_extent [m] along the wall?"""
+    if not on.any():
+        return False
+    run = np.cumsum(~on)[on]  # run label of each on-line beam
+    a = along[on]
+    cut = np.flatnonzero(np.diff(run)) + 1
+    starts = np.concatenate(([0], cut))
+    ends = np.concatenate((cut, [a.shape[0]]))
+    lo = np.minimum.reduceat(a, starts)
+    hi = np.maximum.reduceat(a, starts)
+    return bool(np.any((hi - lo >= min_extent) & (ends - starts >= 3)))
+
+
+def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float,
+                  min_extent: float = 0.5, max_range: float = 4.0) -> tuple[float, float] | None:
     """End of the followed wall (laser frame [m]) when it is an occlusion edge, else None.
 
     Walking the beams on the followed side from behind towards the heading, the
@@ -357,7 +403,12 @@ def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float)
     next beam sees something at least `jump` [m] farther (or nothing: a gap of
     dropouts): an outside corner or a doorway. A continuous surface after the
     last wall beam (an inside corner turning into the wall ahead, clutter in
-    front of the wall) is not an end.
+    front of the wall) is not an end. Neither is a gap after which the same
+    wall line continues (a doorway, a side corridor, a run of dropouts): if the
+    on-line beams beyond the gap span at least `min_extent` [m] along the wall,
+    the wall goes on and the next gap is examined; a wall that crosses the
+    extended line (the far wall of a corridor that bends) spans ~0 m along it.
+    Edges farther than `max_range` [m] are ignored (grazing beams far along the wall).
     """
     if not wall.valid or scan.n_valid < 4:
         return None
@@ -377,16 +428,45 @@ def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float)
     on = np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root
     if not on.any():
         return None
+    along = (x + wall.slope * y) / root  # coordinate along the wall (forward = +x for a wall not facing back)
     first = int(np.argmax(on))
     edge = on[first:-2] & ~on[first + 1:-1] & ~on[first + 2:]
     if not edge.any():
         return None
-    j = first + int(np.argmax(edge))
     step = abs(inc) / max(scan.n_beams - 1, 1)
-    gap = abs(float(ang[j + 1] - ang[j])) > 3.0 * step + 1e-9
-    if gap or r[j + 1] > r[j] + jump:
+    for j in first + np.flatnonzero(edge):
+        gap = abs(float(ang[j + 1] - ang[j])) > 3.0 * step + 1e-9
+        if not (gap or r[j + 1] > r[j] + jump):
+            return None  # a continuous surface after the wall: an inside corner or clutter, not an end
+        if _continues(on[j + 1:] & (along[j + 1:] > along[j] + 0.05), along[j + 1:], min_extent):
+            continue  # the wall line continues beyond the gap: not an end
+        if r[j] > max_range:
+            return None  # far along the wall the beams graze it: sparse hits, not a reliable end
         return float(x[j]), float(y[j])
     return None
+
+
+def _same_wall_end(old: WallGeometry, new: WallGeometry, p: Percept, lidar: tuple[float, float],
+                   tolerance: float, min_extent: float, max_angle: float = math.radians(25.0)) -> bool:
+    """Is the remembered end `old` (moved into this scan's rear-axle frame) still the end of the wall `new`?
+
+    Same wall: the normals agree within max_angle and the end lies on the new line (within
+    3 x tolerance); still an end: the scan does not show the line continuing beyond it.
+    """
+    if old.normal_x * new.normal_x + old.normal_y * new.normal_y < math.cos(max_angle):
+        return False
+    if abs(new.normal_x * old.end_x + new.normal_y * old.end_y - new.offset) > 3.0 * tolerance:
+        return False
+    wall = p.wall
+    root = math.sqrt(1.0 + wall.slope * wall.slope)
+    x, y = p.scan.x, p.scan.y
+    on = np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root
+    along = (x + wall.slope * y) / root
+    # the end in the laser frame, along the wall
+    vx, vy = lidar
+    ex, ey = old.end_x - vx, old.end_y - vy
+    e_along = (ex + wall.slope * ey) / root
+    return not _continues(on & (along > e_along + 0.05), along, min_extent)
 
 
 # --------------------------------------------------------------------------- QP backend
@@ -408,6 +488,7 @@ class QPResult:
     y: np.ndarray | None = None
     iterations: int = 0
     solve_time: float = 0.0
+    objective: float = math.nan
 
 
 class QPBackend(Protocol):
@@ -448,7 +529,7 @@ class OSQPBackend:
         info = res.info
         ok = info.status_val in _OSQP_OK and res.x is not None and bool(np.all(np.isfinite(res.x)))
         return QPResult(ok, str(info.status), res.x if ok else None, res.y if ok else None,
-                        int(info.iter), float(info.solve_time + info.update_time))
+                        int(info.iter), float(info.solve_time + info.update_time), float(info.obj_val))
 
 
 # --------------------------------------------------------------------------- the QP
@@ -584,8 +665,9 @@ class QPMPC:
         sr = L.r_side_rear + k1 - 1
         block("side_rear", np.vstack([sr] * 3), np.vstack([L.state(k1, IX), L.state(k1, IY), L.slack_side(k1)]))
         sb = L.r_side_bump + k1 - 1
-        block("side_bump", np.vstack([sb] * 4),
-              np.vstack([L.state(k1, IX), L.state(k1, IY), L.state(k1, ITH), L.slack_side(k1)]))
+        block("side_bump", np.vstack([sb] * 6),
+              np.vstack([L.state(k1, IX), L.state(k1, IY), L.state(k1, ITH), L.state(k1, IDL), L.state(k1, IV),
+                         L.slack_side(k1)]))
         fr = L.r_front + k1 - 1
         block("front", np.vstack([fr] * 5), np.vstack([L.state(k1, IX), L.state(k1, IY), L.state(k1, ITH),
                                                         L.state(k1, IV), L.slack_front(k1)]))
@@ -702,19 +784,32 @@ class QPMPC:
         d, gx, gy = wall.distance(xs, ys)
         v[sl["side_rear"]] = np.concatenate((gx, gy, np.ones(n)))
         lo[L.r_side_rear:L.r_side_bump] = self.margin - d + gx * xs + gy * ys
-        fo = veh.front_overhang
-        d, gx, gy = wall.distance(xs + fo * cs, ys + fo * ss)
-        gth = fo * (-gx * ss + gy * cs)
-        v[sl["side_bump"]] = np.concatenate((gx, gy, gth, np.ones(n)))
-        lo[L.r_side_bump:L.r_front] = self.margin - d + gx * xs + gy * ys + gth * ths
+        # ... and the stop point (bumper + stopping distance along the heading): steering towards
+        # the wall must keep the safety monitor's front zone free of it (D is linear along the ray,
+        # so rear axle + stop point also bound the bumper)
+        fo, L_wb = veh.front_overhang, veh.wheelbase
+        ds, slope = stopping_distance_vec(cfg.safety.stopping, vel[1:])
+        reach = fo + ds
+        # along the arc the car is on (as the monitor's front zone): the chord of length reach
+        # points at theta + reach kappa / 2, kappa = tan(delta) / L
+        dls = S[1:, IDL]
+        tdl = np.tan(dls)
+        half = 0.5 * reach / L_wb
+        chi = ths + half * tdl
+        cc, sc = np.cos(chi), np.sin(chi)
+        d, gx, gy = wall.distance(xs + reach * cc, ys + reach * sc)
+        gchi = reach * (-gx * sc + gy * cc)
+        gdl = gchi * half * (1.0 + tdl * tdl)
+        gv = slope * (gx * cc + gy * sc) + gchi * 0.5 * slope / L_wb * tdl
+        v[sl["side_bump"]] = np.concatenate((gx, gy, gchi, gdl, gv, np.ones(n)))
+        lo[L.r_side_bump:L.r_front] = (self.margin + cfg.mpc.stop_buffer - d + gx * xs + gy * ys + gchi * ths + gdl * dls
+                                       + gv * vel[1:])
         hi[L.r_side_rear:L.r_front] = np.inf
         # wall ahead: stop point in the free half-plane, k = 1..N
         lo[L.r_front:L.r_box] = -np.inf
         front = prob.front
         if front is not None:
             nx, ny = front.normal_x, front.normal_y
-            ds, slope = stopping_distance_vec(cfg.safety.stopping, vel[1:])
-            reach = fo + ds
             nh = nx * cs + ny * ss
             ndh = -nx * ss + ny * cs
             fth = reach * ndh
@@ -725,6 +820,10 @@ class QPMPC:
             hi[L.r_front:L.r_box] = np.inf
         lo[L.r_box:] = self.box_l
         hi[L.r_box:] = self.box_u
+        if prob.v_min > 0.0:
+            floor = np.minimum(prob.v_min, prob.x0[IV] + cfg.vehicle.max_accel * self.times[1:])
+            iv = L.r_box + L.state(np.arange(1, n + 1), IV)
+            lo[iv] = np.maximum(lo[iv], np.minimum(floor, hi[iv]))
         # linear cost: heading and speed references, terminal offset
         q = self.q_const.copy()
         href = wall.heading_reference(plx, ply, th)
@@ -732,6 +831,7 @@ class QPMPC:
         if cfg.mpc.speed_modulation:
             q[L.state(np.arange(n + 1), IV)] -= 2.0 * self.w_speed * prob.v_ref
         q[self._terminal_idx] -= 2.0 * self.PT @ np.array([0.0, href[-1], 0.0])
+        self._const = float(self._w_head @ (href * href) + self.PT[1, 1] * href[-1] ** 2)
         return v[self._perm], q, lo, hi
 
     def warm_primal(self, S: np.ndarray, U: np.ndarray) -> np.ndarray:
@@ -754,7 +854,8 @@ class QPMPC:
         states = self.L.states_of(z).copy()
         inputs = self.L.inputs_of(z).copy()
         slack = float(max(0.0, np.max(self.L.slacks_of(z))))
-        return res, MPCPlan(self.times, states, inputs, slack, res.iterations, res.solve_time)
+        obj = res.objective + self._const if math.isfinite(res.objective) else math.nan
+        return res, MPCPlan(self.times, states, inputs, slack, res.iterations, res.solve_time, obj)
 
 
 # --------------------------------------------------------------------------- the law
@@ -835,12 +936,20 @@ class MPCLaw:
         x0 = self._initial_state(v_meas)
         front = (FrontConstraint.from_laser(p.front, cfg.vehicle.lidar_x, cfg.vehicle.lidar_y)
                  if p.front.valid else None)
-        prob = MPCProblem(x0, geom, front, cfg.velocity)
+        v_min = self._corner_speed_floor(x0, front) if front is not None else 0.0
+        prob = MPCProblem(x0, geom, front, cfg.velocity, v_min)
         U_ref = self._shifted_inputs(elapsed)
         y_warm = mem.y if U_ref is not None else None
         if U_ref is None:
-            U_ref = np.zeros((self.n, NU))
+            U_ref = self._cold_guess(x0, cfg.velocity)
         plan = self._solve_checked(prob, U_ref, y_warm)
+        if front is not None and self._needs_turn_candidate(plan, prob):
+            y_keep = mem.y
+            alt = self._solve_checked(prob, self._turn_guess(x0, cfg.velocity), None)
+            if alt is not None and (plan is None or not alt.objective >= plan.objective):
+                plan = alt
+            elif plan is not None:
+                mem.y = y_keep
         if plan is not None:
             mem.failures = 0
             self.last_plan = mem.plan = mem.fallback_plan = plan
@@ -853,6 +962,78 @@ class MPCLaw:
         return self._emit(self._fallback(p, error, elapsed), p.stamp)
 
     # -- internals -------------------------------------------------------------
+    def _needs_turn_candidate(self, plan: MPCPlan | None, prob: MPCProblem) -> bool:
+        """Does the plan answer a wall ahead by slowing down instead of turning?
+
+        Linearised around a straight rollout, turning has no first-order effect on the
+        distance to a wall straight ahead (d cos(theta)/d theta = 0), so the QP can only
+        slow down; a stopped car cannot turn. When the plan barely turns away from the
+        followed wall but slows down or violates a soft constraint, a second QP is solved
+        around a full-lock turn (see _turn_guess) and the cheaper plan wins.
+        """
+        if plan is None:
+            return True
+        if abs(plan.states[-1, ITH] - plan.states[0, ITH]) > self.mcfg.turn_candidate_heading:
+            return False
+        slow = float(np.min(plan.states[1:, IV])) < 0.9 * prob.v_ref
+        return slow or plan.slack > 1e-3
+
+    def _corner_speed_floor(self, x0: np.ndarray, front: FrontConstraint) -> float:
+        """Speed floor while a wall is ahead: min(velocity, MPCConfig.corner_min_speed) when a
+        full-lock turn away from the followed wall, started now at that speed, keeps the stop
+        point (bumper + stopping distance along the heading) in the free half-plane (within
+        MPCConfig.corner_block_tolerance); 0 when the front is really blocked (the plan may stop).
+
+        Without the floor, slowing down is the cheapest answer inside the horizon (the turn's
+        lateral cost lies beyond it) and the car creeps to a stop in front of the wall.
+        """
+        cfg, m = self.cfg, self.mcfg
+        if not m.speed_modulation:
+            return 0.0
+        v = min(cfg.velocity, m.corner_min_speed)
+        if v <= 0.0:
+            return 0.0
+        veh, dt = cfg.vehicle, self.qp.dt
+        v = max(v, min(float(x0[IV]), cfg.velocity)) if x0[IV] < v else v
+        reach = veh.front_overhang + cfg.safety.stopping.distance(v)
+        lim = front.offset - (0.5 * veh.width + cfg.safety.side_distance) + m.corner_block_tolerance
+        target = -cfg.side * veh.max_steering_angle
+        x, y, th, delta = float(x0[IX]), float(x0[IY]), float(x0[ITH]), float(x0[IDL])
+        for k in range(self.n):
+            if front.normal_x * (x + reach * math.cos(th)) + front.normal_y * (y + reach * math.sin(th)) > lim:
+                return 0.0
+            if -cfg.side * th - abs(math.atan2(front.normal_y, front.normal_x)) > 0.5 * math.pi:
+                break  # turned parallel to the wall ahead
+            delta += float(np.clip(target - delta, -veh.max_steering_rate * dt[k], veh.max_steering_rate * dt[k]))
+            x, y, th = arc_step(np.array([x, y, th]), v, delta, float(dt[k]), veh.wheelbase)
+        return v
+
+    def _cold_guess(self, x0: np.ndarray, v_ref: float) -> np.ndarray:
+        """Cold-start inputs: steering held, speed towards v_ref at the limits (a rollout at
+        standstill linearises to a model in which steering does nothing)."""
+        U = np.zeros((self.n, NU))
+        if self.mcfg.speed_modulation:
+            v, dt, veh = float(x0[IV]), self.qp.dt, self.cfg.vehicle
+            for k in range(self.n):
+                U[k, IACC] = float(np.clip((v_ref - v) / dt[k], -min(self.mcfg.max_decel, veh.max_decel), veh.max_accel))
+                v += U[k, IACC] * dt[k]
+        return U
+
+    def _turn_guess(self, x0: np.ndarray, v_ref: float) -> np.ndarray:
+        """Inputs of a turn away from the followed wall: steering to full lock at the rate limit,
+        speed towards v_ref at the acceleration limits (the QP's linearisation point)."""
+        veh, dt = self.cfg.vehicle, self.qp.dt
+        target = -self.cfg.side * veh.max_steering_angle
+        U = np.zeros((self.n, NU))
+        delta, v = float(x0[IDL]), float(x0[IV])
+        for k in range(self.n):
+            rate = float(np.clip((target - delta) / dt[k], -veh.max_steering_rate, veh.max_steering_rate))
+            acc = float(np.clip((v_ref - v) / dt[k], -min(self.mcfg.max_decel, veh.max_decel), veh.max_accel)) if self.mcfg.speed_modulation else 0.0
+            U[k] = rate, acc
+            delta += rate * dt[k]
+            v += acc * dt[k]
+        return U
+
     def _solve_checked(self, prob: MPCProblem, U_ref: np.ndarray, y_warm: np.ndarray | None) -> MPCPlan | None:
         t0 = time.perf_counter()
         if self._fail_next > 0:
@@ -895,8 +1076,19 @@ class MPCLaw:
         cfg, mem, m = self.cfg, self.mem, self.mcfg
         veh = cfg.vehicle
         if p.wall.valid:
-            end = find_wall_end(p.scan, p.wall, max(3.0 * cfg.perception.inlier_threshold, 0.1), m.end_jump)
+            tol = max(3.0 * cfg.perception.inlier_threshold, 0.1)
+            end = find_wall_end(p.scan, p.wall, tol, m.end_jump, m.end_min_extent)
             geom = WallGeometry.from_laser(p.wall, veh.lidar_x, veh.lidar_y, end, p.front)
+            if end is None and mem.wall is not None and mem.wall.has_end:
+                # past the corner the end is no longer an occlusion edge (the next wall is seen
+                # continuing from it): keep the remembered end while it is the same wall's
+                old = mem.wall.moved(*pose)
+                if _same_wall_end(old, geom, p, (veh.lidar_x, veh.lidar_y), tol, m.end_min_extent):
+                    geom = replace(geom, end_x=old.end_x, end_y=old.end_y)
+            if geom.has_end and geom.has_turn:
+                # the followed wall ends before the wall ahead: that wall is not its continuation
+                # (an outside corner; the wall ahead stays a safety constraint)
+                geom = replace(geom, turn_normal_x=math.nan, turn_normal_y=math.nan, turn_offset=math.nan)
             mem.wall, mem.wall_age = geom, 0.0
             return geom
         if mem.wall is None:

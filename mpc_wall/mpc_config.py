@@ -74,11 +74,34 @@ class MPCConfig:
         max_pd_steps: further failed solves answered by the PD law
             ("pd_fallback") before the car stops ("stop").
 
+    Inside corners:
+        turn_candidate_heading: with a wall ahead, a plan that turns away from the
+            followed wall by less than this [rad] while slowing down (or using slack)
+            is compared with a second QP linearised around a full-lock turn, and the
+            plan with the lower objective is used (the real-time iteration cannot
+            discover the turn from a straight rollout) [rad].
+        corner_min_speed: speed floor of the plan while a wall is ahead and a
+            full-lock turn away from the followed wall is still possible (capped by
+            the commanded velocity; reached from the current speed at max_accel).
+            A stopped kinematic car cannot turn: without the floor the horizon-myopic
+            plan slows to 0 in front of the wall instead of turning [m/s].
+        stop_buffer: extra clearance of the stop point (bumper + stopping distance along
+            the arc) to the followed wall beyond width/2 + side_distance, for the
+            actuator lag the plan does not model [m]. Must stay below
+            desired_distance - width/2 - side_distance to keep straight driving feasible.
+        corner_block_tolerance: the front counts as blocked (floor 0, the plan may
+            stop) when that turn's stop point would cross the wall-ahead constraint
+            by more than this [m].
+
     Outside corners:
         lost_wall_time: how long a remembered wall end (outside corner) is
             still followed around after the wall is lost [s].
         end_jump: range jump beyond the last wall beam that marks the wall's
             end (an occlusion edge: outside corner or doorway) [m].
+        end_min_extent: a gap is not a wall end when the same wall line continues
+            beyond it (a doorway, a side corridor, dropouts): on-line beams past the
+            gap spanning at least this far along the wall [m]. A remembered end is
+            kept while the fitted wall is the same line and does not continue past it.
     """
 
     horizon_steps: int = 20
@@ -93,8 +116,8 @@ class MPCConfig:
     w_accel: float = 0.1
     terminal: str = "riccati"
     terminal_factor: float = 5.0
-    slack_l1: float = 1000.0
-    slack_l2: float = 10000.0
+    slack_l1: float = 30.0
+    slack_l2: float = 300.0
     speed_modulation: bool = True
     max_decel: float = 3.0
     delay: float = 0.02
@@ -107,6 +130,11 @@ class MPCConfig:
     max_pd_steps: int = 40
     lost_wall_time: float = 2.0
     end_jump: float = 0.3
+    end_min_extent: float = 0.5
+    turn_candidate_heading: float = 0.5
+    corner_min_speed: float = 0.5
+    corner_block_tolerance: float = 0.1
+    stop_buffer: float = 0.03
 
     def __post_init__(self) -> None:
         _integer("horizon_steps", self.horizon_steps, 2)
@@ -123,7 +151,9 @@ class MPCConfig:
                 raise ValueError("MPCConfig.time_steps must hold >= 2 finite steps > 0 [s]")
             object.__setattr__(self, "time_steps", steps)
         for name in ("w_lateral", "w_heading", "w_steering", "w_speed", "w_accel", "terminal_factor",
-                     "slack_l1", "slack_l2", "max_decel", "delay", "lost_wall_time", "end_jump"):
+                     "slack_l1", "slack_l2", "max_decel", "delay", "lost_wall_time", "end_jump", "end_min_extent",
+                     "turn_candidate_heading", "corner_min_speed", "corner_block_tolerance",
+                     "stop_buffer"):
             _number(name, getattr(self, name), nonnegative=True)
         _number("w_steering_rate", self.w_steering_rate, positive=True)
         _number("w_accel", self.w_accel, nonnegative=True)

@@ -5,7 +5,9 @@ the closed loop (LiDAR cast + noise, WallFollower.step, SafetyMonitor.check,
 car dynamics, footprint clearance, ground-truth metrics) runs the hallway loop
 scenario; the plant alone (no controller, no metrics) is timed as well, and
 one occupancy-map run (stata) shows the cost of ray marching.
-Targets: >= 200x real time with 100 beams and >= 50x with 1081 beams.
+Targets: >= 200x real time with 100 beams and >= 50x with 1081 beams; at 40 Hz
+200x is a budget of 125 us per closed-loop step, controller included (each row
+also prints its cost per step and the mean WallFollower.step time).
 
     python -m sim.bench        or        mpc-wall bench-sim
 """
@@ -22,13 +24,15 @@ from sim.lidar import LIDAR_PRESETS
 from sim.scenarios import make_scenario
 
 
-def _closed_loop(name: str, preset: str, controller: str, sim_time: float) -> float:
+def _closed_loop(name: str, preset: str, controller: str, sim_time: float) -> tuple[float, str]:
     scenario = make_scenario(name)
     scenario = replace(scenario, lidar=LIDAR_PRESETS[preset], max_time=sim_time)
     w0 = time.perf_counter()
     log = run_episode(scenario, controller, SimConfig(seed=0))
     wall = time.perf_counter() - w0
-    return (log.t[-1] + log.dt) / wall
+    per_step = wall / log.t.size * 1e6
+    note = f"{per_step:6.0f} us/step, WallFollower.step {float(log.latency.mean()) * 1e6:4.0f} us"
+    return (log.t[-1] + log.dt) / wall, note
 
 
 def _plant_only(name: str, preset: str, sim_time: float) -> float:
@@ -42,19 +46,23 @@ def _plant_only(name: str, preset: str, sim_time: float) -> float:
     return n * sim.dt / (time.perf_counter() - w0)
 
 
-def run(sim_time: float = 20.0, controller: str = "pd", grid_map: bool = True) -> list[tuple[str, float, float]]:
-    """[(label, factor, target)] with factor = simulated s / wall s."""
+def run(sim_time: float = 20.0, controller: str = "pd",
+        grid_map: bool = True) -> list[tuple[str, float, float, str]]:
+    """[(label, factor, target, note)] with factor = simulated s / wall s (note: the per-step cost)."""
     rows = []
     for preset, target in (("mit_sim", 200.0), ("hokuyo_ust10lx", 50.0)):
-        n = LIDAR_PRESETS[preset].n_beams
-        rows.append((f"closed loop, {controller}, {n} beams, loop_right", _closed_loop("loop_right", preset, controller,
-                                                                                       sim_time), target))
-        rows.append((f"plant only, {n} beams, loop_right", _plant_only("loop_right", preset, sim_time), 0.0))
+        cfg = LIDAR_PRESETS[preset]
+        n = cfg.n_beams
+        factor, note = _closed_loop("loop_right", preset, controller, sim_time)
+        rows.append((f"closed loop, {controller}, {n} beams, loop_right", factor, target, note))
+        factor = _plant_only("loop_right", preset, sim_time)
+        rows.append((f"plant only, {n} beams, loop_right", factor, 0.0,
+                     f"{cfg.period / factor * 1e6:6.0f} us/step"))
     if grid_map:
         for preset in ("mit_sim", "hokuyo_ust10lx"):
             n = LIDAR_PRESETS[preset].n_beams
-            rows.append((f"closed loop, {controller}, {n} beams, stata (occupancy)",
-                         _closed_loop("stata", preset, controller, min(sim_time, 10.0)), 0.0))
+            factor, note = _closed_loop("stata", preset, controller, min(sim_time, 10.0))
+            rows.append((f"closed loop, {controller}, {n} beams, stata (occupancy)", factor, 0.0, note))
     return rows
 
 
@@ -64,9 +72,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", default="pd", choices=("pd", "mpc"))
     ap.add_argument("--no-map", action="store_true", help="skip the occupancy-map cases")
     args = ap.parse_args(argv)
-    for label, factor, target in run(args.time, args.controller, not args.no_map):
+    for label, factor, target, note in run(args.time, args.controller, not args.no_map):
         goal = f"(target >= {target:.0f}x: {'met' if factor >= target else 'NOT met'})" if target else ""
-        print(f"{label:55s} {factor:8.1f}x real time {goal}")
+        print(f"{label:50s} {factor:7.1f}x real time  [{note}] {goal}")
     return 0
 
 

@@ -111,7 +111,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(list(argv) if argv is not None else None)
+    argv = list(argv) if argv is not None else sys.argv[1:]
+    if argv[:1] == ["bench-sim"]:  # argparse.REMAINDER drops leading options: hand them to sim.bench as they are
+        from sim.bench import main as bench_main
+
+        return bench_main(argv[1:])
+    args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except ValueError as exc:

@@ -9,6 +9,12 @@ overlaps the box iff the intersection of the slab intervals is non-empty. The
 clearance of a disjoint segment is attained at a segment end (point-to-box
 distance) or at a box corner (point-to-segment distance).
 
+Fast path (`Footprint.clearance`): every segment's distance to the box is at
+least its distance d_i to the box centre minus the box's circumradius R and at
+most d_i, so only segments with d_i <= min_j d_j + R can hold the minimum; those
+few get the exact test above in scalar arithmetic. `Footprint.clearance_reference`
+is the all-segment numpy version (tests compare the two).
+
 Occupancy grids: the box is sampled on a res/2 lattice (collision = any sample in
 an occupied or unknown cell); the clearance is min over the outline samples of
 D - res/2 (distance transform, accurate to about one cell).
@@ -80,6 +86,51 @@ def _box_segment_clearance(seg_body: np.ndarray, xb: float, xf: float, hw: float
     return min(d_ends, d_corners)
 
 
+def _box_segment_distance(x0: float, y0: float, x1: float, y1: float, xb: float, xf: float, hw: float) -> float:
+    """Exact distance [m] of one body-frame segment to the box [xb, xf] x [-hw, hw] (0 = overlap), scalar."""
+    dx, dy = x1 - x0, y1 - y0
+    lo, hi = 0.0, 1.0
+    hit = True
+    for p0, d, a, b in ((x0, dx, xb, xf), (y0, dy, -hw, hw)):
+        if abs(d) < 1e-15:
+            if p0 < a or p0 > b:
+                hit = False
+                break
+        else:
+            ua, ub = (a - p0) / d, (b - p0) / d
+            if ua > ub:
+                ua, ub = ub, ua
+            lo = max(lo, ua)
+            hi = min(hi, ub)
+    if hit and lo <= hi:
+        return 0.0
+    best = math.inf
+    for x, y in ((x0, y0), (x1, y1)):
+        best = min(best, math.hypot(max(xb - x, x - xf, 0.0), max(abs(y) - hw, 0.0)))
+    ee = dx * dx + dy * dy
+    inv = 1.0 / ee if ee > 0.0 else 1.0
+    for cx, cy in ((xb, -hw), (xf, -hw), (xf, hw), (xb, hw)):
+        qx, qy = cx - x0, cy - y0
+        u = min(max((qx * dx + qy * dy) * inv, 0.0), 1.0)
+        best = min(best, math.hypot(qx - u * dx, qy - u * dy))
+    return best
+
+
+class _SegmentTable:
+    """Per-world constants of the clearance cull (computed once per segment array)."""
+
+    __slots__ = ("segments", "rows", "ax", "ay", "ex", "ey", "inv_ee")
+
+    def __init__(self, segments: np.ndarray) -> None:
+        s = np.asarray(segments, dtype=float).reshape(-1, 4)
+        self.segments = segments
+        self.rows = s.tolist()
+        self.ax, self.ay = s[:, 0].copy(), s[:, 1].copy()
+        self.ex, self.ey = s[:, 2] - s[:, 0], s[:, 3] - s[:, 1]
+        ee = self.ex * self.ex + self.ey * self.ey
+        self.inv_ee = 1.0 / np.where(ee > 0.0, ee, 1.0)
+
+
 class Footprint:
     """Collision and clearance of the car body (one verb: `clearance`; 0 = collision)."""
 
@@ -87,6 +138,36 @@ class Footprint:
         self.vehicle = vehicle
         self.box = footprint_box(vehicle)
         self._grid_cache: tuple[float, np.ndarray, np.ndarray] | None = None
+        xb, xf, hw = self.box
+        self._centre_x = 0.5 * (xb + xf)                   # box centre, body frame (on the x axis)
+        self._radius = math.hypot(0.5 * (xf - xb), hw)    # circumradius [m]
+        self._static: _SegmentTable | None = None
+
+    def _segment_clearance(self, pose: np.ndarray, table: _SegmentTable) -> float:
+        """Exact min distance [m] of the box to the table's segments (inf if none)."""
+        if table.ax.shape[0] == 0:
+            return math.inf
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+        c, s = math.cos(th), math.sin(th)
+        px, py = x + c * self._centre_x, y + s * self._centre_x
+        qx = px - table.ax
+        qy = py - table.ay
+        u = np.clip((qx * table.ex + qy * table.ey) * table.inv_ee, 0.0, 1.0)
+        d2 = np.square(qx - u * table.ex) + np.square(qy - u * table.ey)
+        # d_i - R <= dist(box, seg_i) <= d_i: only d_i <= min d + R can be the nearest (1e-9 m slack)
+        lim = math.sqrt(float(d2.min())) + self._radius + 1e-9
+        xb, xf, hw = self.box
+        best = math.inf
+        for k in np.flatnonzero(d2 <= lim * lim):
+            x0, y0, x1, y1 = table.rows[k]
+            dx0, dy0, dx1, dy1 = x0 - x, y0 - y, x1 - x, y1 - y
+            d = _box_segment_distance(c * dx0 + s * dy0, -s * dx0 + c * dy0, c * dx1 + s * dy1,
+                                      -s * dx1 + c * dy1, xb, xf, hw)
+            if d < best:
+                best = d
+                if d == 0.0:
+                    break
+        return best
 
     def _samples(self, res: float) -> tuple[np.ndarray, np.ndarray]:
         if self._grid_cache is None or self._grid_cache[0] != res:
@@ -102,12 +183,31 @@ class Footprint:
 
     def clearance(self, pose: np.ndarray, scene: Scene, t: float) -> float:
         """Distance [m] from the body to the nearest obstacle at time t [s]; 0 when touching."""
+        d_seg = math.inf
+        if not scene.is_grid:
+            segs = scene.static.segments
+            if self._static is None or self._static.segments is not segs:
+                self._static = _SegmentTable(segs)
+            d_seg = self._segment_clearance(pose, self._static)
+        if scene.movers and d_seg > 0.0:
+            movers = scene.mover_segments(t)
+            if movers.shape[0]:
+                d_seg = min(d_seg, self._segment_clearance(pose, _SegmentTable(movers)))
+        if not scene.is_grid or d_seg == 0.0:
+            return d_seg
+        return min(d_seg, self._grid_clearance(pose, scene.static))
+
+    def clearance_reference(self, pose: np.ndarray, scene: Scene, t: float) -> float:
+        """`clearance` with every segment through the numpy box test (slow reference)."""
         xb, xf, hw = self.box
         segs = scene.segments_at(t)
         d_seg = _box_segment_clearance(_to_body(pose, segs), xb, xf, hw) if segs.shape[0] else math.inf
         if not scene.is_grid or d_seg == 0.0:
             return d_seg
-        grid = scene.static
+        return min(d_seg, self._grid_clearance(pose, scene.static))
+
+    def _grid_clearance(self, pose: np.ndarray, grid) -> float:
+        """Clearance [m] of the body against an occupancy grid (0 = a sample in an occupied cell)."""
         area, edge = self._samples(grid.resolution)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         ax = pose[0] + c * area[:, 0] - s * area[:, 1]
@@ -116,8 +216,7 @@ class Footprint:
             return 0.0
         ex = pose[0] + c * edge[:, 0] - s * edge[:, 1]
         ey = pose[1] + s * edge[:, 0] + c * edge[:, 1]
-        d_grid = max(float(grid.distance_at(ex, ey).min()) - 0.5 * grid.resolution, 0.0)
-        return min(d_seg, d_grid)
+        return max(float(grid.distance_at(ex, ey).min()) - 0.5 * grid.resolution, 0.0)
 
     def collides(self, pose: np.ndarray, scene: Scene, t: float) -> bool:
         """True when the body touches an obstacle at time t [s]."""

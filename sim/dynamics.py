@@ -10,7 +10,7 @@ actual steering angle delta [rad]. Input: a command (delta_c [rad], v_c [m/s]).
   vehicle.steering_time_constant; tau = 0: delta* = delta_c), then the slew
   limit |delta+ - delta| <= max_steering_rate h.
 * Speed: v+ = v + clip(v_c - v, -max_decel h, max_accel h), 0 <= v <= max_speed.
-* Pose: models.bicycle.arc_step, the exact circular arc for the sub-step with v
+* Pose: models.bicycle.arc_step (inlined on scalars), the exact circular arc for the sub-step with v
   and delta held at their sub-step means (exact when they are constant).
 
 One LiDAR period dt is split into ceil(dt / physics_dt) equal sub-steps.
@@ -25,7 +25,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from models import VehicleParams
-from models.bicycle import arc_step
+from models.bicycle import _SMALL_TURN
+
+
+def _arc(x: float, y: float, theta: float, v: float, delta: float, dt: float,
+         wheelbase: float) -> tuple[float, float, float]:
+    """models.bicycle.arc_step on scalars (the same arithmetic, no array; tests check they agree bit for bit)."""
+    kappa = math.tan(delta) / wheelbase
+    dtheta = v * kappa * dt
+    if abs(dtheta) < _SMALL_TURN:
+        mid = theta + 0.5 * dtheta
+        ds = v * dt
+        return x + ds * math.cos(mid), y + ds * math.sin(mid), theta + dtheta
+    return (x + (math.sin(theta + dtheta) - math.sin(theta)) / kappa,
+            y - (math.cos(theta + dtheta) - math.cos(theta)) / kappa,
+            theta + dtheta)
 
 
 @dataclass(frozen=True)
@@ -85,7 +99,7 @@ class Car:
         self.reset(state if state is not None else CarState(0.0, 0.0, 0.0))
 
     def reset(self, state: CarState) -> None:
-        self._pose = np.array([state.x, state.y, state.theta], dtype=float)
+        self._x, self._y, self._th = float(state.x), float(state.y), float(state.theta)
         self._v = float(state.speed)
         self._delta = float(state.steering)
         self._t = float(state.t)
@@ -94,8 +108,7 @@ class Car:
 
     @property
     def state(self) -> CarState:
-        return CarState(float(self._pose[0]), float(self._pose[1]), float(self._pose[2]),
-                        self._v, self._delta, self._t)
+        return CarState(self._x, self._y, self._th, self._v, self._delta, self._t)
 
     def step(self, steering: float | None, speed: float | None, dt: float) -> CarState:
         """Issue a command (steering [rad], speed [m/s]; None = none) now and advance dt [s]."""
@@ -109,17 +122,21 @@ class Car:
         tau = veh.steering_time_constant if cfg.steering_lag else 0.0
         lag = math.exp(-h / tau) if tau > 0.0 else 0.0
         max_dd = veh.max_steering_rate * h
+        dv_lo, dv_hi = -veh.max_decel * h, veh.max_accel * h
+        v_max, wheelbase = veh.max_speed, veh.wheelbase
+        queue = self._queue
+        x, y, th, v, delta, t = self._x, self._y, self._th, self._v, self._delta, self._t
+        dc, vc = self._target
         for _ in range(n):
-            while self._queue and self._queue[0][0] <= self._t + 1e-9:
-                _, dc, vc = self._queue.popleft()
-                self._target = (dc, vc)
-            dc, vc = self._target
-            d_star = dc + (self._delta - dc) * lag
-            d_new = self._delta + max(-max_dd, min(max_dd, d_star - self._delta))
-            v_new = self._v + max(-veh.max_decel * h, min(veh.max_accel * h, vc - self._v))
-            v_new = max(0.0, min(veh.max_speed, v_new))
-            self._pose = arc_step(self._pose, 0.5 * (self._v + v_new), 0.5 * (self._delta + d_new), h,
-                                  veh.wheelbase)
-            self._delta, self._v = d_new, v_new
-            self._t += h
+            while queue and queue[0][0] <= t + 1e-9:
+                _, dc, vc = queue.popleft()
+            d_star = dc + (delta - dc) * lag
+            d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
+            v_new = v + max(dv_lo, min(dv_hi, vc - v))
+            v_new = max(0.0, min(v_max, v_new))
+            x, y, th = _arc(x, y, th, 0.5 * (v + v_new), 0.5 * (delta + d_new), h, wheelbase)
+            delta, v = d_new, v_new
+            t += h
+        self._target = (dc, vc)
+        self._x, self._y, self._th, self._v, self._delta, self._t = x, y, th, v, delta, t
         return self.state

@@ -168,6 +168,53 @@ def _crossed(p0: np.ndarray, p1: np.ndarray, gate: np.ndarray) -> bool:
     return 0.0 <= s <= 1.0 and 0.0 <= u <= 1.0
 
 
+def _crossed_many(x: np.ndarray, y: np.ndarray, gate: np.ndarray) -> np.ndarray:
+    """`_crossed` for every motion (x[k], y[k]) -> (x[k+1], y[k+1]) at once (the same arithmetic), shape (n-1,)."""
+    ax, ay, bx, by = (float(v) for v in gate)
+    dx, dy = x[1:] - x[:-1], y[1:] - y[:-1]
+    ex, ey = bx - ax, by - ay
+    den = dx * ey - dy * ex
+    qx, qy = ax - x[:-1], ay - y[:-1]
+    ok = np.abs(den) >= 1e-15
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (qx * ey - qy * ex) / den
+        u = (qx * dy - qy * dx) / den
+    return ok & (s >= 0.0) & (s <= 1.0) & (u >= 0.0) & (u <= 1.0)
+
+
+def true_wall_distances(scenario: Scenario, lx: np.ndarray, ly: np.ndarray, true_ranges: np.ndarray,
+                        angles: np.ndarray) -> np.ndarray:
+    """`true_wall_distance` for a whole run at once: LiDAR positions (n,), noise-free scans (n, k) of the beams at
+    `angles` (k,) (for occupancy maps these must include every beam on the followed side). Same values."""
+    lx = np.asarray(lx, dtype=float)
+    if scenario.followed_wall is not None:
+        pts = np.column_stack([lx, np.asarray(ly, dtype=float)])
+        if pts.shape[0] == 0:
+            return np.zeros(0)
+        return point_segment_distance(pts, scenario.followed_wall.segments).min(axis=1)
+    r = np.asarray(true_ranges, dtype=float).reshape(lx.shape[0], -1)
+    side = (angles * scenario.side > 0.0)[None, :] & np.isfinite(r)
+    out = np.where(side, r, math.inf).min(axis=1, initial=math.inf)
+    out[~side.any(axis=1)] = math.nan
+    return out
+
+
+def grader_distances(true_ranges: np.ndarray, angles: np.ndarray, side: int) -> np.ndarray:
+    """`grader_distance` of every scan (rows of true_ranges (n, k), beams at angles (k,)) at once.
+
+    Equal to the per-scan function up to the order of the summation (a few ulp)."""
+    r = np.asarray(true_ranges, dtype=float)
+    ok = np.isfinite(r)
+    rz = np.where(ok, r, 0.0)
+    x = rz * np.cos(angles)
+    y = rz * np.sin(angles)
+    sel = ok & (x > 0.0) & (x < 1.5) & (y * side > 0.0)
+    cnt = np.count_nonzero(sel, axis=1)
+    tot = np.where(sel, np.abs(y), 0.0).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(cnt > 0, tot / np.maximum(cnt, 1), math.nan)
+
+
 # -- closed loop --------------------------------------------------------------------
 @dataclass
 class RunLog:
@@ -219,7 +266,10 @@ def follower_config(scenario: Scenario, controller: str, vehicle: VehicleParams,
 
 def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | None = None,
                 follower: WallFollower | None = None, max_time: float | None = None) -> RunLog:
-    """Run one scenario closed loop with the given controller ("pd" or "mpc")."""
+    """Run one scenario closed loop with the given controller ("pd" or "mpc").
+
+    The ground-truth metrics (true wall distance, grader distance, gate times) are computed
+    after the loop from the logged poses and noise-free scans, vectorised over the run."""
     cfg = config if config is not None else SimConfig(seed=scenario.seed)
     veh = cfg.vehicle
     if follower is None:
@@ -228,25 +278,38 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
     sim = Simulator(scenario.scene, CarState(*scenario.start, speed=0.0), cfg, scenario.lidar)
     lid = sim.lidar_config
     angles = sim.lidar.angles
-    log = RunLog(scenario.name, controller, sim.dt, angle_min=lid.angle_min, angle_increment=lid.angle_increment)
-    gates_done = [False] * scenario.gates.shape[0]
-    log.gate_times = [math.nan] * scenario.gates.shape[0]
+    angle_min, angle_inc, range_min, range_max = lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max
+    log = RunLog(scenario.name, controller, sim.dt, angle_min=angle_min, angle_increment=angle_inc)
+    n_gates = scenario.gates.shape[0]
     finish = np.asarray(scenario.finish, dtype=float) if scenario.finish is not None else None
     t_end = scenario.max_time if max_time is None else max_time
     obs = sim.reset()
-    prev_xy = np.array([obs.state.x, obs.state.y])
     n_steps = int(math.ceil(t_end / sim.dt))
+    # beams the ground truth needs: the followed side (true_wall_distance on maps, the grader)
+    side_cols = np.flatnonzero((angles * scenario.side > 0.0) | (np.sin(angles) * scenario.side > 0.0))
+    side_angles = angles[side_cols]
+    side_ranges = np.empty((n_steps, side_cols.shape[0]))
+    lxs: list[float] = []
+    lys: list[float] = []
+    path_x = [obs.state.x]     # positions after each step (gates)
+    path_y = [obs.state.y]
+    path_t = [obs.t]
+    px, py = obs.state.x, obs.state.y
     end = "timeout"
-    for _ in range(n_steps):
+    perf = time.perf_counter
+    for k in range(n_steps):
         st = obs.state
         t = st.t
-        w0 = time.perf_counter()
-        cmd = follower.step(obs.ranges, lid.angle_min, lid.angle_increment, t, range_min=lid.range_min,
-                            range_max=lid.range_max, speed=st.speed)
-        latency = time.perf_counter() - w0
+        w0 = perf()
+        cmd = follower.step(obs.ranges, angle_min, angle_inc, t, range_min=range_min, range_max=range_max,
+                            speed=st.speed)
+        latency = perf() - w0
         verdict = monitor.check(obs.ranges, angles, st.speed, t, steering=cmd.steering_angle)
         drive_speed = 0.0 if verdict.stop else cmd.speed
-        lx, ly = sim.lidar.origin(st.pose)
+        lx, ly = sim.lidar.origin((st.x, st.y, st.theta))
+        lxs.append(lx)
+        lys.append(ly)
+        side_ranges[k] = obs.true_ranges[side_cols]
         log.t.append(t)
         log.x.append(st.x)
         log.y.append(st.y)
@@ -260,8 +323,6 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
         log.safety_stop.append(verdict.stop)
         log.safety_reason.append(verdict.reason)
         log.est_error.append(cmd.distance_error)
-        log.true_distance.append(true_wall_distance(scenario, (lx, ly), obs.true_ranges, angles))
-        log.grader_distance.append(grader_distance(obs.true_ranges, angles, scenario.side))
         log.clearance.append(obs.clearance)
         log.latency.append(latency)
         log.solve_time.append(cmd.solve_time)
@@ -273,17 +334,25 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
                 end = "collision"
                 break
         obs = sim.step(cmd.steering_angle, drive_speed)
-        xy = np.array([obs.state.x, obs.state.y])
-        log.travelled += float(np.hypot(*(xy - prev_xy)))
-        for k, done in enumerate(gates_done):
-            if not done and _crossed(prev_xy, xy, scenario.gates[k]):
-                gates_done[k] = True
-                log.gate_times[k] = obs.t
-        if finish is not None and log.travelled >= scenario.min_travel and _crossed(prev_xy, xy, finish):
+        x, y = obs.state.x, obs.state.y
+        log.travelled += float(np.hypot(x - px, y - py))
+        path_x.append(x)
+        path_y.append(y)
+        path_t.append(obs.t)
+        if finish is not None and log.travelled >= scenario.min_travel and _crossed((px, py), (x, y), finish):
             log.finished_at = obs.t
             end = "finished"
-            prev_xy = xy
             break
-        prev_xy = xy
+        px, py = x, y
+    n = len(log.t)
+    log.true_distance = true_wall_distances(scenario, np.array(lxs), np.array(lys), side_ranges[:n], side_angles)
+    log.grader_distance = grader_distances(side_ranges[:n], side_angles, scenario.side)
+    log.gate_times = [math.nan] * n_gates
+    if n_gates and len(path_x) > 1:
+        ax, ay = np.array(path_x), np.array(path_y)
+        for g in range(n_gates):
+            hits = np.flatnonzero(_crossed_many(ax, ay, scenario.gates[g]))
+            if hits.size:
+                log.gate_times[g] = path_t[hits[0] + 1]
     log.end_reason = end
     return log.finish()

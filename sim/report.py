@@ -98,7 +98,9 @@ def run_all(names: Iterable[str], controllers: Sequence[str], jobs: int, seed: i
             if bar:
                 bar.update()
     else:
-        ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+        # never fork: a process that has threads (rclpy/DDS in the test session, BLAS pools) can deadlock
+        # its forked children; a fork server is started clean and forks only itself
+        ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
         with ctx.Pool(jobs) as pool:
             for res in pool.imap_unordered(run_task, tasks):
                 results.append(res)

@@ -265,3 +265,84 @@ def test_law_returns_commands_for_no_wall():
     cmd = f.step(np.full(271, 20.0), -2.35, 4.7 / 270)
     assert cmd.source == "no_wall" and math.isfinite(cmd.steering_angle)
     _ = IV
+
+
+# (h) behaviours fixed after the first closed-loop comparison (sim/ scenarios and analytic worlds)
+def _sim_run(name: str, **mpc_overrides):
+    from sim.env import SimConfig, follower_config, run_episode
+    from sim.scenarios import make_scenario
+
+    sc = make_scenario(name)
+    cfg = SimConfig(seed=sc.seed)
+    mcfg = MPCConfig(time_limit=1.0, **mpc_overrides)
+    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=mcfg))
+    return run_episode(sc, "mpc", cfg, follower=follower)
+
+
+@pytest.mark.parametrize("velocity", [0.5, 2.0])
+def test_tight_inside_corner_turns_without_stopping(velocity):
+    # d = 0.25 m: the body edge is 0.10 m from the wall. Slowing to 0 is never the answer when a turn is
+    # feasible (a stopped kinematic car cannot turn), and steering towards the wall must keep the safety
+    # monitor's front zone free of it.
+    log = _sim_run(f"grid_d0.25_v{velocity:.1f}")
+    assert log.end_reason == "finished"
+    assert not log.safety_stop.any()
+    assert not log.collided
+    assert {"stop", "pd_fallback"}.isdisjoint(set(log.source))
+
+
+def _doorway_world():
+    # right wall y = -1 with a 0.9 m doorway at x = 3.0 .. 3.9 and a room behind it
+    wall = np.array([[-5.0, -1.0, 3.0, -1.0], [3.9, -1.0, 30.0, -1.0]])
+    room = np.array([[2.0, -1.0, 2.0, -4.0], [2.0, -4.0, 5.0, -4.0], [5.0, -4.0, 5.0, -1.0]])
+    return wall, room
+
+
+def test_doorway_gap_is_not_a_wall_end_but_a_real_end_is():
+    from benchmarks.scenarios import scan_segments
+    from models.lidar import parse_scan
+    from mpc_wall.mpc import find_wall_end
+    from mpc_wall.perception import PerceptionConfig, fit_side_wall
+
+    wall, room = _doorway_world()
+    pc = PerceptionConfig()
+    for x_lidar in (1.5, 2.5, 3.2):
+        r, a0, inc = scan_segments((x_lidar, 0.0, 0.0), np.vstack([wall, room]))
+        scan = parse_scan(r, a0, inc)
+        est = fit_side_wall(scan, -1, 1.0, pc)
+        assert est.valid
+        assert find_wall_end(scan, est, 0.15, 0.3) is None  # the same line continues beyond the gap
+    # the wall really ends at x = 3 (nothing collinear beyond it): an end
+    r, a0, inc = scan_segments((1.5, 0.0, 0.0), np.vstack([wall[:1], room]))
+    scan = parse_scan(r, a0, inc)
+    end = find_wall_end(scan, fit_side_wall(scan, -1, 1.0, pc), 0.15, 0.3)
+    assert end is not None and abs(end[0] - (3.0 - 1.5)) < 0.1 and abs(end[1] + 1.0) < 0.1
+
+
+def test_doorway_is_passed_closed_loop():
+    from benchmarks.scenarios import Scenario
+
+    wall, room = _doorway_world()
+    sc = Scenario("doorway", np.vstack([wall, room]), wall, (0.0, 0.0, 0.0), 6.0)
+    cfg = FollowerConfig(controller="mpc", velocity=1.5, mpc=MPCConfig(time_limit=1.0))
+    run = closed_loop(cfg, sc, n_beams=1081)
+    pose = np.array(run.pose)
+    assert pose[-1, 0] > 7.0  # drove past the doorway
+    assert np.max(np.abs(pose[:, 1])) < 0.1  # did not turn into it
+    assert np.mean(np.abs(run.error)) < 0.03
+    assert {c.source for c in run.commands} <= {"mpc", "mpc_shifted"}
+
+
+def test_outside_corner_followed_around_in_sim():
+    log = _sim_run("outside_corner")
+    assert log.end_reason == "finished"
+    assert not log.safety_stop.any() and not log.collided
+    err = np.abs(log.true_distance - 1.0)
+    assert np.nanmean(err) < 0.15
+    assert np.mean(np.array(log.source) == "no_wall") < 0.05
+
+
+def test_no_solver_failure_over_loop_closed_loop():
+    log = _sim_run("loop_right")
+    assert log.end_reason == "finished"
+    assert set(log.source) <= {"mpc"}

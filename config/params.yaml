@@ -1,0 +1,144 @@
+# Parameters of the four mpc_wall nodes (ros__parameters form), equal to the built-in defaults.
+# Dotted library settings are nested maps (pd: {kp: ...} is the parameter pd.kp); units in the comments.
+# Used by launch/car.launch.py and launch/sim.launch.py. tests/test_ros_launch.py checks every name and
+# default against the nodes; after changing a default regenerate with
+#   .venv/bin/python -m tests.ros_helpers --write-params
+# sim_bridge also takes start_x / start_y / start_yaw [m, m, rad] (default NaN = the scenario's start).
+
+wall_follower:
+  ros__parameters:
+    scan_topic: "/scan"  # LaserScan input topic (read-only)
+    drive_topic: "/drive"  # AckermannDriveStamped output topic (read-only)
+    drive_frame_id: "base_link"  # frame_id of the drive commands (read-only)
+    vehicle_preset: "mit_racecar"  # vehicle geometry and limits: mit_racecar or f1tenth (read-only)
+    scan_timeout: 0.5  # no scan for this long -> zero speed [s]
+    marker_length: 3.0  # length of the drawn wall lines [m]
+    side: -1  # followed side, +1 left / -1 right.
+    velocity: 1.0  # commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
+    desired_distance: 1.0  # LiDAR-to-wall distance to hold [m] (> 0).
+    controller: "mpc"  # "mpc" (default, mpc_wall.mpc) or "pd" (the seed).
+    pd:
+      kp: 2.0  # proportional gain [rad/m] (2.0 in the report).
+      kd: 1.0  # derivative gain [rad s/m] (1.0 in the report).
+    front_turn:
+      enabled: true  # use the heuristic.
+      half_angle: 0.04363323129985824  # half-width of the forward cone [rad] (2.5 deg in the report).
+      c_v: 0.7  # speed coefficient [s]. The report does not give it; 0.7 s makes the trigger distance at 1 m/s and...
+      c_d: 1.5  # desired-distance coefficient [-] (1.5 in the report).
+    seek:
+      curvature: 0.6  # path curvature towards the followed side [1/m] (bounded by the steering limit).
+      speed_factor: 0.5  # fraction of the configured velocity while seeking [-].
+    perception:
+      method: "robust"  # "robust" (RANSAC + weighted LS, default) or "lstsq" (the seed's fit).
+      sector_min: 0.17453292519943295  # start of the side sector, from the heading towards the side [rad].
+      sector_max: 2.356194490192345  # end of the side sector [rad] (> pi/2 looks behind the LiDAR).
+      range_cut_factor: 2.0  # side points farther than factor x desired distance are dropped.
+      min_fit_range: 1.0  # ... but the cut is never below this range [m].
+      min_points: 5  # fewest inliers for a valid wall.
+      inlier_threshold: 0.05  # RANSAC inlier band, perpendicular [m].
+      max_residual: 0.1  # weighted RMS residual above which the wall is not trusted [m].
+      max_wall_angle: 1.0471975511965976  # a side fit steeper than this relative to the heading is not a wall to follow (it is the far wall ...
+      front_half_angle: 0.5235987755982988  # half-width of the front-wall sector [rad].
+      front_range: 6.0  # farthest range considered for the wall ahead [m].
+      max_front_obliquity: 1.0471975511965976  # largest angle between the front wall's normal and the heading [rad].
+      range_max: 30.0  # beams beyond this are dropouts [m].
+    safety:
+      stopping:
+        model: "seed"  # "seed" or "physics".
+        min_distance: 0.3  # seed floor d_min [m] (0.3 in the report).
+        time_gain: 0.5  # seed slope k [s] (0.5 in the report).
+        d0: 0.15  # physics standstill margin [m].
+        reaction_time: 0.15  # physics reaction (detection + actuation) time [s].
+        brake_decel: 3.0  # physics braking deceleration, positive [m/s^2].
+      side_distance: 0.05  # minimum lateral clearance of the body [m].
+      lateral_margin: 0.05  # front zone half-width beyond the body half-width [m].
+      blind_fraction: 0.5  # fraction of unusable front-cone beams that counts as blind (0..1].
+      release_margin: 0.1  # extra clearance needed to release a stop [m].
+      release_time: 0.2  # the clearance must hold this long before release [s].
+      range_max: 30.0  # beams beyond this are ignored [m].
+    mpc:
+      horizon_steps: 20  # N, number of steps (>= 2). Ignored when time_steps is given.
+      horizon_time: 2.0  # T = sum of the steps [s]. 2.0 s covers, at 4 m/s, the seed stopping distance (2.0 m) plus a 90 de...
+      dt_ratio: 4.0  # last step / first step [-] (>= 1); steps grow linearly.
+      w_lateral: 30.0  # (LiDAR-to-wall distance - desired)^2 [1/(m^2 s)].
+      w_heading: 3.0  # (heading - wall direction)^2 [1/(rad^2 s)].
+      w_steering: 1.0  # steering angle^2 [1/(rad^2 s)].
+      w_steering_rate: 0.05  # steering rate^2 [s/rad^2].
+      w_speed: 2.0  # (speed - commanded velocity)^2 [s/m^2] (speed modulation only).
+      w_accel: 0.1  # acceleration^2 [s^3/m^2].
+      terminal: "riccati"  # "riccati" (the discrete LQR cost-to-go of the lateral dynamics at the commanded velocity and the ...
+      terminal_factor: 5.0  # diagonal terminal weight = factor x stage weight [s].
+      slack_l1: 30.0  # exact L1 penalty on soft-constraint violations [1/m].
+      slack_l2: 300.0  # L2 penalty on soft-constraint violations [1/m^2].
+      speed_modulation: true  # speed is a state with acceleration as input, and the plan may slow down for corners; off = consta...
+      max_decel: 3.0  # largest planned deceleration, positive [m/s^2] (also capped by vehicle.max_decel).
+      delay: 0.02  # compute + actuation latency; the initial state is propagated by it with the current command befor...
+      integrator_substeps: 1  # RK4 sub-steps per horizon step.
+      max_iter: 4000  # ADMM iteration cap per solve.
+      time_limit: 0.01  # wall-clock cap per solve [s].
+      eps_abs: 0.0001  # OSQP tolerances.
+      eps_rel: 0.0001  # OSQP tolerances.
+      max_shifted_steps: 3  # consecutive failed solves answered from the shifted previous plan ("mpc_shifted") before the PD l...
+      max_pd_steps: 40  # further failed solves answered by the PD law ("pd_fallback") before the car stops ("stop").
+      lost_wall_time: 2.0  # how long a remembered wall end (outside corner) is still followed around after the wall is lost [s].
+      end_jump: 0.3  # range jump beyond the last wall beam that marks the wall's end (an occlusion edge: outside corner...
+      end_min_extent: 0.5  # a gap is not a wall end when the same wall line continues beyond it (a doorway, a side corridor, ...
+      turn_candidate_heading: 0.5  # with a wall ahead, a plan that turns away from the followed wall by less than this [rad] while sl...
+      corner_min_speed: 0.5  # speed floor of the plan while a wall is ahead and a full-lock turn away from the followed wall is...
+      corner_block_tolerance: 0.1  # the front counts as blocked (floor 0, the plan may stop) when that turn's stop point would cross ...
+      stop_buffer: 0.03  # extra clearance of the stop point (bumper + stopping distance along the arc) to the followed wall...
+
+safety_controller:
+  ros__parameters:
+    scan_topic: "/scan"  # LaserScan input topic (read-only)
+    command_topic: "/vesc/low_level/ackermann_cmd"  # the command actually going to the motors, for the speed (read-only)
+    safety_topic: "/vesc/low_level/input/safety"  # the mux's safety input (read-only)
+    drive_frame_id: "base_link"  # frame_id of the stop commands (read-only)
+    vehicle_preset: "mit_racecar"  # vehicle geometry: mit_racecar or f1tenth (read-only)
+    scan_timeout: 0.5  # no scan for this long -> stop [s]
+    safety:
+      stopping:
+        model: "seed"  # "seed" or "physics".
+        min_distance: 0.3  # seed floor d_min [m] (0.3 in the report).
+        time_gain: 0.5  # seed slope k [s] (0.5 in the report).
+        d0: 0.15  # physics standstill margin [m].
+        reaction_time: 0.15  # physics reaction (detection + actuation) time [s].
+        brake_decel: 3.0  # physics braking deceleration, positive [m/s^2].
+      side_distance: 0.05  # minimum lateral clearance of the body [m].
+      lateral_margin: 0.05  # front zone half-width beyond the body half-width [m].
+      blind_fraction: 0.5  # fraction of unusable front-cone beams that counts as blind (0..1].
+      release_margin: 0.1  # extra clearance needed to release a stop [m].
+      release_time: 0.2  # the clearance must hold this long before release [s].
+      range_max: 30.0  # beams beyond this are ignored [m].
+
+drive_mux:
+  ros__parameters:
+    input_names: ["teleop", "safety", "navigation"]  # input names, unique (read-only)
+    input_topics: ["/vesc/low_level/input/teleop", "/vesc/low_level/input/safety", "/drive"]  # input topics, one per name (read-only)
+    input_priorities: [100, 50, 10]  # input priorities, higher wins [-] (read-only)
+    input_timeouts: [0.2, 0.2, 0.5]  # an input is live this long after its last message [s] (read-only)
+    output_topic: "/vesc/low_level/ackermann_cmd"  # output topic (read-only)
+    output_frame_id: "base_link"  # frame_id of the output when no input is live (read-only)
+    rate: 50.0  # output rate [Hz] (read-only)
+
+sim_bridge:
+  ros__parameters:
+    scan_topic: "/scan"  # LaserScan output topic (read-only)
+    odom_topic: "/odom"  # Odometry output topic (read-only)
+    drive_topic: "/vesc/low_level/ackermann_cmd"  # AckermannDriveStamped command input (read-only)
+    initialpose_topic: "/initialpose"  # PoseWithCovarianceStamped reset input (read-only)
+    laser_frame_id: "laser"  # frame of the scans (read-only)
+    odom_frame_id: "odom"  # frame of the odometry pose = the world frame (read-only)
+    base_frame_id: "base_link"  # child frame of the odometry (rear axle) (read-only)
+    vehicle_preset: "mit_racecar"  # vehicle: mit_racecar or f1tenth (read-only)
+    scenario: "loop_right"  # world and start from sim.scenarios; empty = map / segments (read-only)
+    map: ""  # without a scenario: shipped map name or map YAML path (read-only)
+    segments: [0.0]  # without scenario and map: walls, flat x0, y0, x1, y1, ... [m] (read-only)
+    boxes: [0.0]  # extra static boxes: flat cx, cy, length, width, ... [m] (read-only)
+    lidar_preset: ""  # LiDAR: mit_sim or hokuyo_ust10lx; empty = the scenario's (read-only)
+    noise_std: -1.0  # range noise standard deviation [m]; < 0 = the preset's (read-only)
+    time_scale: 1.0  # simulated seconds per wall-clock second [-] (read-only)
+    latency: 0.02  # command -> actuator delay [s] (read-only)
+    command_timeout: 0.5  # a command older than this counts as zero speed [s] (wall clock)
+    seed: 0  # random seed of the measurement noise (read-only)
+    publish_tf: true  # publish odom -> base_link on /tf and base_link -> laser on /tf_static (needs tf2_msgs) (read-only)

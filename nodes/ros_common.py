@@ -1,0 +1,168 @@
+"""Shared ROS 2 plumbing of the nodes: parameter declaration, message helpers, main()."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+import numpy as np
+import rclpy
+from ackermann_msgs.msg import AckermannDriveStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from nodes.config_params import ParamSpec
+
+# Commands: reliable, shallow (a stale command is worthless).
+COMMAND_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+
+
+def descriptor(description: str, *, float_range: tuple[float, float] | None = None,
+               int_range: tuple[int, int, int] | None = None, read_only: bool = False) -> ParameterDescriptor:
+    """A ParameterDescriptor with an optional range (int_range = (from, to, step))."""
+    d = ParameterDescriptor(description=description, read_only=read_only)
+    if float_range is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
+                                                     to_value=float(float_range[1]), step=0.0)]
+    if int_range is not None:
+        d.integer_range = [IntegerRange(from_value=int(int_range[0]), to_value=int(int_range[1]),
+                                        step=int(int_range[2]))]
+    return d
+
+
+def declare_specs(node: Node, specs: Iterable[ParamSpec],
+                  ranges: Mapping[str, tuple] | None = None,
+                  read_only: Iterable[str] = ()) -> dict[str, Any]:
+    """Declare each spec with a descriptor; returns name -> value (overrides applied)."""
+    ranges = ranges or {}
+    ro = set(read_only)
+    out: dict[str, Any] = {}
+    overrides = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public accessor
+    for s in specs:
+        ov = overrides.get(s.name)
+        if isinstance(s.default, float) and ov is not None and ov.type_ == Parameter.Type.INTEGER:
+            # `-p velocity:=2` or `velocity: 2` in a params file means 2.0
+            overrides[s.name] = Parameter(s.name, Parameter.Type.DOUBLE, float(ov.value))
+        r = ranges.get(s.name)
+        kwargs: dict[str, Any] = {}
+        if r is not None and isinstance(s.default, float):
+            kwargs["float_range"] = r
+        elif r is not None and isinstance(s.default, int) and not isinstance(s.default, bool):
+            kwargs["int_range"] = r
+        p = node.declare_parameter(s.name, s.default, descriptor(s.description, read_only=s.name in ro, **kwargs))
+        out[s.name] = p.value
+    return out
+
+
+def int_to_double_pre_set(node: Node) -> Callable[[list[Parameter]], list[Parameter]]:
+    """A pre-set callback that turns an integer into a double for double parameters
+    (so `ros2 param set /wall_follower velocity 2` works like `... velocity 2.0`)."""
+
+    def callback(params: list[Parameter]) -> list[Parameter]:
+        out = []
+        for p in params:
+            if (p.type_ == Parameter.Type.INTEGER and node.has_parameter(p.name)
+                    and node.get_parameter(p.name).type_ == Parameter.Type.DOUBLE):
+                out.append(Parameter(p.name, Parameter.Type.DOUBLE, float(p.value)))
+            else:
+                out.append(p)
+        return out
+
+    return callback
+
+
+PARAMETER_TYPE_NAMES = {v: k for k, v in vars(ParameterType).items() if k.startswith("PARAMETER_")}
+
+
+def stamp_to_sec(stamp: Any) -> float:
+    """builtin_interfaces/Time -> seconds [s]."""
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def sec_to_stamp(t: float, stamp: Any) -> Any:
+    """Write seconds [s] into a builtin_interfaces/Time (0 for a non-finite time)."""
+    if not math.isfinite(t) or t < 0.0:
+        t = 0.0
+    sec = int(math.floor(t))
+    stamp.sec = sec
+    stamp.nanosec = min(int(round((t - sec) * 1e9)), 999_999_999)
+    return stamp
+
+
+def scan_ranges(msg: Any) -> np.ndarray:
+    """LaserScan.ranges as a float64 array (zero-copy view of the float32 buffer when possible)."""
+    r = msg.ranges
+    try:
+        return np.frombuffer(r, dtype=np.float32).astype(np.float64)
+    except (TypeError, ValueError):
+        return np.asarray(list(r), dtype=np.float64)
+
+
+def drive_msg(steering: float, speed: float, frame_id: str, stamp: Any | None = None) -> AckermannDriveStamped:
+    """An AckermannDriveStamped with the given steering [rad] and speed [m/s]."""
+    msg = AckermannDriveStamped()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.drive.steering_angle = float(steering) if math.isfinite(steering) else 0.0
+    msg.drive.speed = float(speed) if math.isfinite(speed) else 0.0
+    return msg
+
+
+class Throttle:
+    """True at most once per period [s] (steady clock) per key."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self._last: dict[str, float] = {}
+
+    def __call__(self, key: str = "") -> bool:
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= self.period:
+            self._last[key] = now
+            return True
+        return False
+
+
+def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """The Jazzy main loop: init, spin, clean shutdown on Ctrl-C / SIGTERM (exit 0, no traceback)."""
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    try:
+        # the executor exists before the node logs that it is up: a Ctrl-C right after that log line
+        # must not land inside the executor's constructor (rclpy then prints an ignored AttributeError)
+        executor = SingleThreadedExecutor()
+        try:
+            node = node_factory()
+        except (ValueError, ImportError, ParameterException) as exc:  # bad params file: say why, no traceback
+            print(f"error: invalid configuration: {exc}", file=sys.stderr)
+            return 1
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main_for(node_cls: type) -> Callable[[list[str] | None], None]:
+    """A console-script entry point for a node class."""
+
+    def main(args: list[str] | None = None) -> None:
+        sys.exit(run(node_cls, args))
+
+    return main

@@ -1,0 +1,148 @@
+"""ROS 2 node `safety_controller`: stop the car before it hits something.
+
+  in   scan_topic (/scan)                              sensor_msgs/LaserScan, sensor-data QoS
+  in   command_topic (/vesc/low_level/ackermann_cmd)   the command going to the motors (its speed
+                                                       sets the stopping distance)
+  out  safety_topic (/vesc/low_level/input/safety)     zero-speed AckermannDriveStamped while stopped
+  out  ~/stop                                          std_msgs/Bool, the verdict of every scan
+
+Each scan goes through safety.SafetyMonitor.check at the commanded speed and steering
+(the velocity-dependent stopping distance along the steering arc, side clearance,
+release hysteresis). While it says stop, a zero-speed
+command is published on the mux's safety input on every scan; the mux's safety
+timeout releases the car once the monitor clears. No scan for scan_timeout [s] also
+publishes the stop (the car is blind). Parameters: the topics, vehicle_preset and
+every field of SafetyConfig as safety.* (safety.stopping.model, .time_gain, ...).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from ackermann_msgs.msg import AckermannDriveStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Bool
+
+from models.params import preset
+from nodes.config_params import ParamSpec, flatten, rebuild
+from nodes.ros_common import (
+    COMMAND_QOS,
+    Throttle,
+    declare_specs,
+    drive_msg,
+    int_to_double_pre_set,
+    main_for,
+    scan_ranges,
+    stamp_to_sec,
+)
+from safety import SafetyConfig, SafetyMonitor
+
+
+def safety_specs() -> list[ParamSpec]:
+    """Parameters of the safety controller."""
+    return [
+        ParamSpec("scan_topic", "/scan", "LaserScan input topic (read-only)"),
+        ParamSpec("command_topic", "/vesc/low_level/ackermann_cmd",
+                  "the command actually going to the motors, for the speed (read-only)"),
+        ParamSpec("safety_topic", "/vesc/low_level/input/safety", "the mux's safety input (read-only)"),
+        ParamSpec("drive_frame_id", "base_link", "frame_id of the stop commands (read-only)"),
+        ParamSpec("vehicle_preset", "mit_racecar", "vehicle geometry: mit_racecar or f1tenth (read-only)"),
+        ParamSpec("scan_timeout", 0.5, "no scan for this long -> stop [s]"),
+    ]
+
+
+class SafetyControllerNode(Node):
+    """Wires scans and the motor command to `SafetyMonitor.check`."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("safety_controller", **kwargs)
+        own = safety_specs()
+        p = declare_specs(self, own, ranges={"scan_timeout": (0.01, 60.0)},
+                          read_only=[s.name for s in own if s.name != "scan_timeout"])
+        self.vehicle = preset(p["vehicle_preset"])
+        specs = flatten(SafetyConfig(), prefix="safety.")
+        self._config_names = {s.name for s in specs}
+        values = declare_specs(self, specs)
+        config = rebuild(SafetyConfig(), {k.removeprefix("safety."): v for k, v in values.items()})
+        self.monitor = SafetyMonitor(self.vehicle, config)
+        self._scan_timeout = float(p["scan_timeout"])
+        self._frame_id = p["drive_frame_id"]
+        self.add_pre_set_parameters_callback(int_to_double_pre_set(self))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._pub = self.create_publisher(AckermannDriveStamped, p["safety_topic"], COMMAND_QOS)
+        self._stop_pub = self.create_publisher(Bool, "~/stop", 10)
+        self.create_subscription(LaserScan, p["scan_topic"], self._on_scan, qos_profile_sensor_data)
+        self.create_subscription(AckermannDriveStamped, p["command_topic"], self._on_command, COMMAND_QOS)
+        self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
+        self.speed = 0.0
+        self.steering = 0.0
+        self._started = time.monotonic()
+        self._last_scan: float | None = None
+        self._reason = "clear"
+        self._warn = Throttle(2.0)
+        d = config.stopping
+        self.get_logger().info(
+            f"stopping distance model {d.model!r}: {d.distance(1.0):.2f} m at 1 m/s, {d.distance(2.0):.2f} m at 2 m/s; "
+            f"{p['scan_topic']} + {p['command_topic']} -> {p['safety_topic']}"
+        )
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        updates = {p.name.removeprefix("safety."): p.value for p in params if p.name in self._config_names}
+        for p in params:
+            if p.name == "scan_timeout":
+                self._scan_timeout = float(p.value)
+        if updates:
+            try:
+                config = rebuild(self.monitor.config, updates)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.monitor = SafetyMonitor(self.vehicle, config)
+        return SetParametersResult(successful=True)
+
+    def _on_command(self, msg: AckermannDriveStamped) -> None:
+        v, delta = msg.drive.speed, msg.drive.steering_angle
+        self.speed = float(v) if math.isfinite(v) else self.vehicle.max_speed
+        if math.isfinite(delta):
+            self.steering = max(-self.vehicle.max_steering_angle, min(self.vehicle.max_steering_angle, float(delta)))
+
+    def _on_scan(self, msg: LaserScan) -> None:
+        self._last_scan = time.monotonic()
+        try:
+            ranges = scan_ranges(msg)
+            n = ranges.shape[0]
+            angles = float(msg.angle_min) + float(msg.angle_increment) * np.arange(n, dtype=float)
+            verdict = self.monitor.check(ranges, angles, self.speed, stamp_to_sec(msg.header.stamp),
+                                         steering=self.steering)
+            stop, reason = verdict.stop, verdict.reason
+        except Exception as exc:  # never die on a scan; an unreadable scan stops the car
+            stop, reason = True, f"exception: {type(exc).__name__}"
+        if stop:  # zero speed; the steering held as commanded (the safety zone follows the steering arc)
+            self._pub.publish(drive_msg(self.steering, 0.0, self._frame_id, msg.header.stamp))
+        if reason != self._reason:
+            if stop and reason != "hold":
+                self.get_logger().warn(f"STOP ({reason}) at {self.speed:.2f} m/s")
+            elif not stop:
+                self.get_logger().info("clear: releasing")
+            self._reason = reason
+        self._stop_pub.publish(Bool(data=bool(stop)))
+
+    def _check_stale(self) -> None:
+        since = self._last_scan if self._last_scan is not None else self._started
+        age = time.monotonic() - since
+        if age > self._scan_timeout:
+            self._pub.publish(drive_msg(self.steering, 0.0, self._frame_id, self.get_clock().now().to_msg()))
+            self._stop_pub.publish(Bool(data=True))
+            if self._warn("stale"):
+                self.get_logger().warn(f"no scan for {age:.2f} s: STOP (blind)")
+
+
+main = main_for(SafetyControllerNode)
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,77 @@
+"""safety_controller over DDS without the simulator: malformed and stale scans stop, a clear scan releases."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ackermann_msgs.msg import AckermannDriveStamped
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Bool
+
+from tests.ros_helpers import no_traceback
+from tests.scans import beam_angles, ray_to_line
+
+pytestmark = pytest.mark.ros
+
+ANGLES, A0, INC = beam_angles(100)
+
+
+def scan(ranges, angle_min=A0, angle_increment=INC, k=[0]) -> LaserScan:  # noqa: B006 - a stamp counter
+    k[0] += 1
+    msg = LaserScan()
+    msg.header.stamp.sec = 2000 + k[0]
+    msg.header.frame_id = "laser"
+    msg.angle_min, msg.angle_increment = float(angle_min), float(angle_increment)
+    msg.angle_max = float(angle_min + (len(ranges) - 1) * angle_increment) if len(ranges) else float(angle_min)
+    msg.range_min, msg.range_max = 0.02, 30.0
+    msg.ranges = [float(r) for r in ranges]
+    return msg
+
+
+def test_safety_controller_verdicts_over_dds(start_node, probe):
+    node = start_node("safety_controller", {"scan_timeout": 0.5})
+    scans = probe.publisher(LaserScan, "/scan", qos_profile_sensor_data)
+    command = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd")
+    safety = probe.subscribe(AckermannDriveStamped, "/vesc/low_level/input/safety")
+    stop = probe.subscribe(Bool, "/safety_controller/stop")
+    moving = AckermannDriveStamped()
+    moving.drive.speed = 2.0
+    corridor = np.minimum(ray_to_line(ANGLES, 0.0, -1.0, 1.0), ray_to_line(ANGLES, 0.0, 1.0, 1.0))
+
+    def verdict(make, expect: bool, timeout: float = 20.0) -> bool:
+        """Publish fresh scans (the release hysteresis runs on scan stamps) until the verdict is `expect`."""
+        def check():
+            command.publish(moving)
+            scans.publish(make())
+            return stop and stop[-1].data == expect
+
+        stop.clear()
+        return probe.spin_until(check, timeout)
+
+    clear = lambda: scan(corridor)  # noqa: E731
+    assert verdict(clear, False, 30.0), node.output()  # clear corridor at 2 m/s
+    wall_ahead = np.minimum(corridor, ray_to_line(ANGLES, 1.0, 0.0, 0.9))  # 0.725 m ahead of the bumper < d(2 m/s) = 1 m
+    assert verdict(lambda: scan(wall_ahead), True)
+    safety.clear()
+    assert probe.spin_until(lambda: scans.publish(scan(wall_ahead)) or len(safety) >= 3, 5.0)
+    assert all(m.drive.speed == 0.0 for m in safety)
+    assert verdict(clear, False)  # released after the hysteresis
+    bad_scans = {
+        "all_nan": lambda: scan([math.nan] * 100),
+        "empty": lambda: scan([]),
+        "increment_nan": lambda: scan([1.0] * 100, A0, math.nan),
+        "too_close": lambda: scan([-math.inf] * 100),
+    }
+    for name, bad in bad_scans.items():
+        assert verdict(bad, True), name
+        assert node.alive()
+        assert verdict(clear, False), name
+    # no scans at all: blind -> stop, repeatedly
+    safety.clear()
+    probe.spin(1.5)
+    assert len(safety) >= 3 and all(m.drive.speed == 0.0 for m in safety)
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()

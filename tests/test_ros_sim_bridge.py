@@ -1,0 +1,63 @@
+"""sim_bridge over DDS: LaserScan and Odometry fields against the world's geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from nav_msgs.msg import Odometry
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+
+from models.params import mit_racecar
+from sim.lidar import lidar_preset
+from tests.ros_helpers import no_traceback
+
+pytestmark = pytest.mark.ros
+
+
+def test_scan_and_odom_match_the_world(start_node, probe):
+    # walls: y = 0 (right of the car) and x = 5 (ahead); car at (0, 1) heading +x
+    segments = [-5.0, 0.0, 5.0, 0.0, 5.0, 0.0, 5.0, 5.0]
+    scans = probe.subscribe(LaserScan, "/scan", qos_profile_sensor_data)
+    odom = probe.subscribe(Odometry, "/odom")
+    node = start_node("sim_bridge", {"scenario": "", "segments": segments, "start_x": 0.0, "start_y": 1.0,
+                                     "start_yaw": 0.0, "lidar_preset": "hokuyo_ust10lx", "noise_std": 0.0})
+    assert probe.spin_until(lambda: len(scans) >= 3 and len(odom) >= 3, 30.0), node.output()
+    msg = scans[-1]
+    cfg = lidar_preset("hokuyo_ust10lx")
+    n = len(msg.ranges)
+    assert n == cfg.n_beams == 1081
+    assert msg.header.frame_id == "laser"
+    assert msg.angle_min == pytest.approx(cfg.angle_min, abs=1e-6)
+    assert msg.angle_max == pytest.approx(msg.angle_min + (n - 1) * msg.angle_increment, abs=1e-5)  # REP 117
+    assert msg.angle_increment == pytest.approx(cfg.angle_increment, rel=1e-6)
+    assert (msg.range_min, msg.range_max) == pytest.approx((cfg.range_min, cfg.range_max))
+    assert msg.scan_time == pytest.approx(1.0 / cfg.rate)
+    t0, t1 = (s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in scans[-2:])
+    assert t1 > t0
+    r = np.asarray(msg.ranges, dtype=float)
+    angles = msg.angle_min + msg.angle_increment * np.arange(n)
+    lidar_x = mit_racecar().lidar_x
+    right = int(np.argmin(np.abs(angles + math.pi / 2)))
+    ahead = int(np.argmin(np.abs(angles)))
+    assert r[right] == pytest.approx(1.0 / math.cos(angles[right] + math.pi / 2), abs=1e-3)  # d / cos(theta)
+    assert r[ahead] == pytest.approx((5.0 - lidar_x) / math.cos(angles[ahead]), abs=1e-3)
+    left = int(np.argmin(np.abs(angles - math.pi / 2)))
+    assert math.isinf(r[left])  # no return: +inf (REP 117)
+    o = odom[-1]
+    assert (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
+    assert (o.pose.pose.position.x, o.pose.pose.position.y) == pytest.approx((0.0, 1.0), abs=1e-6)
+    assert o.twist.twist.linear.x == 0.0  # no command: at rest
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
+
+
+def test_occupancy_map_scenario(start_node, probe):
+    scans = probe.subscribe(LaserScan, "/scan", qos_profile_sensor_data)
+    node = start_node("sim_bridge", {"scenario": "stata"})
+    assert probe.spin_until(lambda: len(scans) >= 2, 30.0), node.output()
+    r = np.asarray(scans[-1].ranges, dtype=float)
+    assert np.isfinite(r).sum() > 0.5 * r.size and np.nanmin(r) > 0.0
+    assert node.interrupt() == 0

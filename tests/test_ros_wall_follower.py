@@ -1,0 +1,226 @@
+"""wall_follower over DDS: runtime parameters (spec test 2), bad and stale scans, clean shutdown (test 5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from ackermann_msgs.msg import AckermannDriveStamped
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
+from std_msgs.msg import Float32
+from visualization_msgs.msg import Marker, MarkerArray
+
+from tests.ros_helpers import no_traceback
+from tests.scans import beam_angles, wall_scan
+
+pytestmark = pytest.mark.ros
+
+N_BEAMS = 100
+ANGLES, A0, INC = beam_angles(N_BEAMS)
+RIGHT, LEFT = 1.0, 1.5  # corridor: right wall 1.0 m, left wall 1.5 m from the LiDAR
+
+
+class ScanFeed:
+    """Publishes scans with unique stamps and finds the drive command that answers each."""
+
+    def __init__(self, probe) -> None:
+        self.probe = probe
+        self.pub = probe.publisher(LaserScan, "/scan", qos_profile_sensor_data)
+        self.drives = probe.subscribe(AckermannDriveStamped, "/drive")
+        self.errors = probe.subscribe(Float32, "/wall_follower/distance_error")
+        self.k = 0
+
+    def corridor(self) -> LaserScan:
+        r = np.minimum(wall_scan(ANGLES, RIGHT, 0.0, -1), wall_scan(ANGLES, LEFT, 0.0, 1))
+        return self.message(r.astype(np.float32).tolist(), A0, INC)
+
+    def message(self, ranges, angle_min, angle_increment, angle_max=None) -> LaserScan:
+        msg = LaserScan()
+        self.k += 1
+        t = 1000.0 + 0.025 * self.k  # 40 Hz stamps (the MPC uses their differences)
+        msg.header.stamp.sec = int(t)
+        msg.header.stamp.nanosec = int(round((t - int(t)) * 1e9)) % 1_000_000_000
+        msg.header.frame_id = "laser"
+        msg.angle_min = float(angle_min)
+        msg.angle_increment = float(angle_increment)
+        n = len(ranges)
+        msg.angle_max = float(angle_max) if angle_max is not None else float(angle_min + (n - 1) * angle_increment)
+        msg.range_min = 0.02
+        msg.range_max = 30.0
+        msg.ranges = [float(x) for x in ranges]
+        return msg
+
+    def answer(self, msg: LaserScan, timeout: float = 10.0, repeat: float = 0.05) -> AckermannDriveStamped | None:
+        """Publish msg (again every `repeat` s: best-effort QoS) until the drive that answers its stamp arrives."""
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+
+        def find():
+            return next((d for d in reversed(self.drives) if (d.header.stamp.sec, d.header.stamp.nanosec) == key),
+                        None)
+
+        end = self.probe.node.get_clock().now().nanoseconds + int(timeout * 1e9)
+        while self.probe.node.get_clock().now().nanoseconds < end:
+            self.pub.publish(msg)
+            self.probe.spin(repeat)
+            found = find()
+            if found is not None:
+                return found
+        return None
+
+    def steady(self, timeout: float = 20.0) -> AckermannDriveStamped | None:
+        """A fresh corridor scan, answered."""
+        return self.answer(self.corridor(), timeout)
+
+    def error_after(self, msg: LaserScan) -> float:
+        """The distance error published right after the drive that answers msg."""
+        self.errors.clear()
+        assert self.answer(msg) is not None
+        assert self.probe.spin_until(lambda: len(self.errors) > 0, 5.0)
+        return self.errors[-1].data
+
+
+def test_runtime_parameters_take_effect_and_invalid_values_are_rejected(start_node, probe):
+    node = start_node("wall_follower", {"scan_timeout": 2.0, "controller": "pd"})
+    feed = ScanFeed(probe)
+    first = feed.steady(30.0)
+    assert first is not None, node.output()
+    assert first.drive.speed == pytest.approx(1.0)
+    assert feed.error_after(feed.corridor()) == pytest.approx(RIGHT - 1.0, abs=0.03)
+
+    # valid updates take effect on the next scan
+    (result,) = probe.set_parameters("wall_follower", {"velocity": 2.0})
+    assert result.successful, result.reason
+    assert feed.steady().drive.speed == pytest.approx(2.0)
+    (result,) = probe.set_parameters("wall_follower", {"desired_distance": 0.8})
+    assert result.successful, result.reason
+    assert feed.error_after(feed.corridor()) == pytest.approx(RIGHT - 0.8, abs=0.03)
+    (result,) = probe.set_parameters("wall_follower", {"side": 1})
+    assert result.successful, result.reason
+    assert feed.error_after(feed.corridor()) == pytest.approx(LEFT - 0.8, abs=0.03)
+
+    # invalid values are rejected with a reason; the old value stays
+    invalid = [
+        ("velocity", -1.0, ""),
+        ("velocity", 9.0, ""),
+        ("velocity", "fast", ""),
+        ("desired_distance", 0.0, "desired_distance"),
+        ("desired_distance", math.nan, ""),
+        ("side", 0, ""),
+        ("side", 2, ""),
+        ("controller", "bang_bang", "controller"),
+        ("pd.kp", -1.0, ""),
+        ("perception.min_points", 1, "min_points"),
+        ("scan_topic", "/other", ""),
+    ]
+    for name, value, needle in invalid:
+        (result,) = probe.set_parameters("wall_follower", {name: value})
+        assert not result.successful, (name, value)
+        assert result.reason and needle in result.reason, (name, value, result.reason)
+    values = probe.get_parameters("wall_follower", ["velocity", "desired_distance", "side", "controller", "pd.kp"])
+    assert values == {"velocity": 2.0, "desired_distance": 0.8, "side": 1, "controller": "pd", "pd.kp": 2.0}
+    assert feed.steady().drive.speed == pytest.approx(2.0)
+    assert feed.error_after(feed.corridor()) == pytest.approx(LEFT - 0.8, abs=0.03)
+
+    # an integer for a double parameter is taken as a double (`ros2 param set ... velocity 1`)
+    (result,) = probe.set_parameters("wall_follower", {"velocity": 1})
+    assert result.successful, result.reason
+    assert probe.get_parameters("wall_follower", ["velocity"]) == {"velocity": 1.0}
+    assert feed.steady().drive.speed == pytest.approx(1.0)
+
+    # switching the law at runtime: the MPC is built in the parameter callback
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+    markers = probe.subscribe(MarkerArray, "/wall_follower/markers")
+    (result,) = probe.set_parameters("wall_follower", {"controller": "mpc"})
+    assert result.successful, result.reason
+    assert feed.steady().drive.speed > 0.0
+
+    def law():
+        feed.pub.publish(feed.corridor())
+        for msg in reversed(diagnostics):
+            values = {kv.key: kv.value for kv in msg.status[0].values}
+            return values.get("controller") == "mpc" and values.get("active_law") == "mpc"
+        return False
+
+    assert probe.spin_until(law, 10.0), [m.status[0].values for m in diagnostics[-2:]]
+    # RViz markers in the scan's frame: the fitted wall, the wall ahead (none here) and the MPC's path
+    assert probe.spin_until(lambda: feed.answer(feed.corridor()) and markers, 10.0)
+    by_ns = {m.ns: m for m in markers[-1].markers}
+    assert set(by_ns) == {"wall", "front_wall", "mpc_path"}
+    assert all(m.header.frame_id == "laser" for m in by_ns.values())
+    assert by_ns["wall"].action == Marker.ADD and len(by_ns["wall"].points) == 2
+    assert all(p.y == pytest.approx(LEFT, abs=0.05) for p in by_ns["wall"].points)  # side +1: the left wall
+    assert by_ns["front_wall"].action == Marker.DELETE
+    path = by_ns["mpc_path"]
+    assert path.action == Marker.ADD and len(path.points) >= 3
+    assert path.points[0].x == pytest.approx(-0.275, abs=0.1)  # rear axle -> laser frame
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
+
+
+BAD_SCANS = {
+    "all_nan": lambda f: f.message([math.nan] * N_BEAMS, A0, INC),
+    "all_inf": lambda f: f.message([math.inf] * N_BEAMS, A0, INC),
+    "mixed_nan_neg_inf": lambda f: f.message([math.nan, -math.inf, 0.0, -1.0] * (N_BEAMS // 4), A0, INC),
+    "zero_length": lambda f: f.message([], A0, INC, angle_max=-A0),
+    "angle_max_inconsistent": lambda f: f.message([1.0] * N_BEAMS, A0, INC, angle_max=A0 + 3.0 * N_BEAMS * INC),
+    "increment_nan": lambda f: f.message([1.0] * N_BEAMS, A0, math.nan, angle_max=0.0),
+    "increment_zero": lambda f: f.message([1.0] * N_BEAMS, A0, 0.0, angle_max=A0),
+    "angle_min_inf": lambda f: f.message([1.0] * N_BEAMS, -math.inf, INC, angle_max=0.0),
+    "huge_values": lambda f: f.message([1e30] * N_BEAMS, A0, INC),
+}
+
+
+@pytest.mark.parametrize("controller", ["mpc", "pd"])
+def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, probe, controller):
+    node = start_node("wall_follower", {"scan_timeout": 0.5, "controller": controller})
+    feed = ScanFeed(probe)
+    ok = feed.steady(30.0)
+    assert ok is not None and ok.drive.speed == pytest.approx(1.0), node.output()
+    for name, make in BAD_SCANS.items():
+        answer = feed.answer(make(feed))
+        assert answer is not None, (name, node.output())
+        assert answer.drive.speed == 0.0, name
+        assert math.isfinite(answer.drive.steering_angle) and abs(answer.drive.steering_angle) <= 0.34, name
+        assert node.alive(), node.output()
+        assert feed.steady().drive.speed == pytest.approx(1.0), name  # recovers on the next good scan
+    assert "unusable scan" in node.output()
+
+    # stale: no scan for longer than scan_timeout -> zero speed, repeatedly
+    feed.drives.clear()
+    probe.spin(1.5)
+    assert len(feed.drives) >= 5
+    assert all(d.drive.speed == 0.0 for d in feed.drives[-5:])
+    assert "no scan for" in node.output()
+    assert feed.steady().drive.speed == pytest.approx(1.0)  # and drives again when scans return
+
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
+
+
+@pytest.mark.parametrize(
+    ("params", "needle"),
+    [
+        ({"velocity": 9.0}, "velocity"),
+        ({"velocity": "fast"}, "velocity"),
+        ({"desired_distance": -1.0}, "desired_distance"),
+        ({"side": 0}, "side"),
+        ({"controller": "bang_bang"}, "controller"),
+        ({"perception.min_points": 1}, "min_points"),
+    ],
+)
+def test_invalid_startup_parameters_exit_with_a_message_and_no_traceback(start_node, params, needle):
+    node = start_node("wall_follower", params)
+    assert node.proc.wait(30) == 1, node.output()
+    err = node.stderr()
+    assert "invalid configuration" in err and needle in err, err
+    assert no_traceback(err), err
+
+
+def test_integer_values_for_double_parameters_are_accepted_at_startup(start_node, probe):
+    node = start_node("wall_follower", {"velocity": 2, "desired_distance": 1, "controller": "pd"})
+    assert probe.get_parameters("wall_follower", ["velocity", "desired_distance"]) == {
+        "velocity": 2.0, "desired_distance": 1.0}
+    assert node.interrupt() == 0
