@@ -29,6 +29,7 @@ import numpy as np
 
 from models import VehicleParams
 from mpc_wall import FollowerConfig, WallFollower
+from mpc_wall.mpc_config import MPCConfig
 from safety import SafetyMonitor
 from sim.collision import Footprint
 from sim.dynamics import Car, CarState, DynamicsConfig
@@ -259,7 +260,16 @@ class RunLog:
         return self
 
 
+#: the MPC's wall-clock cap per solve in the simulator [s]. The simulator is not real time: with the car's
+#: 10 ms cap a loaded machine would change the results from run to run. max_iter still bounds every
+#: solve, and the controller latency is measured and reported.
+SIM_SOLVER_TIME_LIMIT = 1.0
+
+
 def follower_config(scenario: Scenario, controller: str, vehicle: VehicleParams, **overrides) -> FollowerConfig:
+    """The follower a scenario runs: its side, speed and distance; reproducible solver bounds."""
+    if "mpc" not in overrides:
+        overrides["mpc"] = MPCConfig(time_limit=SIM_SOLVER_TIME_LIMIT)
     return FollowerConfig(side=scenario.side, velocity=scenario.velocity, desired_distance=scenario.desired_distance,
                           controller=controller, vehicle=vehicle, **overrides)
 
