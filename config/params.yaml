@@ -44,10 +44,10 @@ wall_follower:
       range_max: 30.0  # beams beyond this are dropouts [m].
     safety:
       stopping:
-        model: "seed"  # "seed" or "physics".
+        model: "physics"  # "seed" or "physics".
         min_distance: 0.3  # seed floor d_min [m] (0.3 in the report).
         time_gain: 0.5  # seed slope k [s] (0.5 in the report).
-        d0: 0.15  # physics standstill margin [m].
+        d0: 0.2  # physics standstill margin [m].
         reaction_time: 0.15  # physics reaction (detection + actuation) time [s].
         brake_decel: 3.0  # physics braking deceleration, positive [m/s^2].
       side_distance: 0.05  # minimum lateral clearance of the body [m].
@@ -98,10 +98,10 @@ safety_controller:
     scan_timeout: 0.5  # no scan for this long -> stop [s]
     safety:
       stopping:
-        model: "seed"  # "seed" or "physics".
+        model: "physics"  # "seed" or "physics".
         min_distance: 0.3  # seed floor d_min [m] (0.3 in the report).
         time_gain: 0.5  # seed slope k [s] (0.5 in the report).
-        d0: 0.15  # physics standstill margin [m].
+        d0: 0.2  # physics standstill margin [m].
         reaction_time: 0.15  # physics reaction (detection + actuation) time [s].
         brake_decel: 3.0  # physics braking deceleration, positive [m/s^2].
       side_distance: 0.05  # minimum lateral clearance of the body [m].

@@ -49,6 +49,15 @@ class Scan:
     def n_valid(self) -> int:
         return int(self.ranges.shape[0])
 
+    def rear_axle_points(self, lidar_x: float, lidar_y: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The valid points in the rear-axle frame [m], for a LiDAR mounted at (lidar_x, lidar_y) [m]."""
+        return to_rear_axle(self.x, self.y, lidar_x, lidar_y)
+
+
+def to_rear_axle(x: np.ndarray, y: np.ndarray, lidar_x: float, lidar_y: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Laser-frame points -> rear-axle frame [m] (the LiDAR is not rotated relative to the body)."""
+    return x + lidar_x, y + lidar_y
+
 
 @lru_cache(maxsize=16)
 def _beam_table(angle_min: float, angle_increment: float, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

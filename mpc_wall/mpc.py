@@ -20,10 +20,13 @@ acts, long steps to see a corner; at 4 m/s the horizon covers 8 m, more than the
 Geometry (from perception, mapped into the rear-axle frame): the followed wall
 in normal form D(p) = n . p - c (distance, positive on the car's side), its
 direction w, and optionally its end point p_e (an outside corner / doorway).
-Beyond the end ((p - p_e) . w > 0) the distance is |p - p_e|: the plan follows a
-circle of radius d_des around the wall end, and the heading reference is the
-circle's tangent. A wall ahead (front-wall detector) is the half-plane
-n_f . p <= c_f.
+Beyond the end ((p - p_e) . w > 0) on the car's side ((p - p_e) . n >= 0) the
+distance is |p - p_e| (a quarter circle around the end; heading reference its
+tangent), and behind it ((p - p_e) . n < 0) it is (p - p_e) . w, the distance to
+the wall turned by 90 deg (the line through p_e along -n; heading reference -n):
+a rounded convex corner. (A full circle made the plan's tail curl on around the
+end, a U-turn into the block, with metres of side slack.) A wall ahead
+(front-wall detector) is the half-plane n_f . p <= c_f.
 
 Cost (stage weights per second, times dt_k; 0.5 z'Pz + q'z in the QP):
 
@@ -62,7 +65,9 @@ the followed wall started now would keep the stop point free,
 v_k >= min(v_corner, v_0 + a_max t_k), v_corner = min(velocity,
 MPCConfig.corner_min_speed): inside the horizon slowing down is cheaper than the
 turn (its lateral cost lies beyond the horizon), and a stopped kinematic car
-cannot turn; when the front is really blocked the floor is 0.
+cannot turn; when the front is really blocked the floor is 0 (the full-lock turn
+is one CasADi rollout, the steering / speed ramps of the initial guesses closed
+form: no Python loop over the horizon).
 
 Solution (real-time iteration): the previous plan's inputs, shifted by the time
 since the last scan, are rolled out from the current state; dynamics,
@@ -74,7 +79,9 @@ current command. Linearised around a straight rollout, turning has no
 first-order effect on the distance to a wall straight ahead (d cos(theta) /
 d theta = 0 at theta = 0): when a wall is ahead and the plan hardly turns but
 slows down or uses slack, a second QP is solved around a full-lock turn away
-from the followed wall and the plan with the lower objective wins. A cold start
+from the followed wall and the plan with the lower objective wins (not when the
+followed wall has an end: at an outside corner the turn is towards the wall and
+the circle piece of D already linearises it; turning away cannot help). A cold start
 (no plan) is linearised around an acceleration towards the commanded speed,
 not around standstill (where steering does nothing). Every solve is bounded (max_iter, time_limit) and its status
 checked; on failure: warm start reset, the shifted previous plan
@@ -167,6 +174,7 @@ class Linearisation:
     a_cols: np.ndarray
     b_rows: np.ndarray
     b_cols: np.ndarray
+    rollout: ca.Function | None = None  # [s0, vec(U)] -> vec(S (5, N+1)) (no Jacobians)
 
 
 def build_linearisation(wheelbase: float, substeps: int, steps: np.ndarray) -> Linearisation:
@@ -196,9 +204,10 @@ def build_linearisation(wheelbase: float, substeps: int, steps: np.ndarray) -> L
     Anz, Bnz, C = J.map(n_steps)(S[:, :n_steps], U, D)
     out = ca.vertcat(ca.vec(S), ca.vec(Anz), ca.vec(Bnz), ca.vec(C))
     fun = ca.Function("rollout_and_jacobians", [arg], [out], {"cse": True})
+    roll = ca.Function("rollout", [arg], [ca.vec(S)], {"cse": True})
     ar, ac = a_sp.get_triplet()
     br, bc = b_sp.get_triplet()
-    return Linearisation(F, J, fun, np.asarray(ar), np.asarray(ac), np.asarray(br), np.asarray(bc))
+    return Linearisation(F, J, fun, np.asarray(ar), np.asarray(ac), np.asarray(br), np.asarray(bc), roll)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -278,13 +287,18 @@ class WallGeometry:
         ref = np.full_like(d, math.atan2(wy, wx))
         if self.has_end:
             dx, dy = px - self.end_x, py - self.end_y
-            beyond = dx * wx + dy * wy > 0.0
+            along = dx * wx + dy * wy
+            beyond = along > 0.0
             if beyond.any():
+                # a quarter circle around the end on the car's side, then the wall turned by 90 deg
+                # (the line through the end along -normal): a rounded convex corner, not a U-turn
+                behind = beyond & (dx * self.normal_x + dy * self.normal_y < 0.0)
                 rad = np.maximum(np.hypot(dx, dy), 1e-6)
-                d = np.where(beyond, rad, d)
-                gx = np.where(beyond, dx / rad, gx)
-                gy = np.where(beyond, dy / rad, gy)
-                ref = np.where(beyond, np.arctan2(self.side * dx, -self.side * dy), ref)
+                d = np.where(behind, along, np.where(beyond, rad, d))
+                gx = np.where(behind, wx, np.where(beyond, dx / rad, gx))
+                gy = np.where(behind, wy, np.where(beyond, dy / rad, gy))
+                ref = np.where(behind, math.atan2(-self.normal_y, -self.normal_x),
+                               np.where(beyond, np.arctan2(self.side * dx, -self.side * dy), ref))
         if self.has_turn:
             dt_ = self.turn_offset - (self.turn_normal_x * px + self.turn_normal_y * py)
             on = dt_ < d
@@ -743,6 +757,11 @@ class QPMPC:
         self.box_l, self.box_u = lo, hi
 
     # -- per scan ------------------------------------------------------------
+    def rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """States (N+1, 5) of the inputs U (N, 2) from x0 (the model's RK4 steps, one CasADi call)."""
+        out = np.asarray(self.lin.rollout(np.concatenate((x0, U.ravel())))).ravel()
+        return out.reshape(self.n + 1, NX)
+
     def linearise(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Rollout of inputs U (N, 2) from x0 and the Jacobians along it -> (S (N+1,5), A_nz, B_nz, c (N,5))."""
         n, lin = self.n, self.lin
@@ -943,7 +962,9 @@ class MPCLaw:
         if U_ref is None:
             U_ref = self._cold_guess(x0, cfg.velocity)
         plan = self._solve_checked(prob, U_ref, y_warm)
-        if front is not None and self._needs_turn_candidate(plan, prob):
+        if front is not None and not geom.has_end and self._needs_turn_candidate(plan, prob):
+            # (at an outside corner the turn is towards the followed wall, around its end: the
+            # circle piece of D already linearises it; a turn away cannot help)
             y_keep = mem.y
             alt = self._solve_checked(prob, self._turn_guess(x0, cfg.velocity), None)
             if alt is not None and (plan is None or not alt.objective >= plan.objective):
@@ -993,45 +1014,63 @@ class MPCLaw:
         v = min(cfg.velocity, m.corner_min_speed)
         if v <= 0.0:
             return 0.0
-        veh, dt = cfg.vehicle, self.qp.dt
+        veh = cfg.vehicle
         v = max(v, min(float(x0[IV]), cfg.velocity)) if x0[IV] < v else v
         reach = veh.front_overhang + cfg.safety.stopping.distance(v)
         lim = front.offset - (0.5 * veh.width + cfg.safety.side_distance) + m.corner_block_tolerance
-        target = -cfg.side * veh.max_steering_angle
-        x, y, th, delta = float(x0[IX]), float(x0[IY]), float(x0[ITH]), float(x0[IDL])
-        for k in range(self.n):
-            if front.normal_x * (x + reach * math.cos(th)) + front.normal_y * (y + reach * math.sin(th)) > lim:
-                return 0.0
-            if -cfg.side * th - abs(math.atan2(front.normal_y, front.normal_x)) > 0.5 * math.pi:
-                break  # turned parallel to the wall ahead
-            delta += float(np.clip(target - delta, -veh.max_steering_rate * dt[k], veh.max_steering_rate * dt[k]))
-            x, y, th = arc_step(np.array([x, y, th]), v, delta, float(dt[k]), veh.wheelbase)
-        return v
+        # the full-lock turn at constant speed v (one CasADi rollout, no loop over the horizon)
+        s0 = np.array([x0[IX], x0[IY], x0[ITH], x0[IDL], v])
+        U = np.zeros((self.n, NU))
+        U[:, IRATE] = self._steer_ramp(float(x0[IDL]), -cfg.side * veh.max_steering_angle)
+        S = self._rollout(s0, U)[:-1]
+        x, y, th = S[:, IX], S[:, IY], S[:, ITH]
+        cross = front.normal_x * (x + reach * np.cos(th)) + front.normal_y * (y + reach * np.sin(th)) > lim
+        parallel = -cfg.side * th - abs(math.atan2(front.normal_y, front.normal_x)) > 0.5 * math.pi
+        last = int(np.argmax(parallel)) if parallel.any() else self.n - 1  # turned parallel to the wall ahead
+        return 0.0 if cross[:last + 1].any() else v
+
+    def _rollout(self, s0: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """States (N+1, 5) of inputs U from s0: the QP's CasADi rollout, else (a reference solver
+        without one) exact arcs."""
+        roll = getattr(self.qp, "rollout", None)
+        if roll is not None:
+            return roll(s0, U)
+        S = np.empty((self.n + 1, NX))
+        S[0] = s0
+        wb = self.cfg.vehicle.wheelbase
+        for k, dt in enumerate(self.qp.dt):
+            d, v = S[k, IDL] + U[k, IRATE] * dt, S[k, IV] + U[k, IACC] * dt
+            S[k + 1, :3] = arc_step(S[k, :3], v, d, float(dt), wb)
+            S[k + 1, IDL], S[k + 1, IV] = d, v
+        return S
+
+    def _steer_ramp(self, delta0: float, target: float) -> np.ndarray:
+        """Steering rates (N,) that move the steering from delta0 to target at the rate limit, then hold."""
+        veh, t = self.cfg.vehicle, self.qp.times
+        d = delta0 + np.clip(target - delta0, -veh.max_steering_rate * t, veh.max_steering_rate * t)
+        return np.diff(d) / self.qp.dt
+
+    def _speed_ramp(self, v0: float, v_ref: float) -> np.ndarray:
+        """Accelerations (N,) that move the speed from v0 to v_ref at the limits, then hold."""
+        if not self.mcfg.speed_modulation:
+            return np.zeros(self.n)
+        veh, t = self.cfg.vehicle, self.qp.times
+        v = v0 + np.clip(v_ref - v0, -min(self.mcfg.max_decel, veh.max_decel) * t, veh.max_accel * t)
+        return np.diff(v) / self.qp.dt
 
     def _cold_guess(self, x0: np.ndarray, v_ref: float) -> np.ndarray:
         """Cold-start inputs: steering held, speed towards v_ref at the limits (a rollout at
         standstill linearises to a model in which steering does nothing)."""
         U = np.zeros((self.n, NU))
-        if self.mcfg.speed_modulation:
-            v, dt, veh = float(x0[IV]), self.qp.dt, self.cfg.vehicle
-            for k in range(self.n):
-                U[k, IACC] = float(np.clip((v_ref - v) / dt[k], -min(self.mcfg.max_decel, veh.max_decel), veh.max_accel))
-                v += U[k, IACC] * dt[k]
+        U[:, IACC] = self._speed_ramp(float(x0[IV]), v_ref)
         return U
 
     def _turn_guess(self, x0: np.ndarray, v_ref: float) -> np.ndarray:
         """Inputs of a turn away from the followed wall: steering to full lock at the rate limit,
         speed towards v_ref at the acceleration limits (the QP's linearisation point)."""
-        veh, dt = self.cfg.vehicle, self.qp.dt
-        target = -self.cfg.side * veh.max_steering_angle
         U = np.zeros((self.n, NU))
-        delta, v = float(x0[IDL]), float(x0[IV])
-        for k in range(self.n):
-            rate = float(np.clip((target - delta) / dt[k], -veh.max_steering_rate, veh.max_steering_rate))
-            acc = float(np.clip((v_ref - v) / dt[k], -min(self.mcfg.max_decel, veh.max_decel), veh.max_accel)) if self.mcfg.speed_modulation else 0.0
-            U[k] = rate, acc
-            delta += rate * dt[k]
-            v += acc * dt[k]
+        U[:, IRATE] = self._steer_ramp(float(x0[IDL]), -self.cfg.side * self.cfg.vehicle.max_steering_angle)
+        U[:, IACC] = self._speed_ramp(float(x0[IV]), v_ref)
         return U
 
     def _solve_checked(self, prob: MPCProblem, U_ref: np.ndarray, y_warm: np.ndarray | None) -> MPCPlan | None:

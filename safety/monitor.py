@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models import VehicleParams
+from models.lidar import to_rear_axle
 from safety.stopping import StoppingDistance
 
 CLEAR = "clear"
@@ -156,14 +157,14 @@ def check_scan(
         if cone.any():
             if np.any(cone & (r == -np.inf)):
                 return SafetyVerdict(True, "too_close", 0.0, math.inf, d_stop)
-            unusable = ~(np.isfinite(r) & (r > 0.0)) & ~(r == np.inf)
-            if np.count_nonzero(cone & unusable) > config.blind_fraction * np.count_nonzero(cone):
+            # unusable: NaN, 0 or negative (+inf > 0 is a valid "no return"; -inf was handled above)
+            n_unusable = np.count_nonzero(cone & ~(r > 0.0))
+            if n_unusable > config.blind_fraction * np.count_nonzero(cone):
                 return SafetyVerdict(True, "blind", 0.0, math.inf, d_stop)
-        ok = np.isfinite(r) & (r > 0.0) & (r <= config.range_max)
+        ok = (r > 0.0) & (r <= config.range_max)  # drops NaN, +-inf, <= 0 (range_max is finite)
     r = r[ok]
     a = a[ok]
-    x = vehicle.lidar_x + r * np.cos(a)
-    y = vehicle.lidar_y + r * np.sin(a)
+    x, y = to_rear_axle(r * np.cos(a), r * np.sin(a), vehicle.lidar_x, vehicle.lidar_y)
     ay = np.abs(y)
 
     along_body = (x >= -vehicle.rear_overhang) & (x <= bumper)

@@ -9,6 +9,13 @@ front bumper at speed v [m/s]:
       d(v) = d0 + v t_react + v^2 / (2 a_brake)
 
 `slope(v)` = dd/dv [s] is what the MPC needs to linearise the constraint.
+
+The default is "physics" with d0 = 0.2 m, t_react = 0.15 s (one 40 Hz scan period +
+20 ms actuation latency + margin) and a_brake = 3.0 m/s^2 (below the car's 4 m/s^2):
+it matches the report's measurements where they were taken (0.25 .. 2 m/s:
+0.32 m / 0.52 m / 1.17 m at 0.5 / 1 / 2 m/s against the seed's 0.3 / 0.5 / 1.0 m) and
+stays safe beyond them, where the seed's straight line does not: at 4 m/s the seed
+gives 2.0 m, less than the 2.2 m the car needs to react and brake (v^2 / 8 + 0.045 v).
 """
 
 from __future__ import annotations
@@ -32,10 +39,10 @@ class StoppingDistance:
         brake_decel: physics braking deceleration, positive [m/s^2].
     """
 
-    model: str = "seed"
+    model: str = "physics"
     min_distance: float = 0.3
     time_gain: float = 0.5
-    d0: float = 0.15
+    d0: float = 0.2
     reaction_time: float = 0.15
     brake_decel: float = 3.0
 

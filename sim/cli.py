@@ -2,6 +2,8 @@
 
     mpc-wall compare [--quick] [--out DIR] [--jobs N]      MPC vs PD report (DIR/report.md, results.json, plots/)
     mpc-wall sim --scenario NAME --controller pd|mpc [--plot FILE] [--record FILE.mcap]
+    mpc-wall faults [--quick] [--out DIR] [--jobs N]       fault-injection campaign (DIR/faults.md, faults.json)
+    mpc-wall stop-test                                     safety-stop margins at 0.5 .. 4 m/s
     mpc-wall bench-sim                                     simulated seconds per wall second
     mpc-wall list                                          scenario names
 """
@@ -65,6 +67,30 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     return 1 if metrics.get("error") else 0
 
 
+def _cmd_faults(args: argparse.Namespace) -> int:
+    from sim.faults import campaign
+
+    controllers = args.controllers.split(",") if args.controllers else ("pd", "mpc")
+    payload = campaign(args.out, quick=args.quick, jobs=args.jobs, seed=args.seed, controllers=controllers,
+                       stop_test_too=not args.no_stop_test)
+    tot = payload["totals"]["all"]
+    bad_stops = sum(1 for r in payload["stop_test"] if r["contact"] or r["min_clearance"] < 0.0)
+    print(f"wrote {args.out}/faults.md, faults.json ({tot['runs']} runs, {payload['faults_injected']} faults injected, "
+          f"{tot['collisions']} collisions, {tot['unsafe_commands']} unsafe commands, {tot['errors']} errors, "
+          f"{bad_stops} stop-test failures)")
+    return 1 if tot["collisions"] or tot["unsafe_commands"] or tot["errors"] or bad_stops else 0
+
+
+def _cmd_stop_test(args: argparse.Namespace) -> int:
+    from sim.faults import STOP_TEST_SPEEDS, stop_table, stop_test
+
+    speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else STOP_TEST_SPEEDS
+    controllers = args.controllers.split(",") if args.controllers else ("pd", "mpc")
+    rows = stop_test(speeds, controllers)
+    print("\n".join(stop_table(rows)))
+    return 1 if any(r["contact"] or r["min_clearance"] < 0.0 for r in rows) else 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from sim.bench import main as bench_main
 
@@ -102,6 +128,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--record", default="", help="record scan/drive/odom as a rosbag2 MCAP (needs rosbags)")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=_cmd_sim)
+    f = sub.add_parser("faults", help="fault-injection campaign over the suite and the grid (+ the stop test)")
+    f.add_argument("--quick", action="store_true", help="the quick suite and grid subset")
+    f.add_argument("--out", default="report", help="output directory (default: report)")
+    f.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1), help="parallel processes")
+    f.add_argument("--controllers", default="", help="comma-separated controllers (default: pd,mpc)")
+    f.add_argument("--no-stop-test", action="store_true", help="skip the safety-stop test")
+    f.add_argument("--seed", type=int, default=0)
+    f.set_defaults(func=_cmd_faults)
+    st = sub.add_parser("stop-test", help="safety stop guarantee: obstacle at the stopping distance, 0.5 .. 4 m/s")
+    st.add_argument("--speeds", default="", help="comma-separated speeds [m/s] (default: 0.5,1.0,...,4.0)")
+    st.add_argument("--controllers", default="", help="comma-separated controllers (default: pd,mpc)")
+    st.set_defaults(func=_cmd_stop_test)
     b = sub.add_parser("bench-sim", help="simulator speed benchmark")
     b.add_argument("rest", nargs=argparse.REMAINDER)
     b.set_defaults(func=_cmd_bench)

@@ -33,6 +33,7 @@ from mpc_wall.mpc_config import MPCConfig
 from safety import SafetyMonitor
 from sim.collision import Footprint
 from sim.dynamics import Car, CarState, DynamicsConfig
+from sim.faults import FaultConfig, FaultInjector
 from sim.lidar import LIDAR_PRESETS, Lidar, LidarConfig
 from sim.scenarios import Scenario
 from sim.world import Scene, point_segment_distance
@@ -250,6 +251,7 @@ class RunLog:
     end_reason: str = ""
     angle_min: float = 0.0
     angle_increment: float = 0.0
+    faults: dict = field(default_factory=dict)
 
     def finish(self) -> RunLog:
         for name in ("t", "x", "y", "theta", "speed", "steering", "cmd_steering", "cmd_speed", "drive_speed",
@@ -275,8 +277,13 @@ def follower_config(scenario: Scenario, controller: str, vehicle: VehicleParams,
 
 
 def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | None = None,
-                follower: WallFollower | None = None, max_time: float | None = None) -> RunLog:
+                follower: WallFollower | None = None, max_time: float | None = None,
+                faults: FaultConfig | None = None) -> RunLog:
     """Run one scenario closed loop with the given controller ("pd" or "mpc").
+
+    faults (sim.faults.FaultConfig; None = none, the nominal loop): corrupted or lost scans go to the follower
+    and to the safety check alike (the safety check stays last in the command path), forced solver failures,
+    extra scan latency / jitter, a slower steering servo; log.faults counts what was injected.
 
     The ground-truth metrics (true wall distance, grader distance, gate times) are computed
     after the loop from the logged poses and noise-free scans, vectorised over the run."""
@@ -293,6 +300,7 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
     n_gates = scenario.gates.shape[0]
     finish = np.asarray(scenario.finish, dtype=float) if scenario.finish is not None else None
     t_end = scenario.max_time if max_time is None else max_time
+    inj = FaultInjector(faults, lid, veh, follower, sim) if faults is not None else None
     obs = sim.reset()
     n_steps = int(math.ceil(t_end / sim.dt))
     # beams the ground truth needs: the followed side (true_wall_distance on maps, the grader)
@@ -310,11 +318,17 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
     for k in range(n_steps):
         st = obs.state
         t = st.t
-        w0 = perf()
-        cmd = follower.step(obs.ranges, angle_min, angle_inc, t, range_min=range_min, range_max=range_max,
-                            speed=st.speed)
-        latency = perf() - w0
-        verdict = monitor.check(obs.ranges, angles, st.speed, t, steering=cmd.steering_angle)
+        ranges = obs.ranges if inj is None else inj.deliver(obs.ranges, t)
+        if ranges is None:  # scan lost: nothing reaches the follower or the safety check
+            cmd, verdict, hold = inj.no_scan(t)
+            latency = 0.0
+        else:
+            hold = False
+            w0 = perf()
+            cmd = follower.step(ranges, angle_min, angle_inc, t, range_min=range_min, range_max=range_max,
+                                speed=st.speed)
+            latency = perf() - w0
+            verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle)
         drive_speed = 0.0 if verdict.stop else cmd.speed
         lx, ly = sim.lidar.origin((st.x, st.y, st.theta))
         lxs.append(lx)
@@ -337,13 +351,15 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
         log.latency.append(latency)
         log.solve_time.append(cmd.solve_time)
         if cfg.keep_scans:
-            log.scans.append(obs.ranges)
+            log.scans.append(obs.ranges if ranges is None else ranges)
         if obs.collision:
             log.collided = True
             if cfg.stop_on_collision:
                 end = "collision"
                 break
-        obs = sim.step(cmd.steering_angle, drive_speed)
+        if inj is not None:
+            inj.commanded(t, cmd.steering_angle, drive_speed, hold)
+        obs = sim.step(None, None) if hold else sim.step(cmd.steering_angle, drive_speed)
         x, y = obs.state.x, obs.state.y
         log.travelled += float(np.hypot(x - px, y - py))
         path_x.append(x)
@@ -365,4 +381,6 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
             if hits.size:
                 log.gate_times[g] = path_t[hits[0] + 1]
     log.end_reason = end
+    if inj is not None:
+        log.faults = inj.summary()
     return log.finish()

@@ -29,6 +29,10 @@ from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.nmpc_reference import NMPCReference
 from safety.stopping import StoppingDistance
 
+#: every MPC built in a test gets a generous wall-clock cap (max_iter still bounds each solve): a cold solve on a
+#: loaded CI machine must not hit the car's 10 ms limit. Only tests about the time limit itself may lower it.
+GENEROUS = MPCConfig(time_limit=1.0)
+
 
 def right_wall(distance: float) -> WallGeometry:
     """Right wall y = -distance (rear-axle frame) as D(p) = y + distance."""
@@ -84,6 +88,7 @@ def test_qp_matches_ipopt_nmpc(with_corner):
     law = MPCLaw(cfg)
     for _ in range(10):
         plan = law.solve(prob)
+        assert plan is not None, law.last_result
     res, ref = NMPCReference(cfg).solve(prob, np.zeros((law.n, 2)))
     assert res.ok and ref is not None
     assert abs(plan.states[1, IDL] - ref.states[1, IDL]) < 2e-3
@@ -94,7 +99,7 @@ def test_qp_matches_ipopt_nmpc(with_corner):
 # (c) hard limits over closed loops
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_limits_never_exceeded(name):
-    cfg = FollowerConfig(controller="mpc", velocity=2.0)
+    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=GENEROUS)
     veh = cfg.vehicle
     run = closed_loop(cfg, SCENARIOS[name](), n_beams=271)
     delta = np.array([c.steering_angle for c in run.commands])
@@ -113,9 +118,10 @@ def test_limits_never_exceeded(name):
 
 
 def test_plan_respects_rate_limit():
-    cfg = FollowerConfig(controller="mpc", velocity=2.0)
+    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=GENEROUS)
     law = MPCLaw(cfg)
     plan = law.solve(MPCProblem(np.array([0.0, 0.6, 0.3, 0.0, 2.0]), right_wall(1.0), None, 2.0))
+    assert plan is not None, law.last_result
     # the plan holds the limits to the OSQP tolerance (commands are clipped exactly, see the closed-loop test)
     rate = np.diff(plan.states[:, IDL]) / cfg.mpc.steps
     assert np.all(np.abs(rate) <= cfg.vehicle.max_steering_rate * 1.01)
@@ -124,13 +130,14 @@ def test_plan_respects_rate_limit():
 
 # (d) corner instance: the predicted path keeps the clearance to the wall ahead
 def test_predicted_path_keeps_corner_clearance():
-    cfg = FollowerConfig(controller="mpc", velocity=2.0)
+    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=GENEROUS)
     veh = cfg.vehicle
     wall = WallGeometry(-1, 0.0, 1.0, -1.0, turn_normal_x=1.0, turn_normal_y=0.0, turn_offset=4.0)
     prob = MPCProblem(np.array([0.0, 0.0, 0.0, 0.0, 2.0]), wall, FrontConstraint(1.0, 0.0, 4.0), 2.0)
     law = MPCLaw(cfg)
     for _ in range(3):
         plan = law.solve(prob)
+        assert plan is not None, law.last_result
     assert plan.slack < 1e-3
     margin = 0.5 * veh.width + cfg.safety.side_distance
     x, y, th, v = plan.states[:, IX], plan.states[:, IY], plan.states[:, ITH], plan.states[:, IV]
@@ -221,7 +228,7 @@ def test_speed_drops_before_corner_and_recovers():
 
 
 def test_outside_corner_is_followed_around():
-    cfg = FollowerConfig(controller="mpc", velocity=1.0)
+    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=GENEROUS)
     run = closed_loop(cfg, SCENARIOS["outside_corner"](), n_beams=1081)
     x, y, th = run.pose[-1]
     assert abs(th + math.pi / 2) < 0.15  # heading down the new wall
@@ -258,7 +265,7 @@ def test_default_horizon_covers_corner_at_top_speed():
 
 
 def test_law_returns_commands_for_no_wall():
-    cfg = FollowerConfig(controller="mpc")
+    cfg = FollowerConfig(controller="mpc", mpc=GENEROUS)
     f = WallFollower(cfg)
     cmd = f.step(np.full(271, np.inf), -2.35, 4.7 / 270)
     assert cmd.source in ("no_returns", "no_wall")
@@ -346,3 +353,37 @@ def test_no_solver_failure_over_loop_closed_loop():
     log = _sim_run("loop_right")
     assert log.end_reason == "finished"
     assert set(log.source) <= {"mpc"}
+
+
+def test_wall_end_is_a_rounded_90_degree_corner_not_a_u_turn():
+    # right wall y = -1 ending at (2, -1): beyond the end a quarter circle of the end's distance on the car's
+    # side, then the wall turned by 90 deg (the line x = 2 going down), with its heading reference
+    g = WallGeometry(-1, 0.0, 1.0, -1.0, end_x=2.0, end_y=-1.0)
+    px = np.array([0.0, 2.0, 3.0, 3.0, 3.5])
+    py = np.array([0.0, 0.0, -1.0, -3.0, -5.0])
+    d, gx, gy = g.distance(px, py)
+    np.testing.assert_allclose(d, [1.0, 1.0, 1.0, 1.0, 1.5])
+    np.testing.assert_allclose(gx, [0.0, 0.0, 1.0, 1.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(gy, [1.0, 1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    ref = g.heading_reference(px, py, np.zeros(5))
+    np.testing.assert_allclose(ref[[0, 1]], 0.0, atol=1e-12)
+    np.testing.assert_allclose(ref[2:], -0.5 * math.pi, atol=1e-12)  # heading down the turned wall, not back
+    # continuous across the circle / line seam
+    d2, _, _ = g.distance(np.array([3.0, 3.0]), np.array([-1.0 + 1e-9, -1.0 - 1e-9]))
+    assert abs(d2[0] - d2[1]) < 1e-6
+
+
+def test_outside_corner_plan_turns_90_degrees_not_back():
+    # at an outside corner the plan follows the new wall down instead of circling the end (a U-turn)
+    cfg = FollowerConfig(controller="mpc", velocity=1.5, mpc=GENEROUS)
+    wall = WallGeometry(-1, 0.0, 1.0, -1.0, end_x=0.3, end_y=-1.0)
+    prob = MPCProblem(np.array([-1.0, 0.0, 0.0, 0.0, 1.5]), wall, None, 1.5)
+    law = MPCLaw(cfg)
+    for _ in range(5):  # iterate the real-time iteration to convergence
+        plan = law.solve(prob)
+        assert plan is not None, law.last_result
+    th = plan.states[:, ITH]
+    assert abs(th[-1] + 0.5 * math.pi) < 0.15  # heading down the turned wall ...
+    assert np.min(th) > -0.5 * math.pi - 0.15  # ... without turning on past it (the circle's U-turn)
+    assert abs(plan.states[-1, IX] + cfg.vehicle.lidar_x * math.cos(th[-1]) - 1.3) < 0.1  # d_des from it
+    assert plan.slack < 1e-3

@@ -180,3 +180,10 @@ def test_a_wall_across_the_path_is_not_a_side_wall():
     est = fit_side_wall(scan_of(r, a0, inc), -1, 1.0, ROBUST)
     assert not est.valid
     assert math.degrees(est.angle) == pytest.approx(75.0, abs=0.5)
+
+
+def test_rear_axle_frame_is_the_laser_frame_shifted_by_the_mount():
+    s = parse_scan([1.0, 2.0], 0.0, math.pi / 2)
+    x, y = s.rear_axle_points(0.275, 0.01)
+    assert x == pytest.approx([1.275, 0.275])
+    assert y == pytest.approx([0.01, 2.01])

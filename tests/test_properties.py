@@ -97,6 +97,6 @@ def test_safety_check_never_raises(scan, speed):
     with np.errstate(all="ignore"):
         verdict = check_scan(r, angles, speed, CAR, SafetyConfig())
     assert isinstance(verdict.stop, bool)
-    assert verdict.stopping_distance >= 0.3
+    assert verdict.stopping_distance >= SafetyConfig().stopping.distance(0.0)
     if r.size == 0 or not np.all(np.isfinite(angles)):
         assert verdict.stop and verdict.reason == "invalid_scan"

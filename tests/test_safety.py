@@ -13,7 +13,17 @@ BUMPER_FROM_LIDAR = CAR.front_overhang - CAR.lidar_x  # 0.175 m
 
 @pytest.mark.parametrize(("v", "expected"), [(0.0, 0.3), (0.3, 0.3), (0.6, 0.3), (1.0, 0.5), (2.0, 1.0), (4.0, 2.0)])
 def test_seed_stopping_distance(v, expected):
-    assert StoppingDistance().distance(v) == pytest.approx(expected)
+    assert StoppingDistance(model="seed").distance(v) == pytest.approx(expected)
+
+
+def test_default_is_the_physics_model_close_to_the_seed_where_it_was_measured():
+    default, seed = StoppingDistance(), StoppingDistance(model="seed")
+    assert default.model == "physics"
+    for v in (0.5, 1.0, 2.0):
+        assert abs(default.distance(v) - seed.distance(v)) <= 0.2
+    # beyond the report's speeds the seed's line is shorter than reacting (0.045 s) + braking at 4 m/s^2
+    need = 0.045 * 4.0 + 4.0**2 / (2 * CAR.max_decel)
+    assert seed.distance(4.0) < need < default.distance(4.0)
 
 
 @pytest.mark.parametrize("v", [0.0, 0.5, 1.0, 2.0, 4.0])
@@ -25,7 +35,7 @@ def test_physics_stopping_distance(v):
 
 
 def test_seed_slope_is_zero_on_the_floor():
-    m = StoppingDistance()
+    m = StoppingDistance(model="seed")
     assert m.slope(0.2) == 0.0
     assert m.slope(2.0) == 0.5
 
@@ -57,19 +67,19 @@ def obstacle_ahead(clearance, n=1081):
 
 
 def test_velocity_dependent_same_obstacle():
-    """0.7 m ahead: inside the 2 m/s stopping distance (1.0 m), outside the 0.3 m/s one (0.3 m)."""
+    """0.7 m ahead: inside the 2 m/s stopping distance (1.17 m), outside the 0.3 m/s one (0.26 m)."""
     r, a = obstacle_ahead(0.7)
     fast = check_scan(r, a, 2.0, CAR, SafetyConfig())
     slow = check_scan(r, a, 0.3, CAR, SafetyConfig())
     assert fast.stop and fast.reason == "front"
     assert fast.front_clearance == pytest.approx(0.7)
-    assert fast.stopping_distance == pytest.approx(1.0)
+    assert fast.stopping_distance == pytest.approx(0.2 + 0.15 * 2.0 + 4.0 / 6.0)
     assert not slow.stop and slow.reason == "clear"
 
 
 @pytest.mark.parametrize("v", [0.5, 1.0, 2.0, 3.0, 4.0])
 def test_front_stop_threshold_at_each_speed(v):
-    d = StoppingDistance().distance(v)
+    d = SafetyConfig().stopping.distance(v)
     r_in, a = obstacle_ahead(d - 0.01)
     r_out, _ = obstacle_ahead(d + 0.01)
     assert check_scan(r_in, a, v, CAR, SafetyConfig()).stop
@@ -120,7 +130,8 @@ def test_invalid_scan_stops(ranges, angles):
 
 
 def test_nan_speed_is_treated_as_top_speed():
-    r, a = obstacle_ahead(1.5)  # clear at 2 m/s, not at 4 m/s (2.0 m)
+    r, a = obstacle_ahead(1.5)  # clear at 2 m/s (1.17 m), not at 4 m/s (3.47 m)
+    assert not check_scan(r, a, 2.0, CAR, SafetyConfig()).stop
     assert check_scan(r, a, math.nan, CAR, SafetyConfig()).stop
 
 
@@ -132,7 +143,8 @@ def test_contact_inside_footprint():
 
 
 def test_monitor_hysteresis_releases_only_after_clear_for_release_time():
-    mon = SafetyMonitor(CAR, SafetyConfig(release_margin=0.1, release_time=0.2))
+    mon = SafetyMonitor(CAR, SafetyConfig(stopping=StoppingDistance(model="seed"), release_margin=0.1,
+                                          release_time=0.2))
     close, a = obstacle_ahead(0.8)
     v = mon.check(close, a, 2.0, 0.0)
     assert v.stop and mon.stopped

@@ -1,0 +1,200 @@
+"""Fault injection in the simulator (sim.faults): validation, each fault kind, the fallback chain, scan loss,
+and a small campaign subset with zero collisions and zero unsafe commands. Deterministic seeds, no wall clock."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.env import SimConfig, run_episode
+from sim.faults import (
+    CAMPAIGN_FAULTS,
+    SOLVER_FAILURE_KINDS,
+    FaultConfig,
+    run_fault_task,
+    totals,
+    unsafe_commands,
+)
+from sim.lidar import Lidar
+from sim.scenarios import make_scenario
+
+
+# -- validation -----------------------------------------------------------------------
+@pytest.mark.parametrize("field, value", [
+    ("seed", -1), ("seed", 1.5), ("seed", True),
+    ("beam_dropout_prob", -0.1), ("beam_dropout_prob", 1.5), ("beam_dropout_prob", math.nan),
+    ("sector_prob", 2.0), ("sector_width", 0.0), ("sector_width", 7.0), ("sector_duration", 0.0),
+    ("scan_loss_prob", -1.0), ("scan_loss_duration", math.inf), ("scan_timeout", 0.0), ("scan_timeout", "0.5"),
+    ("spike_prob", None), ("solver_failure_prob", 1.01), ("solver_failure_steps", 0),
+    ("solver_failure_steps", 2.0), ("solver_failure_kinds", ()), ("solver_failure_kinds", ("segfault",)),
+    ("solver_failure_kinds", "infeasible"), ("scan_latency", -0.01), ("scan_jitter", 2.0),
+    ("steering_time_constant", -0.1), ("steering_time_constant", math.nan),
+    ("scan_loss_windows", ((1.0, 0.5),)), ("scan_loss_windows", ((1.0,),)), ("scan_loss_windows", 3),
+    ("solver_failure_windows", ((0.0, 1.0, "oops"),)), ("solver_failure_windows", ((0.0, 1.0),)),
+])
+def test_fault_config_rejects_invalid_values(field, value):
+    with pytest.raises(ValueError, match=f"FaultConfig.{field}"):
+        FaultConfig(**{field: value})
+
+
+def test_fault_config_defaults_are_off_and_campaign_is_valid():
+    f = FaultConfig()
+    assert f.beam_dropout_prob == f.spike_prob == f.scan_loss_prob == f.solver_failure_prob == 0.0
+    assert not f.delays and f.steering_time_constant is None
+    assert CAMPAIGN_FAULTS.solver_failure_steps > 43  # bursts long enough to reach "stop" (3 shifted + 40 PD)
+
+
+def test_no_faults_leaves_the_run_unchanged():
+    sc = make_scenario("straight")
+    a = run_episode(sc, "pd", SimConfig(seed=0), max_time=3.0)
+    b = run_episode(sc, "pd", SimConfig(seed=0), max_time=3.0, faults=FaultConfig())
+    for name in ("x", "y", "theta", "speed", "cmd_steering", "drive_speed"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.faults == {} and b.faults["beam_dropout"] == 0
+
+
+# -- each kind alters what the follower sees --------------------------------------------
+def _delivered_vs_true(log, sc):
+    """(delivered scans, true scans at the logged poses) for the rows where a scan was delivered."""
+    lidar = Lidar(sc.lidar, 0.275, 0.0)
+    got, true = [], []
+    for k, src in enumerate(log.source):
+        if src in ("scan_lost", "stale_scan"):
+            continue
+        got.append(log.scans[k])
+        true.append(lidar.true_ranges(np.array([log.x[k], log.y[k], log.theta[k]]), sc.scene, log.t[k]))
+    return np.array(got), np.array(true)
+
+
+@pytest.mark.parametrize("kind", ["beam_dropout", "sector", "spike"])
+def test_sensor_faults_alter_the_scan(kind):
+    sc = make_scenario("straight")
+    f = {"beam_dropout": FaultConfig(beam_dropout_prob=0.05, seed=3),
+         "sector": FaultConfig(sector_prob=0.2, seed=3),
+         "spike": FaultConfig(spike_prob=0.05, seed=3)}[kind]
+    log = run_episode(sc, "pd", SimConfig(seed=0, keep_scans=True), max_time=1.0, faults=f)
+    got, true = _delivered_vs_true(log, sc)
+    assert not np.isnan(true).any()  # no NaN in the world: every NaN was injected
+    changed = ~np.isclose(got, true, rtol=0.0, atol=1e-9)  # (a fault turning an inf beam into inf changes nothing)
+    if kind == "beam_dropout":
+        assert np.isnan(got).any() and np.isposinf(got).any()
+        assert 0.6 * log.faults["beam_dropout"] <= np.count_nonzero(changed) <= log.faults["beam_dropout"]
+    elif kind == "sector":
+        assert log.faults["sector_blackout_periods"] >= 1
+        rows = np.flatnonzero(np.isnan(got).any(axis=1))
+        assert rows.size == log.faults["sector_blackout_scans"]
+        width = np.isnan(got[rows[0]]).sum() * sc.lidar.angle_increment
+        assert math.radians(25) < width < math.radians(33)  # one contiguous 30 deg sector
+        nan_idx = np.flatnonzero(np.isnan(got[rows[0]]))
+        assert np.all(np.diff(nan_idx) == 1)
+    else:
+        short = got < true - 1e-9
+        long = got > true + 0.999
+        assert short.any() and long.any()
+        assert 0.6 * log.faults["noise_spike"] <= np.count_nonzero(changed) <= log.faults["noise_spike"]
+
+
+def test_scan_loss_withholds_scans_from_the_follower_and_the_safety_check():
+    sc = make_scenario("straight")
+    seen = []
+
+    from mpc_wall import WallFollower
+    from sim.env import follower_config
+
+    class Spy(WallFollower):
+        def step(self, ranges, *a, **kw):
+            seen.append(a[2] if len(a) > 2 else kw.get("stamp"))
+            return super().step(ranges, *a, **kw)
+
+    fol = Spy(follower_config(sc, "pd", SimConfig().vehicle))
+    log = run_episode(sc, "pd", SimConfig(seed=0), follower=fol, max_time=2.0,
+                      faults=FaultConfig(scan_loss_windows=((1.0, 1.25),)))
+    lost = np.array([s == "scan_lost" for s in log.source])
+    assert lost.sum() == 10 == log.faults["scan_lost"] and log.faults["scan_loss_windows"] == 1
+    assert len(seen) == log.t.size - 10
+    assert all(r == "no_scan" for r, m in zip(log.safety_reason, lost, strict=True) if m)
+    k = np.flatnonzero(lost)
+    assert np.all(log.drive_speed[k] == log.drive_speed[k[0] - 1])  # the car keeps its last command
+
+
+def test_latency_and_steering_lag_change_the_response():
+    sc = make_scenario("straight")
+    base = run_episode(sc, "pd", SimConfig(seed=0), max_time=2.0)
+    late = run_episode(sc, "pd", SimConfig(seed=0), max_time=2.0, faults=FaultConfig(scan_latency=0.05,
+                                                                                       scan_jitter=0.02))
+    lag = run_episode(sc, "pd", SimConfig(seed=0), max_time=2.0, faults=FaultConfig(steering_time_constant=0.3))
+    assert late.faults["delayed_command"] == late.t.size
+    assert lag.faults["steering_lag"] == 1
+    # the speed ramp starts later by the extra latency (>= 2 scans of 25 ms), the wheels follow the command slower
+    assert np.argmax(late.speed > 0.0) >= np.argmax(base.speed > 0.0) + 2
+    assert np.max(np.abs(lag.steering[:20] - base.steering[:20])) > 0.01
+
+
+# -- forced solver failures walk the chain ------------------------------------------------
+def _runs(seq):
+    out = []
+    for s in seq:
+        if not out or out[-1] != s:
+            out.append(s)
+    return out
+
+
+@pytest.mark.parametrize("kind", SOLVER_FAILURE_KINDS)
+def test_forced_solver_failures_walk_the_fallback_chain(kind):
+    sc = make_scenario("straight")
+    f = FaultConfig(solver_failure_windows=((1.0, 3.0, kind),))
+    log = run_episode(sc, "mpc", SimConfig(seed=0), max_time=4.0, faults=f)
+    t = log.t
+    src = np.array(log.source, dtype=object)
+    inside = (t >= 1.0 - 1e-6) & (t < 3.0 - 1e-6)
+    assert set(src[t < 1.0 - 1e-6]) == {"mpc"}
+    assert _runs(list(src[inside])) == ["mpc_shifted", "pd_fallback", "stop"]
+    assert list(src[inside][:3]) == ["mpc_shifted"] * 3 and list(src[inside][3:43]) == ["pd_fallback"] * 40
+    assert np.all(log.cmd_speed[inside][43:] == 0.0) and log.speed[np.flatnonzero(inside)[-1]] < 0.05
+    assert "mpc" in set(src[t >= 3.0 - 1e-6])  # recovers once the solver works again
+    assert log.faults["solver_failure_scans"][kind] == inside.sum()
+    assert log.faults["solver_failed_solves"][kind] >= inside.sum()
+    assert unsafe_commands(log, sc.velocity) == 0 and not log.collided
+
+
+def test_scan_loss_stops_the_car_after_the_timeout():
+    sc = make_scenario("straight")
+    f = FaultConfig(scan_loss_windows=((2.0, 4.0),), scan_timeout=0.5)
+    log = run_episode(sc, "pd", SimConfig(seed=0), max_time=4.5, faults=f)
+    t = log.t
+    src = np.array(log.source, dtype=object)
+    # the last scan arrives at 1.975 s: the command is held while its age is <= 0.5 s (up to 2.475 s)
+    held = (t >= 2.0 - 1e-6) & (t < 2.5 - 1e-6)
+    stale = (t >= 2.5 - 1e-6) & (t < 4.0 - 1e-6)
+    assert held.sum() == 20
+    assert set(src[held]) == {"scan_lost"} and set(src[stale]) == {"stale_scan"}
+    assert np.all(log.drive_speed[held] == sc.velocity) and np.all(log.drive_speed[stale] == 0.0)
+    assert log.speed[np.flatnonzero(held)[-1]] > 1.0
+    k_stop = np.flatnonzero(stale)[0] + 20  # 0.5 s after the timeout: braking from 1.5 m/s at 4 m/s^2 + latency
+    assert log.speed[k_stop] == 0.0
+    assert log.faults["stale_scan_stops"] == 1
+    assert unsafe_commands(log, sc.velocity) == 0
+
+
+def test_faulted_runs_are_deterministic():
+    a = run_fault_task(("grid_d1.00_v1.0", "pd", 0))
+    b = run_fault_task(("grid_d1.00_v1.0", "pd", 0))
+    a.pop("wall_time"), b.pop("wall_time")
+    assert a == b
+
+
+# -- a campaign subset: zero collisions, zero unsafe commands ------------------------------
+def test_campaign_subset_no_collisions_no_unsafe_commands():
+    rows = [run_fault_task((n, c, 0)) for n in ("straight", "grid_d0.50_v2.0") for c in ("pd", "mpc")]
+    tot = totals(rows)["all"]
+    assert tot["errors"] == 0
+    assert tot["collisions"] == 0
+    assert tot["unsafe_commands"] == 0
+    fl = tot["faults"]
+    for kind in ("beam_dropout", "noise_spike", "sector_blackout_scans", "scan_lost", "delayed_command"):
+        assert fl[kind] > 0, kind
+    assert sum(v for k, v in fl.items() if k.startswith("solver_failure_scans.")) > 0
+    src = totals(rows)["mpc"]["sources"]
+    assert src.get("mpc_shifted", 0) > 0 and src.get("pd_fallback", 0) > 0 and src.get("stop", 0) > 0
