@@ -11,7 +11,7 @@ wall_follower:
     drive_topic: "/drive"  # AckermannDriveStamped output topic (read-only)
     drive_frame_id: "base_link"  # frame_id of the drive commands (read-only)
     vehicle_preset: "mit_racecar"  # vehicle geometry and limits: mit_racecar or f1tenth (read-only)
-    scan_timeout: 0.5  # no scan for this long -> zero speed [s]
+    scan_timeout: 0.15  # no scan for this long -> zero speed [s] (6 scans at 40 Hz; 0.6 m at 4 m/s)
     marker_length: 3.0  # length of the drawn wall lines [m]
     side: -1  # followed side, +1 left / -1 right.
     velocity: 1.0  # commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
@@ -95,7 +95,7 @@ safety_controller:
     safety_topic: "/vesc/low_level/input/safety"  # the mux's safety input (read-only)
     drive_frame_id: "base_link"  # frame_id of the stop commands (read-only)
     vehicle_preset: "mit_racecar"  # vehicle geometry: mit_racecar or f1tenth (read-only)
-    scan_timeout: 0.5  # no scan for this long -> stop [s]
+    scan_timeout: 0.15  # no scan for this long -> stop [s] (6 scans at 40 Hz)
     safety:
       stopping:
         model: "physics"  # "seed" or "physics".
@@ -116,7 +116,7 @@ drive_mux:
     input_names: ["teleop", "safety", "navigation"]  # input names, unique (read-only)
     input_topics: ["/vesc/low_level/input/teleop", "/vesc/low_level/input/safety", "/drive"]  # input topics, one per name (read-only)
     input_priorities: [100, 50, 10]  # input priorities, higher wins [-] (read-only)
-    input_timeouts: [0.2, 0.2, 0.5]  # an input is live this long after its last message [s] (read-only)
+    input_timeouts: [0.2, 0.2, 0.2]  # an input is live this long after its last message [s] (read-only)
     output_topic: "/vesc/low_level/ackermann_cmd"  # output topic (read-only)
     output_frame_id: "base_link"  # frame_id of the output when no input is live (read-only)
     rate: 50.0  # output rate [Hz] (read-only)

@@ -9,7 +9,7 @@ MIT car's order teleop > safety > navigation:
   input_names      [teleop, safety, navigation]
   input_topics     [/vesc/low_level/input/teleop, /vesc/low_level/input/safety, /drive]
   input_priorities [100, 50, 10]
-  input_timeouts   [0.2, 0.2, 0.5]   [s]
+  input_timeouts   [0.2, 0.2, 0.2]   [s]
 
 Also publishes the winning input's name on ~/active (std_msgs/String, "none" when idle).
 """
@@ -35,7 +35,7 @@ def mux_specs() -> list[ParamSpec]:
         ParamSpec("input_topics", ["/vesc/low_level/input/teleop", "/vesc/low_level/input/safety", "/drive"],
                   "input topics, one per name (read-only)"),
         ParamSpec("input_priorities", [100, 50, 10], "input priorities, higher wins [-] (read-only)"),
-        ParamSpec("input_timeouts", [0.2, 0.2, 0.5], "an input is live this long after its last message [s] "
+        ParamSpec("input_timeouts", [0.2, 0.2, 0.2], "an input is live this long after its last message [s] "
                   "(read-only)"),
         ParamSpec("output_topic", "/vesc/low_level/ackermann_cmd", "output topic (read-only)"),
         ParamSpec("output_frame_id", "base_link", "frame_id of the output when no input is live (read-only)"),

@@ -52,7 +52,7 @@ def safety_specs() -> list[ParamSpec]:
         ParamSpec("safety_topic", "/vesc/low_level/input/safety", "the mux's safety input (read-only)"),
         ParamSpec("drive_frame_id", "base_link", "frame_id of the stop commands (read-only)"),
         ParamSpec("vehicle_preset", "mit_racecar", "vehicle geometry: mit_racecar or f1tenth (read-only)"),
-        ParamSpec("scan_timeout", 0.5, "no scan for this long -> stop [s]"),
+        ParamSpec("scan_timeout", 0.15, "no scan for this long -> stop [s] (6 scans at 40 Hz)"),
     ]
 
 

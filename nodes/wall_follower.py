@@ -80,7 +80,7 @@ def node_specs() -> list[ParamSpec]:
         ParamSpec("drive_topic", "/drive", "AckermannDriveStamped output topic (read-only)"),
         ParamSpec("drive_frame_id", "base_link", "frame_id of the drive commands (read-only)"),
         ParamSpec("vehicle_preset", "mit_racecar", "vehicle geometry and limits: mit_racecar or f1tenth (read-only)"),
-        ParamSpec("scan_timeout", 0.5, "no scan for this long -> zero speed [s]"),
+        ParamSpec("scan_timeout", 0.15, "no scan for this long -> zero speed [s] (6 scans at 40 Hz; 0.6 m at 4 m/s)"),
         ParamSpec("marker_length", 3.0, "length of the drawn wall lines [m]"),
     ]
 

@@ -11,7 +11,9 @@ x = front_overhang, |y| <= width / 2):
   bumper, and the clearance is the arc length R_b * angle(bumper -> p) about C with
   R_b = sqrt(b^2 + R^2). A straight rectangle misses what a car at full lock drives into.
   Clearance c_f = min over the zone [m]. Stop when c_f < d(v), the velocity-dependent
-  stopping distance (safety.stopping).
+  stopping distance (safety.stopping). The wheels need ~0.1-0.2 s to reach a new
+  steering command (rate limit + servo lag), so with both the actual angle and the
+  commanded one the zone is the union of the bands for angles between the two.
 * Side zones: beside the body, front_overhang >= x >= -rear_overhang.
   Clearance c_s = min (|y| - width/2) [m]. Stop when c_s < side_distance
   (a fixed, smaller margin: someone walking towards the car).
@@ -97,6 +99,19 @@ class SafetyVerdict:
 
 # below this path curvature [1/m] the zone is the straight rectangle
 _STRAIGHT_CURVATURE = 1e-3
+# spacing of the steering angles [rad] sampled between the actual and the commanded angle
+_STEERING_SAMPLE = 0.1
+
+
+def _steering(value: object, vehicle: VehicleParams) -> float:
+    """A steering angle [rad] clipped to the vehicle limit; anything non-numeric or non-finite counts as 0."""
+    try:
+        delta = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return 0.0
+    if not math.isfinite(delta):
+        return 0.0
+    return max(-vehicle.max_steering_angle, min(vehicle.max_steering_angle, delta))
 
 
 def front_clearance(x: np.ndarray, y: np.ndarray, curvature: float, bumper: float, zone_w: float) -> float:
@@ -130,14 +145,21 @@ def check_scan(
     vehicle: VehicleParams,
     config: SafetyConfig,
     steering: float = 0.0,
+    steering_now: float | None = None,
 ) -> SafetyVerdict:
-    """Pure safety check of one scan at speed [m/s] and steering [rad]; never raises on scan content."""
+    """Pure safety check of one scan at speed [m/s]; never raises on scan content.
+
+    steering is the commanded angle [rad]; steering_now, if given, the wheels' actual angle [rad]:
+    the front zone then covers every arc between the two.
+    """
     v = abs(float(speed)) if math.isfinite(float(speed)) else vehicle.max_speed
-    try:
-        delta = float(steering)
-    except (TypeError, ValueError):
-        delta = 0.0
-    delta = max(-vehicle.max_steering_angle, min(vehicle.max_steering_angle, delta)) if math.isfinite(delta) else 0.0
+    delta = _steering(steering, vehicle)
+    deltas = (delta,)
+    if steering_now is not None:
+        now = _steering(steering_now, vehicle)
+        if abs(now - delta) > _STEERING_SAMPLE:
+            n = 1 + int(math.ceil(abs(now - delta) / _STEERING_SAMPLE))
+            deltas = tuple(float(d) for d in np.linspace(now, delta, n))
     d_stop = config.stopping.distance(v)
     try:
         r = np.asarray(ranges, dtype=float).ravel()
@@ -171,8 +193,8 @@ def check_scan(
     inside = along_body & (ay <= half_w)
     if inside.any():
         return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop)
-    front_clear = front_clearance(x[~along_body], y[~along_body], math.tan(delta) / vehicle.wheelbase,
-                                  bumper, zone_w)
+    xf, yf = x[~along_body], y[~along_body]
+    front_clear = min(front_clearance(xf, yf, math.tan(d) / vehicle.wheelbase, bumper, zone_w) for d in deltas)
     side = along_body & (ay > half_w)
     side_clear = float(np.min(ay[side]) - half_w) if side.any() else math.inf
 
@@ -199,20 +221,38 @@ class SafetyMonitor:
         self._stopped = False
         self._stop_speed = 0.0
         self._clear_since: float | None = None
+        self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
+        self._command = 0.0  # last commanded steering [rad]
+        self._last_stamp: float | None = None
 
     @property
     def stopped(self) -> bool:
         return self._stopped
 
     def reset(self) -> None:
+        """Release the stop (the steering estimate is kept: the wheels do not move on a reset)."""
         self._stopped = False
         self._stop_speed = 0.0
         self._clear_since = None
 
+    def _track_wheels(self, stamp: float, steering: float) -> float:
+        """Move the wheel-angle estimate towards the previous command at the servo's rate limit
+        over the time since the last check; returns the estimate at this scan [rad]."""
+        if math.isfinite(stamp):
+            if self._last_stamp is not None and stamp > self._last_stamp:
+                dt = min(stamp - self._last_stamp, 1.0)
+                step = self.vehicle.max_steering_rate * dt
+                self._wheels += max(-step, min(step, self._command - self._wheels))
+            self._last_stamp = stamp
+        self._command = _steering(steering, self.vehicle)
+        return self._wheels
+
     def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float,
               steering: float = 0.0) -> SafetyVerdict:
-        """Check one scan at speed [m/s], time stamp [s] and steering [rad]; returns the latched verdict."""
-        verdict = check_scan(ranges, angles, speed, self.vehicle, self.config, steering)
+        """Check one scan at speed [m/s], time stamp [s] and commanded steering [rad]; returns the latched
+        verdict. The front zone covers the arcs between the wheels' estimated angle and the command."""
+        wheels = self._track_wheels(float(stamp) if isinstance(stamp, (int, float)) else math.nan, steering)
+        verdict = check_scan(ranges, angles, speed, self.vehicle, self.config, steering, steering_now=wheels)
         if verdict.stop:
             if not self._stopped:
                 self._stop_speed = abs(float(speed)) if math.isfinite(float(speed)) else self.vehicle.max_speed

@@ -116,7 +116,7 @@ class FaultConfig:
     scan_loss_prob: float = 0.0
     scan_loss_duration: float = 0.5
     scan_loss_windows: tuple = ()
-    scan_timeout: float = 0.5
+    scan_timeout: float = 0.15
     spike_prob: float = 0.0
     solver_failure_prob: float = 0.0
     solver_failure_steps: int = 60

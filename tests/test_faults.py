@@ -110,7 +110,7 @@ def test_scan_loss_withholds_scans_from_the_follower_and_the_safety_check():
 
     fol = Spy(follower_config(sc, "pd", SimConfig().vehicle))
     log = run_episode(sc, "pd", SimConfig(seed=0), follower=fol, max_time=2.0,
-                      faults=FaultConfig(scan_loss_windows=((1.0, 1.25),)))
+                      faults=FaultConfig(scan_loss_windows=((1.0, 1.25),), scan_timeout=0.5))
     lost = np.array([s == "scan_lost" for s in log.source])
     assert lost.sum() == 10 == log.faults["scan_lost"] and log.faults["scan_loss_windows"] == 1
     assert len(seen) == log.t.size - 10

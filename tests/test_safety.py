@@ -197,3 +197,42 @@ def test_arc_zone_reduces_to_the_rectangle_for_tiny_steering():
     v0 = check_scan(r, a, 2.0, CAR, SafetyConfig(), steering=0.0)
     v1 = check_scan(r, a, 2.0, CAR, SafetyConfig(), steering=1e-3)  # R = 325 m: the arc branch
     assert v1.front_clearance == pytest.approx(v0.front_clearance, abs=1e-3)
+
+
+def test_zone_covers_the_arcs_between_the_wheels_and_the_command():
+    """Full lock commanded while the wheels are still straight: an obstacle straight ahead is still in the
+    path for the next ~0.1 s, so the check with both angles stops; the command alone would not."""
+    r, a = obstacle_ahead(0.9)  # a wall 0.9 m ahead across the lane; 2 m/s needs 1.17 m
+    lock = CAR.max_steering_angle
+    pole = np.where(np.abs(a) < 0.05, r, np.inf)  # only its middle: a post straight ahead
+    assert not check_scan(pole, a, 2.0, CAR, SafetyConfig(), steering=lock).stop
+    both = check_scan(pole, a, 2.0, CAR, SafetyConfig(), steering=lock, steering_now=0.0)
+    assert both.stop and both.reason == "front"
+    assert 0.8 < both.front_clearance <= 0.9 + 1e-9  # along the first arcs it is met a little sooner
+
+
+def test_monitor_tracks_the_wheels_at_the_servo_rate():
+    mon = SafetyMonitor(CAR, SafetyConfig())
+    angles, _, _ = beam_angles(1081)
+    free = np.full(angles.shape, np.inf)
+    mon.check(free, angles, 1.0, 0.0, steering=CAR.max_steering_angle)
+    assert mon._wheels == 0.0  # nothing has moved yet
+    mon.check(free, angles, 1.0, 0.05, steering=CAR.max_steering_angle)
+    assert mon._wheels == pytest.approx(CAR.max_steering_rate * 0.05)
+    mon.check(free, angles, 1.0, 1.0, steering=0.0)
+    assert mon._wheels == pytest.approx(CAR.max_steering_angle)  # reached the limit, no overshoot
+
+
+def test_held_stop_releases_when_the_commanded_arc_is_clear():
+    """Stopped 0.5 m before a post straight ahead; turning to full lock clears the path."""
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    r, a = obstacle_ahead(0.5)
+    post = np.where(np.abs(a) < 0.05, r, np.inf)
+    assert mon.check(post, a, 1.0, 0.0, steering=0.0).stop
+    t, verdict = 0.0, None
+    for _ in range(20):
+        t += 0.025
+        verdict = mon.check(post, a, 0.0, t, steering=CAR.max_steering_angle)
+    assert not verdict.stop and not mon.stopped
+    # straight ahead again: the same post stops it at once
+    assert mon.check(post, a, 1.0, t + 0.025, steering=0.0).stop
