@@ -8,7 +8,7 @@ Beam i has angle  angle_min + i * angle_increment  [rad]; the increment may be
 negative (clockwise scanners): `Scan` always lists the beams in ascending angle. Both LaserScan conventions for angle_max are
 accepted: angle_max = angle_min + (n - 1) inc (ROS REP) and angle_min + n inc.
 
-A beam is valid when its range r [m] is finite, r > max(range_min, 0) and
+A beam is valid when its range r [m] is finite, r > max(range_min, 1 mm) and
 r <= range_max. Everything else (NaN, +-inf, 0, negative, beyond range) is a
 dropout and is ignored, never interpreted as an obstacle at 0 m.
 """
@@ -22,6 +22,8 @@ from functools import lru_cache
 import numpy as np
 
 MAX_BEAMS = 100_000
+#: shortest range any LiDAR reports [m]; below it (0, denormals) a return is a dropout
+MIN_RANGE = 1e-3
 
 
 class ScanError(ValueError):
@@ -132,7 +134,7 @@ def parse_scan(
         r = r[::-1]
         a0 = a0 + inc * (n - 1)
         inc = -inc
-    rmin = max(float(range_min), 0.0) if math.isfinite(float(range_min)) else 0.0
+    rmin = max(float(range_min), MIN_RANGE) if math.isfinite(float(range_min)) else MIN_RANGE
     rmax = float(range_max) if math.isfinite(float(range_max)) and range_max > 0 else math.inf
 
     angles, c, s = _beam_table(a0, inc, n)

@@ -58,3 +58,19 @@ def seek_command(cfg: FollowerConfig) -> tuple[float, float]:
     """(steering [rad], speed [m/s]) that curves towards the followed side."""
     delta = cfg.side * math.atan(cfg.vehicle.wheelbase * cfg.seek.curvature)
     return clip_steering(delta, cfg.vehicle.max_steering_angle), cfg.velocity * cfg.seek.speed_factor
+
+
+def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig) -> tuple[float, float, str]:
+    """The seed's wall follower as one law -> (steering [rad], speed [m/s], "pd" | "front_turn" | "no_wall").
+
+    No trustworthy wall on the followed side: seek it (the front turn would steer away from it at the
+    far wall of a corridor that bends). A wall and a point close ahead: front turn. Else the PD.
+    The PD controller uses it, and the MPC falls back to it.
+    """
+    if not wall.valid:
+        delta, v = seek_command(cfg)
+        return delta, v, "no_wall"
+    if front_turn_triggered(scan, speed, cfg):
+        return front_turn_steering(cfg), cfg.velocity, "front_turn"
+    delta, _ = pd_steering(wall, speed, cfg)
+    return delta, cfg.velocity, "pd"

@@ -14,19 +14,13 @@ the steering limit and 0 <= speed <= configured velocity.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import (
-    clip_steering,
-    front_turn_steering,
-    front_turn_triggered,
-    pd_steering,
-    seek_command,
-)
+from mpc_wall.controllers import clip_steering, seed_law
 from mpc_wall.perception import FrontWall, WallEstimate, detect_front_wall, fit_side_wall
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
@@ -139,19 +133,10 @@ class WallFollower:
         return self._bounded(cmd)
 
     # -- laws -------------------------------------------------------------
-    def _pd_command(self, p: Percept, source: str = "pd") -> DriveCommand:
-        cfg = self.config
-        if not p.wall.valid:
-            # the followed wall ended (outside corner, doorway) or is not seen yet: curve towards it;
-            # the front turn would steer away from it at the far wall of a corridor that bends
-            delta, v = seek_command(cfg)
-            return DriveCommand(delta, v, "no_wall", p.stamp, math.nan, p.wall, p.front)
-        error = p.wall.distance - cfg.desired_distance
-        if front_turn_triggered(p.scan, p.speed, cfg):
-            return DriveCommand(front_turn_steering(cfg), cfg.velocity, "front_turn", p.stamp, error,
-                                p.wall, p.front)
-        delta, error = pd_steering(p.wall, p.speed, cfg)
-        return DriveCommand(delta, cfg.velocity, source, p.stamp, error, p.wall, p.front)
+    def _pd_command(self, p: Percept) -> DriveCommand:
+        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config)
+        error = p.wall.distance - self.config.desired_distance if p.wall.valid else math.nan
+        return DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front)
 
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
         return DriveCommand(clip_steering(self._last_steering, self.config.vehicle.max_steering_angle),
@@ -166,6 +151,4 @@ class WallFollower:
         self._last_steering = delta
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd
-        from dataclasses import replace
-
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)

@@ -135,9 +135,9 @@ def test_both_increment_conventions_give_the_same_points(n):
 
 
 def test_invalid_beams_dropped():
-    r = np.array([np.nan, np.inf, -np.inf, 0.0, -1.0, 1.0, 50.0, 2.0])
+    r = np.array([np.nan, np.inf, -np.inf, 0.0, -1.0, 1.0, 50.0, 2.0, 5e-324, 1e-4])
     s = parse_scan(r, -0.5, 0.1, range_max=30.0)
-    assert s.n_beams == 8
+    assert s.n_beams == 10  # denormal and sub-millimetre ranges are dropouts too
     assert s.ranges.tolist() == [1.0, 2.0]
     assert s.angles == pytest.approx([0.0, 0.2])
     assert s.x == pytest.approx([1.0, 2 * math.cos(0.2)])
