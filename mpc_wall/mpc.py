@@ -86,6 +86,23 @@ the circle piece of D already linearises it; turning away cannot help). A cold s
 not around standstill (where steering does nothing). Every solve is bounded (max_iter, time_limit) and its status
 checked; on failure: warm start reset, the shifted previous plan
 ("mpc_shifted"), then the PD law ("pd_fallback"), then "stop".
+Obstacles and corners one cannot drive out of (MPCLaw._front_obstacle, _stuck, _turn_out):
+a wall ahead whose visible face (front_face: the run of consecutive beams on its line
+around the heading) is narrower than MPCConfig.obstacle_max_width is an obstacle (a
+person stepping into the lane), not a corner: it becomes a stop line across the heading
+at its nearest point (its short, often oblique fitted line would push the plan sideways),
+with no inside-corner piece in D, no turn candidate and no speed floor: the plan stops
+behind it in its lane and goes on when it has left. Stuck in a corner (slower than
+MPCConfig.blocked_speed with the corner turn blocked and something inside the front-turn
+distance, or stood still for MPCConfig.stall_time although commanded to move: a safety
+stop holds it, and the plan would keep asking to creep straight on) the law turns out at
+full lock at the corner floor speed, away from the followed wall (the turn-candidate QP
+if its plan turns away, else the front-turn law, source "front_turn") or, when stalled,
+to the side with the freer swept front zone (safety.monitor.front_clearance), until the
+car has turned by turn_candidate_heading and the front is free: the commanded arc leads
+out, and the safety stop releases along it. A forward-only car in a real dead end stays
+stuck (no reversing). A wall lost without a detected end (a noisy map's outside corner)
+is followed around its farthest seen point (wall_tip) for lost_wall_time.
 Wall ends (find_wall_end): an occlusion edge after which the same wall line does
 not continue (on-line beams beyond a gap spanning MPCConfig.end_min_extent mean a
 doorway / side corridor / dropouts, not an end), within 4 m. An end is remembered
@@ -115,18 +132,19 @@ from models.lidar import Scan
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import (
     clip_steering,
-    front_turn_steering,
     front_turn_triggered,
-    pd_steering,
+    seed_law,
     seek_command,
 )
 from mpc_wall.follower import DriveCommand, Percept
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.perception import FrontWall, WallEstimate
+from safety.monitor import front_clearance
 from safety.stopping import StoppingDistance
 
 __all__ = ["MPCConfig", "MPCLaw", "MPCPlan", "MPCProblem", "OSQPBackend", "QPResult", "WallGeometry",
-           "FrontConstraint", "find_wall_end", "stopping_distance_vec"]
+           "FrontConstraint", "find_wall_end", "front_face", "front_face_width", "stopping_distance_vec",
+           "wall_tip"]
 
 NX, NU = 5, 2
 IX, IY, ITH, IDL, IV = range(NX)  # state components
@@ -458,6 +476,58 @@ def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float,
             return None  # far along the wall the beams graze it: sparse hits, not a reliable end
         return float(x[j]), float(y[j])
     return None
+
+
+def front_face(scan: Scan, front: FrontWall, tolerance: float,
+               max_gap: int = 3) -> tuple[float, float, float, float]:
+    """The wall ahead's visible face: (width [m], nearest x, lowest y, highest y [m], laser frame).
+
+    The face is the run of consecutive beams on the wall's line (within `tolerance` [m], ahead of
+    the LiDAR; any valid beam off the line ends the run, and so does a gap of more than
+    `max_gap` missing beams) that contains the on-line beam nearest to where the heading ray
+    meets the line. A corridor's wall ahead spans metres; a person or a box standing in the lane
+    a few decimetres (beyond its edges the beams see the wall behind it). (0, inf, nan, nan)
+    without a valid wall ahead.
+    """
+    none = (0.0, math.inf, math.nan, math.nan)
+    if not front.valid or scan.n_valid < 2:
+        return none
+    nx, ny, c = front.normal_x, front.normal_y, front.offset
+    x, y, ang = scan.x, scan.y, scan.angles
+    on = (np.abs(nx * x + ny * y - c) <= tolerance) & (x > 0.0)
+    if not on.any():
+        return none
+    dang = np.abs(np.diff(ang))
+    step = float(np.median(dang))
+    brk = np.concatenate(([True], (~on[1:]) | (~on[:-1]) | (dang > (max_gap + 1.5) * step)))
+    run = np.cumsum(brk)  # run label of each beam (an on-line run shares one label)
+    t = -ny * x + nx * y  # coordinate along the line
+    t_hit = -ny * c / nx if abs(nx) > 1e-9 else 0.0
+    idx = np.flatnonzero(on)
+    j = idx[int(np.argmin(np.abs(t[idx] - t_hit)))]
+    sel = on & (run == run[j])
+    return float(np.ptp(t[sel])), float(x[sel].min()), float(y[sel].min()), float(y[sel].max())
+
+
+def front_face_width(scan: Scan, front: FrontWall, tolerance: float, max_gap: int = 3) -> float:
+    """Width of the wall ahead's visible face [m] (see front_face); 0 without a valid wall ahead."""
+    return front_face(scan, front, tolerance, max_gap)[0]
+
+
+def wall_tip(scan: Scan, wall: WallEstimate, tolerance: float, max_range: float = 4.0) -> tuple[float, float] | None:
+    """The farthest point forward along the followed wall (laser frame [m]) seen on its line within
+    max_range [m] on the followed side (also behind the LiDAR, past the corner), or None: where the wall ends if it is lost next (an outside corner the
+    occlusion-edge test missed, e.g. on a noisy map)."""
+    if not wall.valid or scan.n_valid == 0:
+        return None
+    x, y, r = scan.x, scan.y, scan.ranges
+    root = math.sqrt(1.0 + wall.slope * wall.slope)
+    on = (np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root) & (r <= max_range) & (wall.side * y > 0.0)
+    if not on.any():
+        return None
+    along = (x + wall.slope * y) / root
+    j = int(np.argmax(np.where(on, along, -np.inf)))
+    return float(x[j]), float(y[j])
 
 
 def _same_wall_end(old: WallGeometry, new: WallGeometry, p: Percept, lidar: tuple[float, float],
@@ -892,6 +962,11 @@ class _Memory:
     failures: int = 0
     fallback_plan: MPCPlan | None = None
     fallback_age: float = 0.0
+    tip_wall: WallGeometry | None = None  # the remembered wall with its farthest seen point as an end
+    stalled: float = 0.0  # how long the car has stood still although a speed > 0 was commanded [s]
+    turn_out: float = math.nan  # heading turned so far in a turn out of a corner [rad] (nan: none)
+    turn_dir: int = 0  # its direction: +1 left, -1 right
+    waited: float = 0.0  # how long the car has stood behind an obstacle in its lane [s]
 
 
 class MPCLaw:
@@ -945,7 +1020,12 @@ class MPCLaw:
         cfg, mem, m = self.cfg, self.mem, self.mcfg
         elapsed = self._elapsed(p.stamp)
         pose = self._moved_pose(elapsed)
-        geom = self._geometry(p, pose, elapsed)
+        obstacle = self._front_obstacle(p)
+        # waiting behind an obstacle: after MPCConfig.obstacle_wait it counts as a wall (turn out)
+        mem.waited = mem.waited + elapsed if obstacle is not None and p.speed < 0.05 else 0.0
+        if mem.waited > m.obstacle_wait:
+            obstacle = None
+        geom = self._geometry(p, pose, elapsed, obstacle is not None)
         error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
         if geom is None:
             delta, v = seek_command(cfg)
@@ -955,14 +1035,22 @@ class MPCLaw:
         x0 = self._initial_state(v_meas)
         front = (FrontConstraint.from_laser(p.front, cfg.vehicle.lidar_x, cfg.vehicle.lidar_y)
                  if p.front.valid else None)
-        v_min = self._corner_speed_floor(x0, front) if front is not None else 0.0
+        corner = front is not None and obstacle is None  # a wall ahead (not a person in the lane)
+        if obstacle is not None:
+            front = obstacle
+        v_min = self._corner_speed_floor(x0, front) if corner else 0.0
         prob = MPCProblem(x0, geom, front, cfg.velocity, v_min)
+        crawl = min(cfg.velocity, m.corner_min_speed) if m.speed_modulation else cfg.velocity
+        if (self._stuck(p, v_meas, elapsed, pose, corner and v_min == 0.0, obstacle is not None)
+                and crawl > 0.0):
+            # stuck in a corner: (nearly) stopped with something close ahead that is not a person in the lane
+            return self._emit(self._turn_out(p, prob, crawl, error), p.stamp)
         U_ref = self._shifted_inputs(elapsed)
         y_warm = mem.y if U_ref is not None else None
         if U_ref is None:
             U_ref = self._cold_guess(x0, cfg.velocity)
         plan = self._solve_checked(prob, U_ref, y_warm)
-        if front is not None and not geom.has_end and self._needs_turn_candidate(plan, prob):
+        if corner and not geom.has_end and self._needs_turn_candidate(plan, prob):
             # (at an outside corner the turn is towards the followed wall, around its end: the
             # circle piece of D already linearises it; a turn away cannot help)
             y_keep = mem.y
@@ -983,6 +1071,97 @@ class MPCLaw:
         return self._emit(self._fallback(p, error, elapsed), p.stamp)
 
     # -- internals -------------------------------------------------------------
+    def _front_obstacle(self, p: Percept) -> FrontConstraint | None:
+        """A narrow object in the lane ahead (face narrower than MPCConfig.obstacle_max_width, not a
+        corner's wall) as a stop line across the heading at its nearest point (rear-axle frame), else None.
+
+        Its fitted line is short and often oblique (the person's corner and a bit of the wall
+        behind): as a half-plane it would push the plan sideways; the car should wait behind it."""
+        if not p.front.valid:
+            return None
+        cfg = self.cfg
+        veh = cfg.vehicle
+        tol = max(2.0 * cfg.perception.inlier_threshold, 0.08)
+        width, x_near, y_lo, y_hi = front_face(p.scan, p.front, tol)
+        if width >= self.mcfg.obstacle_max_width or not math.isfinite(x_near):
+            return None
+        # in the lane: the face overlaps the band the bumper sweeps driving on (plus 0.1 m); a short
+        # piece of wall beside the lane is a corner's wall, not something to wait for
+        lane = 0.5 * veh.width + cfg.safety.lateral_margin + 0.1
+        if y_lo + veh.lidar_y > lane or y_hi + veh.lidar_y < -lane:
+            return None
+        return FrontConstraint(1.0, 0.0, x_near + veh.lidar_x)
+
+    def _stuck(self, p: Percept, v_meas: float, elapsed: float, pose: tuple[float, float, float],
+               blocked: bool, obstacle: bool) -> bool:
+        """Is the car stuck in a corner (and so turning out of it)? Sets mem.turn_dir (+1 left, -1 right).
+
+        Stuck: (a) slower than MPCConfig.blocked_speed with something ahead inside the front-turn
+        trigger distance (at least the crawl speed's), or stopped, and the corner turn blocked
+        (`blocked`: a wall ahead, speed floor 0): turn away from the followed wall; or (b) stood still for
+        MPCConfig.stall_time although commanded to move (a safety stop holds it; the plan would keep
+        asking to creep on along an arc that is not free, and a stopped kinematic car cannot turn):
+        turn at full lock to the side whose arc (the safety monitor's swept front zone) is the
+        freest, away from the followed wall on a tie. A narrow obstacle in the lane (a person) is
+        waited for, not turned away from. Once started, the turn out goes on until the car has
+        turned by turn_candidate_heading and the front is free, for at most pi.
+        """
+        cfg, mem, m = self.cfg, self.mem, self.mcfg
+        veh = cfg.vehicle
+        moving = v_meas >= 0.05
+        mem.stalled = 0.0 if moving or mem.speed < 0.05 else mem.stalled + elapsed
+        crawl = min(cfg.velocity, m.corner_min_speed)
+        near = front_turn_triggered(p.scan, max(p.speed, crawl), cfg)
+        away = -cfg.side
+
+        def freest() -> int:
+            x, y = p.scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
+            zone_w = 0.5 * veh.width + cfg.safety.lateral_margin
+            kappa = math.tan(veh.max_steering_angle) / veh.wheelbase
+            free = {d: front_clearance(x, y, d * kappa, veh.front_overhang, zone_w) for d in (away, -away)}
+            return away if free[away] >= free[-away] - 0.05 else -away
+
+        if math.isfinite(mem.turn_out):
+            mem.turn_out += mem.turn_dir * pose[2]
+            if (mem.turn_out < m.turn_candidate_heading or near) and mem.turn_out < math.pi:
+                if mem.stalled >= m.stall_time:  # held again on this arc: the freest one
+                    mem.turn_dir, mem.stalled = freest(), 0.0
+                return True
+            mem.turn_out = math.nan
+            return False
+        if v_meas >= m.blocked_speed or obstacle:
+            return False
+        if blocked and (near or v_meas < 0.05):
+            mem.turn_out, mem.turn_dir = 0.0, away
+            return True
+        if mem.stalled >= m.stall_time:
+            mem.turn_out, mem.turn_dir, mem.stalled = 0.0, freest(), 0.0
+            return True
+        return False
+
+    def _turn_out(self, p: Percept, prob: MPCProblem, crawl: float, error: float) -> DriveCommand:
+        """Stuck in a corner at low speed: a full-lock turn away from the followed wall at the crawl
+        speed. The turn-candidate QP (speed floor = crawl, linearised around the turn) if its plan
+        turns away, else the front-turn law. Either way the commanded arc leads out of the corner
+        (the safety stop releases along it); a stopped kinematic car cannot turn on the spot."""
+        cfg, mem, m = self.cfg, self.mem, self.mcfg
+        away = mem.turn_dir if mem.turn_dir != 0 else -cfg.side
+        x0 = prob.x0
+        prob = replace(prob, v_min=crawl)
+        plan = self._solve_checked(prob, self._turn_guess(x0, crawl), None) if away == -cfg.side else None
+        if (plan is not None and away * (plan.states[-1, ITH] - plan.states[0, ITH]) >= m.turn_candidate_heading
+                and away * plan.states[1, IDL] >= away * x0[IDL] - 1e-6 and plan.states[1, IV] > 0.0):
+            mem.failures = 0
+            self.last_plan = mem.plan = mem.fallback_plan = plan
+            mem.fallback_age = 0.0
+            return DriveCommand(float(plan.states[1, IDL]), max(float(plan.states[1, IV]), min(crawl, 0.1)), "mpc",
+                                p.stamp, error, p.wall, p.front, plan.solve_time, plan.iterations, plan.slack,
+                                plan.states[:, :2].copy())
+        self._forget_plan()
+        res = self.last_result
+        return DriveCommand(away * cfg.vehicle.max_steering_angle, crawl, "front_turn", p.stamp, error, p.wall, p.front,
+                            res.solve_time if res is not None else 0.0, res.iterations if res is not None else 0)
+
     def _needs_turn_candidate(self, plan: MPCPlan | None, prob: MPCProblem) -> bool:
         """Does the plan answer a wall ahead by slowing down instead of turning?
 
@@ -1111,13 +1290,15 @@ class MPCLaw:
         s = arc_step(np.zeros(3), self.mem.speed, self.mem.steering, elapsed, self.cfg.vehicle.wheelbase)
         return float(s[0]), float(s[1]), float(s[2])
 
-    def _geometry(self, p: Percept, pose: tuple[float, float, float], elapsed: float) -> WallGeometry | None:
+    def _geometry(self, p: Percept, pose: tuple[float, float, float], elapsed: float,
+                  obstacle: bool = False) -> WallGeometry | None:
         cfg, mem, m = self.cfg, self.mem, self.mcfg
         veh = cfg.vehicle
         if p.wall.valid:
             tol = max(3.0 * cfg.perception.inlier_threshold, 0.1)
             end = find_wall_end(p.scan, p.wall, tol, m.end_jump, m.end_min_extent)
-            geom = WallGeometry.from_laser(p.wall, veh.lidar_x, veh.lidar_y, end, p.front)
+            # an obstacle ahead is not the followed wall's continuation (no inside-corner piece)
+            geom = WallGeometry.from_laser(p.wall, veh.lidar_x, veh.lidar_y, end, None if obstacle else p.front)
             if end is None and mem.wall is not None and mem.wall.has_end:
                 # past the corner the end is no longer an occlusion edge (the next wall is seen
                 # continuing from it): keep the remembered end while it is the same wall's
@@ -1128,10 +1309,20 @@ class MPCLaw:
                 # the followed wall ends before the wall ahead: that wall is not its continuation
                 # (an outside corner; the wall ahead stays a safety constraint)
                 geom = replace(geom, turn_normal_x=math.nan, turn_normal_y=math.nan, turn_offset=math.nan)
+            mem.tip_wall = None
+            if not geom.has_end:
+                tip = wall_tip(p.scan, p.wall, tol)
+                if tip is not None:
+                    mem.tip_wall = replace(geom, end_x=tip[0] + veh.lidar_x, end_y=tip[1] + veh.lidar_y,
+                                           turn_normal_x=math.nan, turn_normal_y=math.nan, turn_offset=math.nan)
             mem.wall, mem.wall_age = geom, 0.0
             return geom
         if mem.wall is None:
             return None
+        if not mem.wall.has_end and mem.tip_wall is not None:
+            # the wall was lost without a detected end: it ended where it was last seen (an outside corner)
+            mem.wall = mem.tip_wall
+        mem.tip_wall = None
         mem.wall = mem.wall.moved(*pose)
         mem.wall_age += elapsed
         limit = m.lost_wall_time if mem.wall.has_end else min(m.lost_wall_time, 0.5)
@@ -1187,13 +1378,7 @@ class MPCLaw:
                                 st, it, fb.slack, path)
         mem.fallback_plan = None
         if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
-            if front_turn_triggered(p.scan, p.speed, cfg):
-                delta, v = front_turn_steering(cfg), cfg.velocity
-            elif p.wall.valid:
-                delta, _ = pd_steering(p.wall, p.speed, cfg)
-                v = cfg.velocity
-            else:
-                delta, v = seek_command(cfg)
+            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg)
             return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
         return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
                             error, p.wall, p.front, st, it)

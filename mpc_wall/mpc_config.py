@@ -92,12 +92,34 @@ class MPCConfig:
         corner_block_tolerance: the front counts as blocked (floor 0, the plan may
             stop) when that turn's stop point would cross the wall-ahead constraint
             by more than this [m].
+        obstacle_max_width: a wall ahead whose visible face (the run of consecutive beams on its
+            line around the heading; see mpc.front_face) is narrower than this is an obstacle (a
+            person, a box), not a corner: the plan stops behind a stop line at its nearest point
+            (the front constraint) and waits in its lane; no inside-corner piece in D, no turn
+            candidate, no corner speed floor, no turn-out (swerving around a person's side is not
+            wall following) [m]. Only a face that overlaps the lane (the swept front zone + 0.1 m).
+        obstacle_wait: after standing this long behind an obstacle it counts as a wall (a static
+            object: the car turns out as in a corner instead of waiting for ever) [s].
+        blocked_speed: below this measured speed the car may be stuck in a corner: with a wall
+            ahead (not an obstacle) that blocks the corner turn (speed floor 0) and something
+            inside the front-turn trigger distance, or after stall_time. A stopped kinematic car
+            cannot turn, so the law turns out of the corner at full lock and the corner floor
+            speed (the turn-candidate QP, without the outside-corner exception, else the
+            front-turn law, source "front_turn"): the commanded arc leads out of the corner and
+            the safety stop can release along it [m/s].
+        stall_time: the car also counts as stuck when it has stood still for this long although a
+            speed > 0 was commanded (a safety stop holding it, e.g. before a wall the wall-ahead
+            detector does not report); it then turns to the side whose full-lock arc (the safety
+            monitor's swept front zone) is freer, away from the followed wall on a tie, and picks
+            again if held on that arc [s].
 
     Outside corners:
         lost_wall_time: how long a remembered wall end (outside corner) is
             still followed around after the wall is lost [s].
         end_jump: range jump beyond the last wall beam that marks the wall's
-            end (an occlusion edge: outside corner or doorway) [m].
+            end (an occlusion edge: outside corner or doorway) [m]. 0.6 m: a shallow
+            recess (stata's 0.8 m deep alcove) is not an end to be followed into; a
+            wall lost without a detected end is followed around its last seen point.
         end_min_extent: a gap is not a wall end when the same wall line continues
             beyond it (a doorway, a side corridor, dropouts): on-line beams past the
             gap spanning at least this far along the wall [m]. A remembered end is
@@ -129,12 +151,16 @@ class MPCConfig:
     max_shifted_steps: int = 3
     max_pd_steps: int = 40
     lost_wall_time: float = 2.0
-    end_jump: float = 0.3
-    end_min_extent: float = 0.5
+    end_jump: float = 0.6
+    end_min_extent: float = 0.3
     turn_candidate_heading: float = 0.5
     corner_min_speed: float = 0.5
     corner_block_tolerance: float = 0.1
     stop_buffer: float = 0.03
+    obstacle_max_width: float = 0.6
+    obstacle_wait: float = 5.0
+    blocked_speed: float = 0.25
+    stall_time: float = 0.5
 
     def __post_init__(self) -> None:
         _integer("horizon_steps", self.horizon_steps, 2)
@@ -153,7 +179,8 @@ class MPCConfig:
         for name in ("w_lateral", "w_heading", "w_steering", "w_speed", "w_accel", "terminal_factor",
                      "slack_l1", "slack_l2", "max_decel", "delay", "lost_wall_time", "end_jump", "end_min_extent",
                      "turn_candidate_heading", "corner_min_speed", "corner_block_tolerance",
-                     "stop_buffer"):
+                     "stop_buffer", "obstacle_max_width", "obstacle_wait", "blocked_speed",
+                     "stall_time"):
             _number(name, getattr(self, name), nonnegative=True)
         _number("w_steering_rate", self.w_steering_rate, positive=True)
         _number("w_accel", self.w_accel, nonnegative=True)

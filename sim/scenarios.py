@@ -212,7 +212,8 @@ def obstacle(velocity: float = 1.5, desired_distance: float = 1.0, **kw) -> Scen
     # steps out from the left wall, stands in the car's lane for 2 s, then leaves into the doorway
     person = MovingBox(path=((6.0, 12.5, 2.7), (7.0, 12.5, 1.0), (9.0, 12.5, 1.0), (10.3, 12.5, -0.6)),
                        size=(0.4, 0.4))
-    return Scenario("obstacle", "a person walks across 1-2 m ahead into a doorway: safety stop, no collision",
+    return Scenario("obstacle", "a person walks across 1-2 m ahead into a doorway: the car stops (safety stop or "
+                    "a planned stop), no collision",
                     Scene(wall + room + other, (person,)), (0.0, desired_distance, 0.0), -1, desired_distance,
                     velocity, wall, finish=(25.0, 0.0, 25.0, 3.0), max_time=40.0, expect_stop=True, **kw)
 

@@ -387,3 +387,82 @@ def test_outside_corner_plan_turns_90_degrees_not_back():
     assert np.min(th) > -0.5 * math.pi - 0.15  # ... without turning on past it (the circle's U-turn)
     assert abs(plan.states[-1, IX] + cfg.vehicle.lidar_x * math.cos(th[-1]) - 1.3) < 0.1  # d_des from it
     assert plan.slack < 1e-3
+
+
+# (i) a person in the lane is waited for; a car stuck in a corner turns out of it
+def test_front_face_tells_a_person_from_a_wall():
+    from benchmarks.scenarios import scan_segments
+    from models.lidar import parse_scan
+    from mpc_wall.mpc import front_face
+    from mpc_wall.perception import PerceptionConfig, detect_front_wall
+
+    right = np.array([[-5.0, -1.0, 30.0, -1.0]])
+    left = np.array([[-5.0, 2.0, 30.0, 2.0]])
+    person = np.array([[2.0, -0.2, 2.0, 0.2], [2.0, 0.2, 2.4, 0.2], [2.4, 0.2, 2.4, -0.2], [2.4, -0.2, 2.0, -0.2]])
+    wall_ahead = np.array([[3.0, -1.0, 3.0, 2.0]])
+    pc = PerceptionConfig()
+    widths = {}
+    for name, segs in (("person", person), ("wall", wall_ahead)):
+        r, a0, inc = scan_segments((0.0, 0.0, 0.0), np.vstack([right, left, segs, [[6.0, -1.0, 6.0, 2.0]]]))
+        scan = parse_scan(r, a0, inc)
+        front = detect_front_wall(scan, pc)
+        assert front.valid
+        widths[name] = front_face(scan, front, 0.1)
+    assert widths["person"][0] < 0.5 and abs(widths["person"][1] - 2.0) < 0.05
+    assert widths["wall"][0] > 2.0
+
+
+def test_person_in_lane_is_waited_for_not_swerved_around():
+    # obstacle scenario: a person stands 2 s in the lane. The car stops behind it in its lane and goes on when
+    # the lane is free; it does not swerve around the person's side (the old inside-corner answer).
+    log = _sim_run("obstacle")
+    assert log.end_reason == "finished" and not log.collided
+    ahead = log.x < 12.5
+    assert np.max(np.abs(log.y[ahead] - 1.0)) < 0.05  # stayed in its lane
+    assert np.min(log.speed[(log.x > 9.0) & ahead]) < 0.2  # and waited
+    assert {"stop", "pd_fallback", "front_turn"}.isdisjoint(set(log.source))
+
+
+def test_stata_corner_deadlock_is_left():
+    # stata: ~7.5 s in, a safety stop holds the car 0.48 m from a wall (the alcove's far side) that the
+    # wall-ahead detector does not report; the plan kept asking for 0.12 m/s straight on, and a stopped kinematic
+    # car cannot turn: it never moved again. Stuck (stalled with something close ahead), the law turns out of the
+    # corner at full lock away from the followed wall (the commanded arc the safety stop releases along).
+    from sim.env import SimConfig, follower_config, run_episode
+    from sim.scenarios import make_scenario
+
+    sc = make_scenario("stata")
+    cfg = SimConfig(seed=sc.seed)
+    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS))
+    log = run_episode(sc, "mpc", cfg, follower=follower, max_time=14.0)
+    assert not log.collided
+    assert log.x[-1] < 6.0  # past the alcove at x = 7.7 .. 9.2, going on westwards
+    assert np.sum(log.speed < 0.01) * log.dt < 1.5  # stood still for less than 1.5 s
+
+
+def test_wall_lost_without_end_is_followed_around_its_last_seen_point():
+    # A wall end the occlusion-edge test misses (a noisy map): when the wall is lost, its farthest seen point
+    # is the end, followed around for lost_wall_time (stata's west corner: the seek law made a 3 m detour).
+    from benchmarks.scenarios import scan_segments
+    from models.lidar import parse_scan
+    from mpc_wall.mpc import wall_tip
+    from mpc_wall.perception import PerceptionConfig, fit_side_wall
+
+    wall = np.array([[-5.0, -1.0, 2.0, -1.0]])  # right wall ending at x = 2, nothing beyond
+    r, a0, inc = scan_segments((0.0, 0.0, 0.0), wall)
+    scan = parse_scan(r, a0, inc)
+    est = fit_side_wall(scan, -1, 1.0, PerceptionConfig())
+    assert est.valid
+    tip = wall_tip(scan, est, 0.15)
+    assert tip is not None and abs(tip[0] - 2.0) < 0.05 and abs(tip[1] + 1.0) < 0.05
+    # closed loop in the law: wall seen, then lost -> a remembered wall with an end at the tip
+    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=GENEROUS)
+    follower = WallFollower(cfg)
+    lx = cfg.vehicle.lidar_x
+    r, a0, inc = scan_segments((lx, 0.0, 0.0), wall + np.array([lx, 0.0, lx, 0.0]))
+    follower.step(r, a0, inc, 0.0, speed=1.0)
+    far, _, _ = scan_segments((lx, 0.0, 0.0), np.array([[25.0, -30.0, 25.0, 30.0]]))  # only a far wall ahead
+    cmd = follower.step(far, a0, inc, 0.025, speed=1.0)
+    law = follower._mpc
+    assert cmd.source == "mpc" and law.mem.wall is not None and law.mem.wall.has_end
+    assert abs(law.mem.wall.end_x - (2.0 + lx - 0.025)) < 0.1
