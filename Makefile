@@ -12,7 +12,7 @@ bootstrap:
 	@scripts/bootstrap.sh
 
 demo: bootstrap
-	$(VENV)/bin/mpc-wall compare --quick --out report
+	$(VENV)/bin/mpc-wall compare --out report
 
 test: bootstrap
 	$(VENV)/bin/ruff check .
