@@ -72,7 +72,11 @@ class Percept:
 class WallFollower:
     """Follow a wall from LiDAR scans (one verb: `step`)."""
 
-    def __init__(self, config: FollowerConfig) -> None:
+    def __init__(self, config: FollowerConfig, *, mpc_backend: object | None = None) -> None:
+        """Build the follower (and, for controller="mpc", its QP, once).
+
+        mpc_backend: a QP backend (mpc_wall.mpc.QPBackend) instead of OSQP, e.g. one that injects failures.
+        """
         if not isinstance(config, FollowerConfig):
             raise ValueError("WallFollower needs a FollowerConfig")
         self.config = config
@@ -80,7 +84,9 @@ class WallFollower:
         if config.controller == "mpc":
             from mpc_wall.mpc import MPCLaw  # the MPC is built once, here
 
-            self._mpc = MPCLaw(config)
+            self._mpc = MPCLaw(config, backend=mpc_backend)  # type: ignore[arg-type]
+        elif mpc_backend is not None:
+            raise ValueError("WallFollower: mpc_backend given but controller is not 'mpc'")
         self._last_steering = 0.0
 
     def reset(self) -> None:

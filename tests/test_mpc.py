@@ -466,3 +466,16 @@ def test_wall_lost_without_end_is_followed_around_its_last_seen_point():
     law = follower._mpc
     assert cmd.source == "mpc" and law.mem.wall is not None and law.mem.wall.has_end
     assert abs(law.mem.wall.end_x - (2.0 + lx - 0.025)) < 0.1
+
+
+def test_public_backend_seam_injects_failures():
+    backend = FailingBackend()
+    follower = WallFollower(FollowerConfig(controller="mpc", mpc=GENEROUS), mpc_backend=backend)
+    angles = np.linspace(-2.35, 2.35, 271)
+    with np.errstate(divide="ignore"):
+        r = np.where(np.sin(angles) < -1e-3, 1.0 / np.abs(np.sin(angles)), np.inf)
+    assert follower.step(r, -2.35, 4.7 / 270, 0.0).source == "mpc"
+    backend.fail = True
+    assert follower.step(r, -2.35, 4.7 / 270, 0.025).source == "mpc_shifted"
+    with pytest.raises(ValueError, match="mpc_backend"):
+        WallFollower(FollowerConfig(controller="pd"), mpc_backend=backend)
