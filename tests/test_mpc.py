@@ -200,7 +200,6 @@ def test_injected_failure_walks_fallback_chain(raise_error):
 def test_fail_next_seam_and_recovery():
     cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1, time_limit=1.0))
     follower = WallFollower(cfg)
-    seen = []
 
     def hook(f, t):
         if abs(t - 0.25) < 1e-9:

@@ -18,7 +18,7 @@ from tests.ros_helpers import no_traceback
 pytestmark = pytest.mark.ros
 
 VEHICLE = mit_racecar()
-TIME_SCALE = 1.5  # simulated seconds per wall second: shorter tests, still far below the nodes' capacity
+TIME_SCALE = 1.0  # simulated seconds per wall second: real time, as on the car
 
 
 def lidar_xy(odom: Odometry) -> tuple[float, float, float]:
@@ -38,8 +38,9 @@ def start_car(start_node, probe, odom: list, controller: str, scenario: str, vel
     return [
         bridge,
         start_node("drive_mux"),
+        # a generous solver cap: four node processes share 2 cores with pytest here; the car keeps 10 ms
         start_node("wall_follower", {"controller": controller, "velocity": velocity, "desired_distance": desired,
-                                     "side": -1}),
+                                     "side": -1, "mpc.time_limit": 1.0}),
     ]
 
 

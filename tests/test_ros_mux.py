@@ -77,7 +77,7 @@ def test_mux_node_priorities_and_timeouts_over_dds(start_node, probe):
         "input_names": ["teleop", "safety", "navigation"],
         "input_topics": ["/mux_test/teleop", "/mux_test/safety", "/mux_test/navigation"],
         "input_priorities": [100, 50, 10],
-        "input_timeouts": [0.3, 0.3, 0.5],
+        "input_timeouts": [1.0, 1.0, 1.5],  # long enough that a stalled probe on a loaded CI cannot lapse them
         "output_topic": "/mux_test/out",
         "rate": 50.0,
     }
@@ -113,11 +113,11 @@ def test_mux_node_priorities_and_timeouts_over_dds(start_node, probe):
     assert settles("teleop", 0.5, {"navigation": 1.0, "safety": 0.0, "teleop": 0.5})
     drive({"navigation": 1.0, "safety": 0.0, "teleop": 0.5}, 0.2)
     assert all(m.drive.speed == pytest.approx(0.5) for m in out[-5:])
-    # teleop and safety stop publishing: after their 0.3 s timeout navigation is back
+    # teleop and safety stop publishing: after their 1.0 s timeout navigation is back
     assert settles("navigation", 1.0, {"navigation": 1.0})
     drive({"navigation": 1.0}, 0.3)
     assert active[-1].data == "navigation"
-    # navigation stops too: zero speed after its 0.5 s timeout
+    # navigation stops too: zero speed after its 1.5 s timeout
     n0 = len(out)
     assert probe.spin_until(lambda: active[-1].data == "none", 5.0)
     assert out[-1].drive.speed == 0.0
