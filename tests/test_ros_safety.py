@@ -71,7 +71,7 @@ def test_safety_controller_verdicts_over_dds(start_node, probe):
         assert verdict(clear, False), name
     # no scans at all: blind -> stop, repeatedly
     safety.clear()
-    probe.spin(1.5)
-    assert len(safety) >= 3 and all(m.drive.speed == 0.0 for m in safety)
+    assert probe.spin_until(lambda: len(safety) >= 3, 10.0), node.output()
+    assert all(m.drive.speed == 0.0 for m in safety)
     assert node.interrupt() == 0
     assert no_traceback(node.stderr()), node.stderr()

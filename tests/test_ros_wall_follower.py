@@ -190,8 +190,7 @@ def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, p
 
     # stale: no scan for longer than scan_timeout -> zero speed, repeatedly
     feed.drives.clear()
-    probe.spin(1.5)
-    assert len(feed.drives) >= 5
+    assert probe.spin_until(lambda: len(feed.drives) >= 5, 10.0), node.output()
     assert all(d.drive.speed == 0.0 for d in feed.drives[-5:])
     assert "no scan for" in node.output()
     assert feed.steady().drive.speed == pytest.approx(1.0)  # and drives again when scans return

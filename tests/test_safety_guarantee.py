@@ -13,15 +13,9 @@ from sim.faults import STOP_TEST_SPEEDS, stop_run
 CASES = [(c, v) for c in ("pd", "mpc") for v in STOP_TEST_SPEEDS]
 
 
-@pytest.fixture(scope="module")
-def results():
-    return {}
-
-
 @pytest.mark.parametrize("controller, speed", CASES)
-def test_stops_without_contact(controller, speed, results):
+def test_stops_without_contact(controller, speed):
     r = stop_run(controller, speed)
-    results[(controller, speed)] = r
     assert abs(r["speed_at_t0"] - speed) < 0.05 * speed      # the car is at the test speed when the box appears
     assert r["detect_delay"] is not None and r["stop_reason"] == "front"  # the safety stop fired
     assert not r["contact"]
