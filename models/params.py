@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from models.validation import require_number
+
 
 @dataclass(frozen=True)
 class VehicleParams:
@@ -45,11 +47,7 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"VehicleParams.{f.name} must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"VehicleParams.{f.name} must be finite, got {value!r}")
+            require_number("VehicleParams", f.name, getattr(self, f.name))
         positive = ("wheelbase", "max_steering_angle", "max_steering_rate", "max_speed",
                     "max_accel", "max_decel", "width", "length")
         for name in positive:

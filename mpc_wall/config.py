@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from models import VehicleParams
+from models.validation import require_number
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.perception import PerceptionConfig
 from safety import SafetyConfig
@@ -20,11 +21,7 @@ CONTROLLERS = ("pd", "mpc")
 
 def _finite(owner: str, name: str, value: Any, *, minimum: float | None = None,
             strict: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{owner}.{name} must be a finite number, got {value!r}")
-    if minimum is not None and (value < minimum or (strict and value == minimum)):
-        op = ">" if strict else ">="
-        raise ValueError(f"{owner}.{name} must be {op} {minimum}, got {value!r}")
+    require_number(owner, name, value, minimum=minimum, strict=strict)
 
 
 @dataclass(frozen=True)

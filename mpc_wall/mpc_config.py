@@ -11,16 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.validation import require_number
+
 TERMINAL_COSTS = ("riccati", "diagonal")
 
 
 def _number(name: str, value: object, *, positive: bool = False, nonnegative: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"MPCConfig.{name} must be a finite number, got {value!r}")
-    if positive and value <= 0.0:
-        raise ValueError(f"MPCConfig.{name} must be > 0, got {value!r}")
-    if nonnegative and value < 0.0:
-        raise ValueError(f"MPCConfig.{name} must be >= 0, got {value!r}")
+    require_number("MPCConfig", name, value, minimum=0.0 if positive or nonnegative else None, strict=positive)
 
 
 def _integer(name: str, value: object, minimum: int) -> None:

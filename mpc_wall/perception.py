@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.lidar import Scan
+from models.validation import require_number
 
 FIT_METHODS = ("robust", "lstsq")
 
@@ -79,11 +80,7 @@ class PerceptionConfig:
             raise ValueError(f"PerceptionConfig.method must be one of {FIT_METHODS}, got {self.method!r}")
         for name in ("sector_min", "sector_max", "range_cut_factor", "min_fit_range", "inlier_threshold",
                      "max_residual", "max_wall_angle", "front_half_angle", "front_range", "max_front_obliquity", "range_max"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"PerceptionConfig.{name} must be a finite number, got {value!r}")
-            if value < 0.0:
-                raise ValueError(f"PerceptionConfig.{name} must be >= 0, got {value!r}")
+            require_number("PerceptionConfig", name, getattr(self, name), minimum=0.0)
         if not self.sector_min < self.sector_max <= math.pi:
             raise ValueError("PerceptionConfig.sector_min < sector_max <= pi required")
         if not isinstance(self.min_points, int) or self.min_points < 2:

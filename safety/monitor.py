@@ -35,6 +35,7 @@ import numpy as np
 
 from models import VehicleParams
 from models.lidar import to_rear_axle
+from models.validation import require_number
 from safety.stopping import StoppingDistance
 
 CLEAR = "clear"
@@ -67,11 +68,7 @@ class SafetyConfig:
             raise ValueError("SafetyConfig.stopping must be a StoppingDistance")
         for name in ("side_distance", "lateral_margin", "blind_fraction", "release_margin",
                      "release_time", "range_max"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"SafetyConfig.{name} must be a finite number, got {value!r}")
-            if value < 0.0:
-                raise ValueError(f"SafetyConfig.{name} must be >= 0, got {value!r}")
+            require_number("SafetyConfig", name, getattr(self, name), minimum=0.0)
         if not 0.0 < self.blind_fraction <= 1.0:
             raise ValueError("SafetyConfig.blind_fraction must be in (0, 1]")
         if self.range_max <= 0.0:

@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from models.validation import require_number
+
 MODELS = ("seed", "physics")
 
 
@@ -50,11 +52,7 @@ class StoppingDistance:
         if self.model not in MODELS:
             raise ValueError(f"StoppingDistance.model must be one of {MODELS}, got {self.model!r}")
         for name in ("min_distance", "time_gain", "d0", "reaction_time", "brake_decel"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"StoppingDistance.{name} must be a finite number, got {value!r}")
-            if value < 0.0:
-                raise ValueError(f"StoppingDistance.{name} must be >= 0, got {value!r}")
+            require_number("StoppingDistance", name, getattr(self, name), minimum=0.0)
         if self.brake_decel <= 0.0:
             raise ValueError("StoppingDistance.brake_decel must be > 0")
 
