@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
@@ -17,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 
 from nodes.config_params import ParamSpec
 
@@ -132,14 +135,23 @@ class Throttle:
         return False
 
 
+#: how often the main loop looks at the stop flag [s] (the longest wait for a Ctrl-C to take effect)
+_STOP_POLL = 0.1
+
+
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy main loop: init, spin, clean shutdown on Ctrl-C / SIGTERM (exit 0, no traceback)."""
-    rclpy.init(args=args)
+    """The Jazzy main loop: init, spin, clean shutdown on Ctrl-C / SIGTERM (exit 0, no traceback).
+
+    SIGINT and SIGTERM only set a flag that the loop checks between callbacks: a KeyboardInterrupt raised
+    asynchronously can land inside rclpy's own constructors (an executor, a task) and leave them half
+    built, which rclpy then reports as an ignored AttributeError at exit.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     executor = None
     try:
-        # the executor exists before the node logs that it is up: a Ctrl-C right after that log line
-        # must not land inside the executor's constructor (rclpy then prints an ignored AttributeError)
         executor = SingleThreadedExecutor()
         try:
             node = node_factory()
@@ -147,8 +159,9 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
             print(f"error: invalid configuration: {exc}", file=sys.stderr)
             return 1
         executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=_STOP_POLL)
+    except ExternalShutdownException:
         pass
     finally:
         if executor is not None:
@@ -156,6 +169,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
 
 
