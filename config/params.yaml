@@ -42,6 +42,11 @@ wall_follower:
       front_range: 6.0  # farthest range considered for the wall ahead [m].
       max_front_obliquity: 1.0471975511965976  # largest angle between the front wall's normal and the heading [rad].
       range_max: 30.0  # beams beyond this are dropouts [m].
+      track_wall: true  # keep following the previous scan's wall past a recess (see the module docstring).
+      track_gate: 0.15  # band around the prior wall line for its inliers, and the distance change above which a parallel f...
+      track_max_angle: 0.2617993877991494  # largest angle between the fresh fit and the prior for them to count as parallel lines (a recess) ...
+      track_max_age: 0.25  # a prior older than this (stamp difference) is not used [s].
+      track_range: 4.0  # the prior's wall is looked for up to this range (or the side fit's range cut, if larger) [m]: pas...
     safety:
       stopping:
         model: "physics"  # "seed" or "physics".

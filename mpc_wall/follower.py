@@ -3,7 +3,9 @@
 Per scan:
   1. parse and validate the scan (models.lidar); unusable -> speed 0
      ("invalid_scan" for malformed fields, "no_returns" when no beam is valid);
-  2. perceive: the followed side wall and the wall ahead (mpc_wall.perception);
+  2. perceive: the followed side wall and the wall ahead (mpc_wall.perception),
+     with the previous scan's wall, moved by the car's motion since, as the prior
+     of the side fit (wall tracking past recesses);
   3. choose the law: the configured controller ("pd" or "mpc") on a valid wall,
      the seed's front turn for the PD when a point is close ahead, wall seeking
      ("no_wall") when the followed side has no trustworthy wall.
@@ -18,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from models.bicycle import arc_step
 from models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import clip_steering, seed_law
@@ -88,10 +91,14 @@ class WallFollower:
         elif mpc_backend is not None:
             raise ValueError("WallFollower: mpc_backend given but controller is not 'mpc'")
         self._last_steering = 0.0
+        self._prev_wall: WallEstimate | None = None
+        self._prev_stamp = math.nan
 
     def reset(self) -> None:
         """Forget the controller's memory (warm starts, fallback counters)."""
         self._last_steering = 0.0
+        self._prev_wall = None
+        self._prev_stamp = math.nan
         if self._mpc is not None:
             self._mpc.reset()
 
@@ -129,7 +136,9 @@ class WallFollower:
         if scan.n_valid == 0:
             return self._stopped("no_returns", t)
         v = cfg.velocity if speed is None or not math.isfinite(speed) else min(abs(speed), cfg.vehicle.max_speed)
-        wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception)
+        wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception, prior=self._wall_prior(t, v))
+        self._prev_wall = wall if wall.valid else None
+        self._prev_stamp = t
         front = detect_front_wall(scan, cfg.perception)
         percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v)
         if self._mpc is not None:
@@ -137,6 +146,26 @@ class WallFollower:
         else:
             cmd = self._pd_command(percept)
         return self._bounded(cmd)
+
+    def _wall_prior(self, t: float, speed: float) -> WallEstimate | None:
+        """The previous scan's wall moved into this scan's laser frame (None if none or too old).
+
+        The car moved on the arc of the last command at `speed` [m/s] for dt = t - previous stamp [s]
+        (dt = 0 without stamps); the LiDAR sits at (lidar_x, lidar_y) in the rear-axle frame.
+        """
+        prev = self._prev_wall
+        if prev is None or not self.config.perception.track_wall:
+            return None
+        dt = t - self._prev_stamp if math.isfinite(t) and math.isfinite(self._prev_stamp) else 0.0
+        if not 0.0 <= dt <= self.config.perception.track_max_age:
+            return None
+        veh = self.config.vehicle
+        rx, ry, dth = arc_step(np.zeros(3), speed, self._last_steering, dt, veh.wheelbase)
+        c, s = math.cos(dth), math.sin(dth)
+        dx = rx + c * veh.lidar_x - s * veh.lidar_y - veh.lidar_x
+        dy = ry + s * veh.lidar_x + c * veh.lidar_y - veh.lidar_y
+        moved = prev.moved(dx, dy, dth)
+        return moved if moved.valid else None
 
     # -- laws -------------------------------------------------------------
     def _pd_command(self, p: Percept) -> DriveCommand:

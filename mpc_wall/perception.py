@@ -21,6 +21,17 @@ The robust default first finds the dominant line by a deterministic RANSAC
 over point pairs (perpendicular residuals), then runs the same weighted fit on
 its inliers: a doorway, a chair leg or a person next to the wall drop out.
 
+Wall tracking (PerceptionConfig.track_wall): the previous scan's wall, moved into
+the current laser frame by the car's motion since (WallEstimate.moved), is a prior.
+When the fresh fit is invalid, or is a different line roughly parallel to the
+prior (|angle change| <= track_max_angle, distance change > track_gate: the back
+wall of an alcove, a recessed door), the prior's line is kept if it still has
+>= min_points inliers AHEAD of the LiDAR (x >= 0, looked for up to track_range,
+beyond the fit's range cut): the wall continues past the recess, so the recess is
+not the wall to follow. A wall that really steps in or
+out has no points ahead on the old line, and a corner's new wall is not parallel
+to the old one: both switch as before.
+
 Front wall: beams within +-front_half_angle of the heading, up to
 front_range [m], fitted robustly in normal form n . p = c; it counts as a wall
 ahead when it faces the car (|angle of n| <= max_front_obliquity). Its
@@ -30,7 +41,7 @@ distance ahead along the heading is c / n_x.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -59,6 +70,14 @@ class PerceptionConfig:
         front_range: farthest range considered for the wall ahead [m].
         max_front_obliquity: largest angle between the front wall's normal and the heading [rad].
         range_max: beams beyond this are dropouts [m].
+        track_wall: keep following the previous scan's wall past a recess (see the module docstring).
+        track_gate: band around the prior wall line for its inliers, and the distance change above which
+            a parallel fresh fit counts as a different line [m].
+        track_max_angle: largest angle between the fresh fit and the prior for them to count as
+            parallel lines (a recess) rather than a corner [rad].
+        track_max_age: a prior older than this (stamp difference) is not used [s].
+        track_range: the prior's wall is looked for up to this range (or the side fit's range cut,
+            if larger) [m]: past a recess the wall resumes beyond the cut.
     """
 
     method: str = "robust"
@@ -74,6 +93,11 @@ class PerceptionConfig:
     front_range: float = 6.0
     max_front_obliquity: float = math.radians(60.0)
     range_max: float = 30.0
+    track_wall: bool = True
+    track_gate: float = 0.15
+    track_max_angle: float = math.radians(15.0)
+    track_max_age: float = 0.25
+    track_range: float = 4.0
 
     def __post_init__(self) -> None:
         if self.method not in FIT_METHODS:
@@ -92,6 +116,16 @@ class PerceptionConfig:
             raise ValueError("PerceptionConfig.max_wall_angle must be in (0, pi/2]")
         if not 0.0 < self.front_half_angle < math.pi / 2:
             raise ValueError("PerceptionConfig.front_half_angle must be in (0, pi/2)")
+        if not isinstance(self.track_wall, bool):
+            raise ValueError("PerceptionConfig.track_wall must be a bool")
+        require_number("PerceptionConfig", "track_gate", self.track_gate, minimum=0.0)
+        require_number("PerceptionConfig", "track_max_angle", self.track_max_angle, minimum=0.0)
+        require_number("PerceptionConfig", "track_max_age", self.track_max_age, minimum=0.0)
+        require_number("PerceptionConfig", "track_range", self.track_range, minimum=0.0, strict=True)
+        if self.track_gate <= 0.0:
+            raise ValueError("PerceptionConfig.track_gate must be > 0")
+        if not self.track_max_angle < math.pi / 2:
+            raise ValueError("PerceptionConfig.track_max_angle must be < pi/2")
 
 
 @dataclass(frozen=True)
@@ -130,6 +164,28 @@ class WallEstimate:
         """Distance [m] of laser-frame points to the wall, positive on the car's side."""
         m, b = self.slope, self.intercept
         return math.copysign(1.0, b) * (b + m * np.asarray(x) - np.asarray(y)) / math.sqrt(1.0 + m * m)
+
+    def moved(self, dx: float, dy: float, dtheta: float) -> WallEstimate:
+        """The same wall seen from a laser frame moved by (dx, dy) [m] (in this frame) and turned by dtheta [rad].
+
+        With n . p = c the wall in this frame and p = R(dtheta) p' + (dx, dy), the wall in the new
+        frame is (R^T n) . p' = c - n . (dx, dy). Invalid (valid=False) if the wall is not a
+        function y(x) in the new frame or has left the side.
+        """
+        if not self.valid:
+            return self
+        root = math.sqrt(1.0 + self.slope * self.slope)
+        nx, ny, c = -self.slope / root, 1.0 / root, self.intercept / root
+        cs, sn = math.cos(dtheta), math.sin(dtheta)
+        nx2, ny2 = cs * nx + sn * ny, -sn * nx + cs * ny
+        c2 = c - (nx * dx + ny * dy)
+        if abs(ny2) < 1e-6:
+            return replace(self, valid=False)
+        m, b = -nx2 / ny2, c2 / ny2
+        if not (math.isfinite(m) and math.isfinite(b)) or b * self.side <= 0.0:
+            return replace(self, valid=False)
+        root = math.sqrt(1.0 + m * m)
+        return replace(self, slope=m, intercept=b, distance=abs(b) / root, angle=math.atan(m))
 
 
 @dataclass(frozen=True)
@@ -225,22 +281,42 @@ def sector_slice(scan: Scan, lo: float, hi: float) -> slice:
     return slice(int(a.searchsorted(lo, "left")), int(a.searchsorted(hi, "right")))
 
 
-def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: PerceptionConfig) -> WallEstimate:
-    """Fit the followed wall on side +1 (left) / -1 (right)."""
+def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: PerceptionConfig,
+                  prior: WallEstimate | None = None) -> WallEstimate:
+    """Fit the followed wall on side +1 (left) / -1 (right).
+
+    prior: the previous scan's wall in this scan's laser frame (WallEstimate.moved), or None;
+    used only with config.track_wall (see the module docstring).
+    """
     if side > 0:
         sector = sector_slice(scan, config.sector_min, config.sector_max)
     else:
         sector = sector_slice(scan, -config.sector_max, -config.sector_min)
     cut = max(config.range_cut_factor * desired_distance, config.min_fit_range)
-    r = scan.ranges[sector]
-    near = r <= cut
+    rs = scan.ranges[sector]
+    near = rs <= cut
     x = scan.x[sector][near]
     y = scan.y[sector][near]
-    r = r[near]
+    r = rs[near]
     n_cand = int(r.shape[0])
-    if n_cand < config.min_points:
-        return WallEstimate(valid=False, side=side, n_points=n_cand)
-    w = 1.0 / r
+    fresh = (WallEstimate(valid=False, side=side, n_points=n_cand) if n_cand < config.min_points
+             else _fit_fresh(x, y, 1.0 / r, side, config))
+    if prior is None or not config.track_wall or not prior.valid or prior.side != side:
+        return fresh
+    if fresh.valid:
+        if abs(fresh.angle - prior.angle) > config.track_max_angle:
+            return fresh  # a corner's new wall, not a recess
+        if abs(fresh.distance - prior.distance) <= config.track_gate:
+            return fresh  # the same wall
+    far = rs <= max(cut, config.track_range)
+    rf = rs[far]
+    tracked = _fit_tracked(scan.x[sector][far], scan.y[sector][far], 1.0 / rf, side, prior, config)
+    return tracked if tracked is not None else fresh
+
+
+def _fit_fresh(x: np.ndarray, y: np.ndarray, w: np.ndarray, side: int, config: PerceptionConfig) -> WallEstimate:
+    """The scan's own dominant wall among the candidate points (no prior)."""
+    n_cand = int(x.shape[0])
     thr = config.inlier_threshold
     m, b = weighted_line_lstsq(x, y, w)
     inl = None
@@ -262,6 +338,28 @@ def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: Percep
             if np.count_nonzero(inl2) >= config.min_points:
                 inl = inl2
                 m, b = weighted_line_lstsq(x[inl], y[inl], w[inl])
+    return _estimate(x, y, w, inl, m, b, side, config)
+
+
+def _fit_tracked(x: np.ndarray, y: np.ndarray, w: np.ndarray, side: int, prior: WallEstimate,
+                 config: PerceptionConfig) -> WallEstimate | None:
+    """The prior's wall refitted on this scan (the robust fit of the points within track_gate of it),
+    or None if it has fewer than min_points inliers ahead of the LiDAR."""
+    band = np.abs(prior.signed_distance(x, y)) <= config.track_gate
+    if np.count_nonzero(band & (x >= 0.0)) < config.min_points:
+        return None
+    xb, yb = x[band], y[band]
+    est = _fit_fresh(xb, yb, w[band], side, config)
+    if not est.valid:
+        return None
+    on_line = np.abs(est.signed_distance(xb, yb)) <= config.inlier_threshold
+    return est if np.count_nonzero(on_line & (xb >= 0.0)) >= config.min_points else None
+
+
+def _estimate(x: np.ndarray, y: np.ndarray, w: np.ndarray, inl: np.ndarray, m: float, b: float, side: int,
+              config: PerceptionConfig) -> WallEstimate:
+    """WallEstimate of the line y = m x + b fitted on the inliers `inl` of the candidates (x, y, weights w)."""
+    n_cand = int(x.shape[0])
     n_in = int(np.count_nonzero(inl))
     if not (math.isfinite(m) and math.isfinite(b)) or b * side <= 0.0:
         return WallEstimate(valid=False, side=side, n_points=n_in)

@@ -21,8 +21,9 @@ its RIGHT wall (side = -1) and starts heading +x.
 * obstacle       a corridor; a person (0.4 x 0.4 m) steps out in front of the car, stands
                  in its lane for 2 s, then walks off into a doorway: the safety stop
                  must fire, no collision, and the car must go on afterwards.
-* stata          60 s in the MIT Stata basement map (occupancy grid, rotated origin),
-                 from the long top corridor heading east in the image.
+* stata          a route in the MIT Stata basement map (occupancy grid, rotated origin),
+                 in the MIT RSS test form (start, end area, time limit): the long top
+                 corridor, its outside corner, 6 m up the north corridor (about 42 m).
 * grid_dX_vY     the report's proposed front-turn test (3.3): start with the LiDAR
                  3 m before the wall ahead of an inside corner, at the desired distance
                  X from the followed wall, at speed Y.
@@ -219,6 +220,13 @@ def obstacle(velocity: float = 1.5, desired_distance: float = 1.0, **kw) -> Scen
 
 
 def stata(velocity: float = 1.5, desired_distance: float = 1.0, duration: float = 60.0, **kw) -> Scenario:
+    """A route in the MIT Stata basement map, in the form of the MIT RSS wall-follower tests
+    (mit-rss/wall_follower_sim: start pose, end area, time limit; a test is scored only if the car
+    gets there). Right wall, from the east end of the long top corridor (image east = map -x, the
+    map's origin yaw is 3.14): 36 m west past an alcove and two doorways, around the outside corner
+    at the corridor's end into the north corridor, finish 6 m up it (about 42 m). Beyond the finish
+    the corridor opens into a junction with a free-standing box where "the right wall" is no longer
+    a corridor wall (see the README)."""
     from sim.occupancy import builtin_map
 
     grid = builtin_map("stata_basement")
@@ -226,9 +234,10 @@ def stata(velocity: float = 1.5, desired_distance: float = 1.0, duration: float 
     # image pixel (column 150, row 320): the long top corridor; heading = image east
     x0, y0 = grid.cell_center(150, rows - 1 - 320)
     theta = grid.origin[2]
-    return Scenario("stata", "60 s in the MIT Stata basement (occupancy map, origin yaw 3.14)",
-                    Scene(grid), (float(x0), float(y0), theta), -1, desired_distance, velocity, None,
-                    finish=None, min_travel=0.5 * velocity * duration, max_time=duration, **kw)
+    return Scenario("stata", "MIT Stata basement route (occupancy map, origin yaw 3.14): long corridor, "
+                    "outside corner, north corridor", Scene(grid), (float(x0), float(y0), theta), -1,
+                    desired_distance, velocity, None, finish=(-20.9, 6.0, -17.3, 6.0), min_travel=30.0,
+                    max_time=duration, **kw)
 
 
 def grid_cell(desired_distance: float, velocity: float, **kw) -> Scenario:

@@ -427,6 +427,27 @@ def test_stata_corner_deadlock_is_left():
     # wall-ahead detector does not report; the plan kept asking for 0.12 m/s straight on, and a stopped kinematic
     # car cannot turn: it never moved again. Stuck (stalled with something close ahead), the law turns out of the
     # corner at full lock away from the followed wall (the commanded arc the safety stop releases along).
+    # (Without wall tracking: with it, the side fit does not switch to the alcove's back wall and the car
+    # never drives into it; see the next test.)
+    from mpc_wall.perception import PerceptionConfig
+    from sim.env import SimConfig, follower_config, run_episode
+    from sim.scenarios import make_scenario
+
+    sc = make_scenario("stata")
+    cfg = SimConfig(seed=sc.seed)
+    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS,
+                                            perception=PerceptionConfig(track_wall=False)))
+    log = run_episode(sc, "mpc", cfg, follower=follower, max_time=14.0)
+    assert not log.collided
+    assert "front_turn" in set(log.source)  # it did get stuck and turned out
+    assert log.x[-1] < 6.0  # past the alcove at x = 7.7 .. 9.2, going on westwards
+    assert np.sum(log.speed < 0.01) * log.dt < 1.5  # stood still for less than 1.5 s
+
+
+def test_stata_alcove_is_driven_past_with_wall_tracking():
+    # The same stretch with the default perception: the previous scan's wall is the prior of the side fit,
+    # so beside the alcove (x = 7.7 .. 9.2) the car keeps following the corridor wall: no safety stop, no
+    # swerve into the alcove: the car stays in its lane (y of the lane before it, within 0.1 m).
     from sim.env import SimConfig, follower_config, run_episode
     from sim.scenarios import make_scenario
 
@@ -434,9 +455,12 @@ def test_stata_corner_deadlock_is_left():
     cfg = SimConfig(seed=sc.seed)
     follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS))
     log = run_episode(sc, "mpc", cfg, follower=follower, max_time=14.0)
-    assert not log.collided
-    assert log.x[-1] < 6.0  # past the alcove at x = 7.7 .. 9.2, going on westwards
-    assert np.sum(log.speed < 0.01) * log.dt < 1.5  # stood still for less than 1.5 s
+    assert not log.collided and not log.safety_stop.any()
+    before = (log.x > 10.5) & (log.x < 12.0)
+    beside = (log.x > 6.5) & (log.x < 10.5)
+    assert before.any() and beside.any()
+    assert np.max(np.abs(log.y[beside] - np.mean(log.y[before]))) < 0.1
+    assert set(log.source) == {"mpc"}
 
 
 def test_wall_lost_without_end_is_followed_around_its_last_seen_point():

@@ -165,7 +165,8 @@ def test_bad_scan_fields_raise_scan_error(kwargs, match):
 @pytest.mark.parametrize(
     ("field", "value"),
     [("method", "svd"), ("sector_min", 2.5), ("min_points", 1), ("inlier_threshold", 0.0),
-     ("front_half_angle", 2.0), ("range_max", math.nan), ("max_residual", -1.0)],
+     ("front_half_angle", 2.0), ("range_max", math.nan), ("max_residual", -1.0), ("track_wall", 1),
+     ("track_gate", 0.0), ("track_max_angle", 2.0), ("track_max_age", -0.1), ("track_range", 0.0)],
 )
 def test_bad_perception_config(field, value):
     with pytest.raises(ValueError, match=field):
@@ -187,3 +188,63 @@ def test_rear_axle_frame_is_the_laser_frame_shifted_by_the_mount():
     x, y = s.rear_axle_points(0.275, 0.01)
     assert x == pytest.approx([1.275, 0.275])
     assert y == pytest.approx([0.01, 2.01])
+
+
+# -- wall tracking: the previous scan's wall as the prior of the side fit ---------------------------------------
+def _scan_at(pose, segments, n=100):
+    from benchmarks.scenarios import scan_segments
+
+    r, a0, inc = scan_segments(pose, np.asarray(segments, dtype=float), n_beams=n)
+    return scan_of(r, a0, inc)
+
+
+def test_moved_wall_equals_the_fit_from_the_new_pose():
+    wall = [[-10.0, -1.0, 10.0, -0.8]]  # right wall, slightly oblique
+    first = fit_side_wall(_scan_at((0.0, 0.0, 0.0), wall, 1081), -1, 1.0, ROBUST)
+    dx, dy, dth = 0.3, 0.05, 0.2
+    second = fit_side_wall(_scan_at((dx, dy, dth), wall, 1081), -1, 1.0, ROBUST)
+    moved = first.moved(dx, dy, dth)  # the LiDAR frame moved by (dx, dy) in the first frame, turned by dth
+    assert moved.valid and second.valid
+    assert moved.distance == pytest.approx(second.distance, abs=1e-3)
+    assert moved.angle == pytest.approx(second.angle, abs=1e-3)
+    assert not first.moved(0.0, -2.0, 0.0).valid  # moved past the wall: it is no longer on the right
+
+
+# a right wall at y = -1 with an alcove: 2 m long, 0.75 m deep (the back wall at y = -1.75)
+ALCOVE = [[-10.0, -1.0, 0.0, -1.0], [0.0, -1.0, 0.0, -1.75], [0.0, -1.75, 2.0, -1.75], [2.0, -1.75, 2.0, -1.0],
+          [2.0, -1.0, 10.0, -1.0]]
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+def test_an_alcove_does_not_switch_the_followed_wall(n):
+    pose = (1.0, 0.0, 0.0)  # the LiDAR beside the alcove's middle
+    scan = _scan_at(pose, ALCOVE, n)
+    fresh = fit_side_wall(scan, -1, 1.0, ROBUST)
+    assert fresh.valid and fresh.distance == pytest.approx(1.75, abs=0.02)  # alone, the back wall wins
+    prior = fit_side_wall(_scan_at((-0.5, 0.0, 0.0), ALCOVE, n), -1, 1.0, ROBUST).moved(1.5, 0.0, 0.0)
+    tracked = fit_side_wall(scan, -1, 1.0, ROBUST, prior=prior)
+    assert tracked.valid and tracked.distance == pytest.approx(1.0, abs=0.05)  # the wall goes on ahead
+    off = fit_side_wall(scan, -1, 1.0, PerceptionConfig(track_wall=False), prior=prior)
+    assert off.distance == pytest.approx(1.75, abs=0.02)
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+def test_a_wall_that_steps_away_is_followed_to_its_new_line(n):
+    step_out = [[-10.0, -1.0, 0.0, -1.0], [0.0, -1.0, 0.0, -1.75], [0.0, -1.75, 10.0, -1.75]]
+    prior = fit_side_wall(_scan_at((-0.5, 0.0, 0.0), step_out, n), -1, 1.0, ROBUST)
+    assert prior.distance == pytest.approx(1.0, abs=0.02)
+    tracked = fit_side_wall(_scan_at((0.6, 0.0, 0.0), step_out, n), -1, 1.0, ROBUST, prior=prior.moved(1.1, 0.0, 0.0))
+    assert tracked.valid and tracked.distance == pytest.approx(1.75, abs=0.02)  # nothing of the old line ahead
+
+
+def test_a_corner_wall_is_not_held_back_by_the_prior():
+    # an inside corner seen from the turn: the fresh fit (the wall that was ahead) is not parallel to the prior
+    corner = [[-10.0, -1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 10.0]]
+    prior = fit_side_wall(_scan_at((-1.0, 0.0, 0.0), corner, 1081), -1, 1.0, ROBUST)
+    pose = (0.0, 0.3, math.radians(80.0))
+    fresh = fit_side_wall(_scan_at(pose, corner, 1081), -1, 1.0, ROBUST)
+    moved = prior.moved(1.0, 0.3, pose[2])  # the LiDAR's motion from (-1, 0, 0) in the prior's frame
+    assert moved.valid and abs(moved.angle - fresh.angle) > ROBUST.track_max_angle
+    tracked = fit_side_wall(_scan_at(pose, corner, 1081), -1, 1.0, ROBUST, prior=moved)
+    assert tracked.distance == pytest.approx(fresh.distance, abs=1e-9)
+    assert tracked.angle == pytest.approx(fresh.angle, abs=1e-9)
