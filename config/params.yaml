@@ -83,6 +83,9 @@ wall_follower:
       time_limit: 0.01  # wall-clock cap per solve [s].
       eps_abs: 0.0001  # OSQP tolerances.
       eps_rel: 0.0001  # OSQP tolerances.
+      rho: 0.1  # OSQP's ADMM step size (its default) [-].
+      adaptive_rho: true  # let OSQP adapt rho during a solve. On: with a fixed rho the inside-corner benchmark's p99 iterati...
+      check_termination: 10  # OSQP checks convergence every this many iterations (the least number of iterations of a solve). W...
       max_shifted_steps: 3  # consecutive failed solves answered from the shifted previous plan ("mpc_shifted") before the PD l...
       max_pd_steps: 40  # further failed solves answered by the PD law ("pd_fallback") before the car stops ("stop").
       lost_wall_time: 2.0  # how long a remembered wall end (outside corner) is still followed around after the wall is lost [s].

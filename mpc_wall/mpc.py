@@ -228,6 +228,29 @@ def build_linearisation(wheelbase: float, substeps: int, steps: np.ndarray) -> L
     return Linearisation(F, J, fun, np.asarray(ar), np.asarray(ac), np.asarray(br), np.asarray(bc), roll)
 
 
+class BufferedCall:
+    """A one-input, one-output CasADi Function evaluated in place on NumPy buffers (Function.buffer).
+
+    Calling the Function object converts NumPy -> DM -> NumPy (~50 us a call, more than the SX
+    evaluation itself); the buffer interface evaluates straight from and into preallocated arrays.
+    __call__ returns a fresh copy of the result (the plan keeps views of it).
+    """
+
+    def __init__(self, fun: ca.Function) -> None:
+        if fun.n_in() != 1 or fun.n_out() != 1:
+            raise ValueError("BufferedCall needs a Function with one input and one output")
+        self._arg = np.zeros(fun.nnz_in(0))
+        self._res = np.zeros(fun.nnz_out(0))
+        self._buf, self._eval = fun.buffer()
+        self._buf.set_arg(0, memoryview(self._arg))
+        self._buf.set_res(0, memoryview(self._res))
+
+    def __call__(self, arg: np.ndarray) -> np.ndarray:
+        self._arg[:] = arg
+        self._eval()
+        return self._res.copy()
+
+
 # --------------------------------------------------------------------------- geometry
 @dataclass(frozen=True)
 class WallGeometry:
@@ -598,7 +621,8 @@ class OSQPBackend:
         self._solver = osqp.OSQP()
         self._solver.setup(P, q, A, lo, hi, verbose=False, warm_starting=True, polishing=False,
                            max_iter=cfg.max_iter, time_limit=cfg.time_limit, eps_abs=cfg.eps_abs,
-                           eps_rel=cfg.eps_rel, adaptive_rho=True, check_termination=10)
+                           eps_rel=cfg.eps_rel, rho=cfg.rho, adaptive_rho=cfg.adaptive_rho,
+                           check_termination=cfg.check_termination)
 
     def solve(self, q, Ax, lo, hi, x_warm, y_warm) -> QPResult:
         solver = self._solver
@@ -711,6 +735,8 @@ class QPMPC:
         self.n = n = self.dt.shape[0]
         self.times = np.concatenate(([0.0], np.cumsum(self.dt)))
         self.lin = build_linearisation(veh.wheelbase, m.integrator_substeps, self.dt)
+        self._roll_jac = BufferedCall(self.lin.rollout_and_jacobians)
+        self._roll = BufferedCall(self.lin.rollout if self.lin.rollout is not None else self.lin.rollout_and_jacobians)
         self.L = L = _Layout(n)
         self.margin = 0.5 * veh.width + cfg.safety.side_distance
         self.decel = min(m.max_decel, veh.max_decel)
@@ -829,13 +855,12 @@ class QPMPC:
     # -- per scan ------------------------------------------------------------
     def rollout(self, x0: np.ndarray, U: np.ndarray) -> np.ndarray:
         """States (N+1, 5) of the inputs U (N, 2) from x0 (the model's RK4 steps, one CasADi call)."""
-        out = np.asarray(self.lin.rollout(np.concatenate((x0, U.ravel())))).ravel()
-        return out.reshape(self.n + 1, NX)
+        return self._roll(np.concatenate((x0, U.ravel())))[:NX * (self.n + 1)].reshape(self.n + 1, NX)
 
     def linearise(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Rollout of inputs U (N, 2) from x0 and the Jacobians along it -> (S (N+1,5), A_nz, B_nz, c (N,5))."""
         n, lin = self.n, self.lin
-        out = np.asarray(lin.rollout_and_jacobians(np.concatenate((x0, U.ravel())))).ravel()
+        out = self._roll_jac(np.concatenate((x0, U.ravel())))
         i1 = NX * (n + 1)
         i2 = i1 + lin.a_rows.size * n
         i3 = i2 + lin.b_rows.size * n

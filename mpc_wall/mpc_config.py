@@ -66,6 +66,15 @@ class MPCConfig:
         max_iter: ADMM iteration cap per solve.
         time_limit: wall-clock cap per solve [s].
         eps_abs, eps_rel: OSQP tolerances.
+        rho: OSQP's ADMM step size (its default) [-].
+        adaptive_rho: let OSQP adapt rho during a solve. On: with a fixed rho the inside-corner
+            benchmark's p99 iterations halve (182 vs 391), but the hard solves (outside corners
+            at d = 0.25 m, the inner-wall loop) hit max_iter and fall back.
+        check_termination: OSQP checks convergence every this many iterations (the least
+            number of iterations of a solve). Warm-started, the median solve meets the
+            tolerances after one iteration, but stopping that early leaves iterates whose
+            objectives mislead the turn-candidate comparison: at 5, the 3.5 m/s inside corner
+            ends crawling at the corner speed floor instead of recovering (tests/test_mpc.py).
         max_shifted_steps: consecutive failed solves answered from the shifted
             previous plan ("mpc_shifted") before the PD law takes over.
         max_pd_steps: further failed solves answered by the PD law
@@ -145,6 +154,9 @@ class MPCConfig:
     time_limit: float = 0.01
     eps_abs: float = 1e-4
     eps_rel: float = 1e-4
+    rho: float = 0.1
+    adaptive_rho: bool = True
+    check_termination: int = 10
     max_shifted_steps: int = 3
     max_pd_steps: int = 40
     lost_wall_time: float = 2.0
@@ -194,6 +206,10 @@ class MPCConfig:
         _number("time_limit", self.time_limit, positive=True)
         _number("eps_abs", self.eps_abs, positive=True)
         _number("eps_rel", self.eps_rel, nonnegative=True)
+        _number("rho", self.rho, positive=True)
+        if not isinstance(self.adaptive_rho, bool):
+            raise ValueError(f"MPCConfig.adaptive_rho must be a bool, got {self.adaptive_rho!r}")
+        _integer("check_termination", self.check_termination, 1)
         _integer("max_shifted_steps", self.max_shifted_steps, 0)
         _integer("max_pd_steps", self.max_pd_steps, 0)
 

@@ -502,3 +502,21 @@ def test_public_backend_seam_injects_failures():
     assert follower.step(r, -2.35, 4.7 / 270, 0.025).source == "mpc_shifted"
     with pytest.raises(ValueError, match="mpc_backend"):
         WallFollower(FollowerConfig(controller="pd"), mpc_backend=backend)
+
+
+def test_buffered_call_equals_the_casadi_function_call():
+    import casadi as ca
+
+    from mpc_wall.mpc import BufferedCall, build_linearisation
+
+    lin = build_linearisation(0.325, 1, np.linspace(0.04, 0.16, 20))
+    fast = BufferedCall(lin.rollout_and_jacobians)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        arg = np.concatenate(([0.0, 0.0, 0.1, 0.05, 1.5], rng.uniform(-1.0, 1.0, 40)))
+        out = fast(arg)
+        assert np.array_equal(out, np.asarray(lin.rollout_and_jacobians(arg)).ravel())
+        assert out is not fast(arg)  # a fresh copy each call: plans keep views of earlier results
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    with pytest.raises(ValueError, match="one input and one output"):
+        BufferedCall(ca.Function("f", [x, y], [x * y]))
