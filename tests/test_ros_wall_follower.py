@@ -192,7 +192,9 @@ def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, p
     feed.drives.clear()
     assert probe.spin_until(lambda: len(feed.drives) >= 5, 10.0), node.output()
     assert all(d.drive.speed == 0.0 for d in feed.drives[-5:])
-    assert "no scan for" in node.output()
+    # the warning is throttled to one per 2 s per kind (a "no scan yet" at start-up counts): wait past that
+    assert probe.spin_until(lambda: "no scan for" in node.output(), 5.0), node.output()
+    assert all(d.drive.speed == 0.0 for d in feed.drives[-5:])
     assert feed.steady().drive.speed == pytest.approx(1.0)  # and drives again when scans return
 
     assert node.interrupt() == 0
