@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 from models import VehicleParams
 from models.validation import require_number
@@ -17,11 +16,6 @@ from mpc_wall.perception import PerceptionConfig
 from safety import SafetyConfig
 
 CONTROLLERS = ("pd", "mpc")
-
-
-def _finite(owner: str, name: str, value: Any, *, minimum: float | None = None,
-            strict: bool = False) -> None:
-    require_number(owner, name, value, minimum=minimum, strict=strict)
 
 
 @dataclass(frozen=True)
@@ -37,8 +31,8 @@ class PDGains:
     kd: float = 1.0
 
     def __post_init__(self) -> None:
-        _finite("PDGains", "kp", self.kp, minimum=0.0)
-        _finite("PDGains", "kd", self.kd, minimum=0.0)
+        require_number("PDGains", "kp", self.kp, minimum=0.0)
+        require_number("PDGains", "kd", self.kd, minimum=0.0)
 
 
 @dataclass(frozen=True)
@@ -64,9 +58,9 @@ class FrontTurnConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f"FrontTurnConfig.enabled must be a bool, got {self.enabled!r}")
-        _finite("FrontTurnConfig", "half_angle", self.half_angle, minimum=0.0, strict=True)
-        _finite("FrontTurnConfig", "c_v", self.c_v, minimum=0.0)
-        _finite("FrontTurnConfig", "c_d", self.c_d, minimum=0.0)
+        require_number("FrontTurnConfig", "half_angle", self.half_angle, minimum=0.0, strict=True)
+        require_number("FrontTurnConfig", "c_v", self.c_v, minimum=0.0)
+        require_number("FrontTurnConfig", "c_d", self.c_d, minimum=0.0)
 
     def trigger_distance(self, speed: float, desired_distance: float) -> float:
         """Range below which a point ahead triggers the turn [m]."""
@@ -86,8 +80,8 @@ class SeekConfig:
     speed_factor: float = 0.5
 
     def __post_init__(self) -> None:
-        _finite("SeekConfig", "curvature", self.curvature, minimum=0.0)
-        _finite("SeekConfig", "speed_factor", self.speed_factor, minimum=0.0)
+        require_number("SeekConfig", "curvature", self.curvature, minimum=0.0)
+        require_number("SeekConfig", "speed_factor", self.speed_factor, minimum=0.0)
         if self.speed_factor > 1.0:
             raise ValueError(f"SeekConfig.speed_factor must be <= 1, got {self.speed_factor!r}")
 
@@ -128,12 +122,12 @@ class FollowerConfig:
         object.__setattr__(self, "side", int(self.side))
         if not isinstance(self.vehicle, VehicleParams):
             raise ValueError("FollowerConfig.vehicle must be a VehicleParams")
-        _finite("FollowerConfig", "velocity", self.velocity, minimum=0.0)
+        require_number("FollowerConfig", "velocity", self.velocity, minimum=0.0)
         if self.velocity > self.vehicle.max_speed:
             raise ValueError(
                 f"FollowerConfig.velocity must be <= vehicle.max_speed ({self.vehicle.max_speed}), got {self.velocity!r}"
             )
-        _finite("FollowerConfig", "desired_distance", self.desired_distance, minimum=0.0, strict=True)
+        require_number("FollowerConfig", "desired_distance", self.desired_distance, minimum=0.0, strict=True)
         if self.controller not in CONTROLLERS:
             raise ValueError(f"FollowerConfig.controller must be one of {CONTROLLERS}, got {self.controller!r}")
         for name, kind in (("pd", PDGains), ("front_turn", FrontTurnConfig), ("seek", SeekConfig),

@@ -38,6 +38,13 @@ def pd_steering(wall: WallEstimate, speed: float, cfg: FollowerConfig) -> tuple[
     return clip_steering(delta, cfg.vehicle.max_steering_angle), error
 
 
+def bounded(steering: float, speed: float, cfg: FollowerConfig) -> tuple[float, float]:
+    """(steering, speed) made finite and within |steering| <= vehicle limit [rad], 0 <= speed <= velocity [m/s]."""
+    delta = clip_steering(steering, cfg.vehicle.max_steering_angle)
+    v = speed if math.isfinite(speed) else 0.0
+    return delta, max(0.0, min(cfg.velocity, v))
+
+
 def front_turn_triggered(scan: Scan, speed: float, cfg: FollowerConfig) -> bool:
     """True when a point in the forward cone is closer than the trigger distance."""
     ft = cfg.front_turn

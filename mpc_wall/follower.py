@@ -23,7 +23,7 @@ import numpy as np
 from models.bicycle import arc_step
 from models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import clip_steering, seed_law
+from mpc_wall.controllers import bounded, clip_steering, seed_law
 from mpc_wall.perception import FrontWall, WallEstimate, detect_front_wall, fit_side_wall
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
@@ -179,10 +179,7 @@ class WallFollower:
 
     def _bounded(self, cmd: DriveCommand) -> DriveCommand:
         """Last line of defence: finite, within the steering limit and 0 <= speed <= velocity."""
-        cfg = self.config
-        delta = clip_steering(cmd.steering_angle, cfg.vehicle.max_steering_angle)
-        speed = cmd.speed if math.isfinite(cmd.speed) else 0.0
-        speed = max(0.0, min(cfg.velocity, speed))
+        delta, speed = bounded(cmd.steering_angle, cmd.speed, self.config)
         self._last_steering = delta
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd

@@ -131,6 +131,7 @@ from models.bicycle import arc_step
 from models.lidar import Scan
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import (
+    bounded,
     clip_steering,
     front_turn_triggered,
     seed_law,
@@ -143,7 +144,7 @@ from safety.monitor import front_clearance
 from safety.stopping import StoppingDistance
 
 __all__ = ["MPCConfig", "MPCLaw", "MPCPlan", "MPCProblem", "OSQPBackend", "QPResult", "WallGeometry",
-           "FrontConstraint", "find_wall_end", "front_face", "front_face_width", "stopping_distance_vec",
+           "FrontConstraint", "find_wall_end", "front_face", "stopping_distance_vec",
            "wall_tip"]
 
 NX, NU = 5, 2
@@ -435,6 +436,13 @@ def stopping_distance_vec(model: StoppingDistance, v: np.ndarray) -> tuple[np.nd
             model.reaction_time + v / model.brake_decel)
 
 
+def _on_line(wall: WallEstimate, x: np.ndarray, y: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Laser-frame points within tolerance [m] (perpendicular) of the wall's line, and their coordinate
+    along it [m] (forward = +x for a wall not facing back)."""
+    root = math.sqrt(1.0 + wall.slope * wall.slope)
+    return np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root, (x + wall.slope * y) / root
+
+
 def _continues(on: np.ndarray, along: np.ndarray, min_extent: float) -> bool:
     """Does a run of consecutive on-line beams span >= min_extent [m] along the wall?"""
     if not on.any():
@@ -479,11 +487,9 @@ def find_wall_end(scan: Scan, wall: WallEstimate, tolerance: float, jump: float,
     ang = a[keep][::fwd]
     if r.shape[0] < 4:
         return None
-    root = math.sqrt(1.0 + wall.slope * wall.slope)
-    on = np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root
+    on, along = _on_line(wall, x, y, tolerance)
     if not on.any():
         return None
-    along = (x + wall.slope * y) / root  # coordinate along the wall (forward = +x for a wall not facing back)
     first = int(np.argmax(on))
     edge = on[first:-2] & ~on[first + 1:-1] & ~on[first + 2:]
     if not edge.any():
@@ -532,23 +538,17 @@ def front_face(scan: Scan, front: FrontWall, tolerance: float,
     return float(np.ptp(t[sel])), float(x[sel].min()), float(y[sel].min()), float(y[sel].max())
 
 
-def front_face_width(scan: Scan, front: FrontWall, tolerance: float, max_gap: int = 3) -> float:
-    """Width of the wall ahead's visible face [m] (see front_face); 0 without a valid wall ahead."""
-    return front_face(scan, front, tolerance, max_gap)[0]
-
-
 def wall_tip(scan: Scan, wall: WallEstimate, tolerance: float, max_range: float = 4.0) -> tuple[float, float] | None:
     """The farthest point forward along the followed wall (laser frame [m]) seen on its line within
     max_range [m] on the followed side (also behind the LiDAR, past the corner), or None: where the wall ends if it is lost next (an outside corner the
     occlusion-edge test missed, e.g. on a noisy map)."""
     if not wall.valid or scan.n_valid == 0:
         return None
-    x, y, r = scan.x, scan.y, scan.ranges
-    root = math.sqrt(1.0 + wall.slope * wall.slope)
-    on = (np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root) & (r <= max_range) & (wall.side * y > 0.0)
+    x, y = scan.x, scan.y
+    on, along = _on_line(wall, x, y, tolerance)
+    on &= (scan.ranges <= max_range) & (wall.side * y > 0.0)
     if not on.any():
         return None
-    along = (x + wall.slope * y) / root
     j = int(np.argmax(np.where(on, along, -np.inf)))
     return float(x[j]), float(y[j])
 
@@ -565,14 +565,10 @@ def _same_wall_end(old: WallGeometry, new: WallGeometry, p: Percept, lidar: tupl
     if abs(new.normal_x * old.end_x + new.normal_y * old.end_y - new.offset) > 3.0 * tolerance:
         return False
     wall = p.wall
-    root = math.sqrt(1.0 + wall.slope * wall.slope)
-    x, y = p.scan.x, p.scan.y
-    on = np.abs(wall.slope * x + wall.intercept - y) <= tolerance * root
-    along = (x + wall.slope * y) / root
+    on, along = _on_line(wall, p.scan.x, p.scan.y, tolerance)
     # the end in the laser frame, along the wall
     vx, vy = lidar
-    ex, ey = old.end_x - vx, old.end_y - vy
-    e_along = (ex + wall.slope * ey) / root
+    e_along = (old.end_x - vx + wall.slope * (old.end_y - vy)) / math.sqrt(1.0 + wall.slope * wall.slope)
     return not _continues(on & (along > e_along + 0.05), along, min_extent)
 
 
@@ -744,6 +740,12 @@ class QPMPC:
         self._build_pattern()
         self._build_cost()
         self._build_box()
+        # per-scan index arrays and constant blocks, built once
+        self._i_th = L.state(np.arange(n + 1), ITH)  # heading of every stage
+        self._i_v = L.state(np.arange(n + 1), IV)  # speed of every stage
+        self._r_vbox = L.r_box + L.state(np.arange(1, n + 1), IV)  # box rows of the speeds 1..N
+        self._minus_ones = np.full(n + 1, -1.0)
+        self._ones = np.ones(n)
         l0 = np.zeros(L.nc)
         u0 = np.zeros(L.nc)
         l0[L.r_box:] = self.box_l
@@ -890,13 +892,13 @@ class QPMPC:
         dpx, dpy = -lx * st - ly * ct, lx * ct - ly * st
         d, gx, gy = wall.distance(plx, ply)
         gth = gx * dpx + gy * dpy
-        v[sl["out"]] = np.concatenate((gx, gy, gth, np.full(n + 1, -1.0)))
+        v[sl["out"]] = np.concatenate((gx, gy, gth, self._minus_ones))
         lo[L.r_out:L.r_side_rear] = hi[L.r_out:L.r_side_rear] = (gx * x + gy * y + gth * th - d
                                                                   + cfg.desired_distance)
         # side clearance, rear axle and bumper, k = 1..N
         xs, ys, ths, cs, ss = x[1:], y[1:], th[1:], ct[1:], st[1:]
         d, gx, gy = wall.distance(xs, ys)
-        v[sl["side_rear"]] = np.concatenate((gx, gy, np.ones(n)))
+        v[sl["side_rear"]] = np.concatenate((gx, gy, self._ones))
         lo[L.r_side_rear:L.r_side_bump] = self.margin - d + gx * xs + gy * ys
         # ... and the stop point (bumper + stopping distance along the heading): steering towards
         # the wall must keep the safety monitor's front zone free of it (D is linear along the ray,
@@ -915,7 +917,7 @@ class QPMPC:
         gchi = reach * (-gx * sc + gy * cc)
         gdl = gchi * half * (1.0 + tdl * tdl)
         gv = slope * (gx * cc + gy * sc) + gchi * 0.5 * slope / L_wb * tdl
-        v[sl["side_bump"]] = np.concatenate((gx, gy, gchi, gdl, gv, np.ones(n)))
+        v[sl["side_bump"]] = np.concatenate((gx, gy, gchi, gdl, gv, self._ones))
         lo[L.r_side_bump:L.r_front] = (self.margin + cfg.mpc.stop_buffer - d + gx * xs + gy * ys + gchi * ths + gdl * dls
                                        + gv * vel[1:])
         hi[L.r_side_rear:L.r_front] = np.inf
@@ -928,7 +930,7 @@ class QPMPC:
             ndh = -nx * ss + ny * cs
             fth = reach * ndh
             fv = slope * nh
-            v[sl["front"]] = np.concatenate((np.full(n, nx), np.full(n, ny), fth, fv, np.full(n, -1.0)))
+            v[sl["front"]] = np.concatenate((np.full(n, nx), np.full(n, ny), fth, fv, self._minus_ones[:n]))
             hi[L.r_front:L.r_box] = (front.offset - self.margin - reach * nh + fth * ths + fv * vel[1:])
         else:
             hi[L.r_front:L.r_box] = np.inf
@@ -936,14 +938,14 @@ class QPMPC:
         hi[L.r_box:] = self.box_u
         if prob.v_min > 0.0:
             floor = np.minimum(prob.v_min, prob.x0[IV] + cfg.vehicle.max_accel * self.times[1:])
-            iv = L.r_box + L.state(np.arange(1, n + 1), IV)
+            iv = self._r_vbox
             lo[iv] = np.maximum(lo[iv], np.minimum(floor, hi[iv]))
         # linear cost: heading and speed references, terminal offset
         q = self.q_const.copy()
         href = wall.heading_reference(plx, ply, th)
-        q[L.state(np.arange(n + 1), ITH)] -= 2.0 * self._w_head * href
+        q[self._i_th] -= 2.0 * self._w_head * href
         if cfg.mpc.speed_modulation:
-            q[L.state(np.arange(n + 1), IV)] -= 2.0 * self.w_speed * prob.v_ref
+            q[self._i_v] -= 2.0 * self.w_speed * prob.v_ref
         q[self._terminal_idx] -= 2.0 * self.PT @ np.array([0.0, href[-1], 0.0])
         self._const = float(self._w_head @ (href * href) + self.PT[1, 1] * href[-1] ** 2)
         return v[self._perm], q, lo, hi
@@ -1055,7 +1057,7 @@ class MPCLaw:
         if geom is None:
             delta, v = seek_command(cfg)
             self._forget_plan()
-            return self._emit(DriveCommand(delta, v, "no_wall", p.stamp, math.nan, p.wall, p.front), p.stamp)
+            return self._emit(DriveCommand(delta, v, "no_wall", p.stamp, math.nan, p.wall, p.front))
         v_meas = min(max(p.speed, 0.0), cfg.velocity)
         x0 = self._initial_state(v_meas)
         front = (FrontConstraint.from_laser(p.front, cfg.vehicle.lidar_x, cfg.vehicle.lidar_y)
@@ -1069,7 +1071,7 @@ class MPCLaw:
         if (self._stuck(p, v_meas, elapsed, pose, corner and v_min == 0.0, obstacle is not None)
                 and crawl > 0.0):
             # stuck in a corner: (nearly) stopped with something close ahead that is not a person in the lane
-            return self._emit(self._turn_out(p, prob, crawl, error), p.stamp)
+            return self._emit(self._turn_out(p, prob, crawl, error))
         U_ref = self._shifted_inputs(elapsed)
         y_warm = mem.y if U_ref is not None else None
         if U_ref is None:
@@ -1092,8 +1094,8 @@ class MPCLaw:
             speed = float(plan.states[1, IV]) if m.speed_modulation else cfg.velocity
             return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front,
                                            plan.solve_time, plan.iterations, plan.slack,
-                                           plan.states[:, :2].copy()), p.stamp)
-        return self._emit(self._fallback(p, error, elapsed), p.stamp)
+                                           plan.states[:, :2].copy()))
+        return self._emit(self._fallback(p, error, elapsed))
 
     # -- internals -------------------------------------------------------------
     def _front_obstacle(self, p: Percept) -> FrontConstraint | None:
@@ -1408,14 +1410,12 @@ class MPCLaw:
         return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
                             error, p.wall, p.front, st, it)
 
-    def _emit(self, cmd: DriveCommand, stamp: float) -> DriveCommand:
-        veh = self.cfg.vehicle
-        delta = clip_steering(cmd.steering_angle, veh.max_steering_angle)
-        speed = cmd.speed if math.isfinite(cmd.speed) else 0.0
-        speed = max(0.0, min(self.cfg.velocity, speed))
+    def _emit(self, cmd: DriveCommand) -> DriveCommand:
+        """The command within the limits (what the car is told), remembered for the next scan."""
+        delta, speed = bounded(cmd.steering_angle, cmd.speed, self.cfg)
         if delta != cmd.steering_angle or speed != cmd.speed:
             cmd = replace(cmd, steering_angle=delta, speed=speed)
         self.mem.steering, self.mem.speed = delta, speed
-        if math.isfinite(stamp):
-            self.mem.stamp = stamp
+        if math.isfinite(cmd.stamp):
+            self.mem.stamp = cmd.stamp
         return cmd

@@ -103,13 +103,15 @@ class PerceptionConfig:
         if self.method not in FIT_METHODS:
             raise ValueError(f"PerceptionConfig.method must be one of {FIT_METHODS}, got {self.method!r}")
         for name in ("sector_min", "sector_max", "range_cut_factor", "min_fit_range", "inlier_threshold",
-                     "max_residual", "max_wall_angle", "front_half_angle", "front_range", "max_front_obliquity", "range_max"):
+                     "max_residual", "max_wall_angle", "front_half_angle", "front_range", "max_front_obliquity", "range_max",
+                     "track_gate", "track_max_angle", "track_max_age", "track_range"):
             require_number("PerceptionConfig", name, getattr(self, name), minimum=0.0)
         if not self.sector_min < self.sector_max <= math.pi:
             raise ValueError("PerceptionConfig.sector_min < sector_max <= pi required")
         if not isinstance(self.min_points, int) or self.min_points < 2:
             raise ValueError("PerceptionConfig.min_points must be an int >= 2")
-        for name in ("inlier_threshold", "max_residual", "range_cut_factor", "front_range", "range_max"):
+        for name in ("inlier_threshold", "max_residual", "range_cut_factor", "front_range", "range_max", "track_gate",
+                     "track_range"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"PerceptionConfig.{name} must be > 0")
         if not 0.0 < self.max_wall_angle <= math.pi / 2:
@@ -118,12 +120,6 @@ class PerceptionConfig:
             raise ValueError("PerceptionConfig.front_half_angle must be in (0, pi/2)")
         if not isinstance(self.track_wall, bool):
             raise ValueError("PerceptionConfig.track_wall must be a bool")
-        require_number("PerceptionConfig", "track_gate", self.track_gate, minimum=0.0)
-        require_number("PerceptionConfig", "track_max_angle", self.track_max_angle, minimum=0.0)
-        require_number("PerceptionConfig", "track_max_age", self.track_max_age, minimum=0.0)
-        require_number("PerceptionConfig", "track_range", self.track_range, minimum=0.0, strict=True)
-        if self.track_gate <= 0.0:
-            raise ValueError("PerceptionConfig.track_gate must be > 0")
         if not self.track_max_angle < math.pi / 2:
             raise ValueError("PerceptionConfig.track_max_angle must be < pi/2")
 
