@@ -18,16 +18,18 @@ import array
 import os
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
 
-DOMAIN = 101 - os.getpid() % 30  # 72..101, away from the tests' 1..100 low end
+DOMAIN = 215 + os.getpid() % 18  # 215..232 (valid on Linux), away from the tests' 1..100
 os.environ["ROS_DOMAIN_ID"] = str(DOMAIN)
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import rclpy  # noqa: E402  (after the domain is set)
 from ackermann_msgs.msg import AckermannDriveStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 
@@ -48,14 +50,15 @@ def run_case(controller: str, lidar_name: str, n_scans: int, warmup: int = 20) -
             "-p", f"controller:={controller}", "-p", "velocity:=1.0", "-p", "side:=-1",
             "-p", f"desired_distance:={scenario.desired_distance}", "-p", "scan_timeout:=5.0",
             "--log-level", "warn"]
-    proc = subprocess.Popen(args, cwd=ROOT, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    err = tempfile.TemporaryFile()  # the node's stderr (a pipe nobody reads could block it, and reading one could block us)
+    proc = subprocess.Popen(args, cwd=ROOT, env=dict(os.environ), stdout=subprocess.DEVNULL, stderr=err)
     node = rclpy.create_node(f"bench_ros_{controller}_{lidar_name}")
     pub = node.create_publisher(LaserScan, "/scan", qos_profile_sensor_data)
     got: dict[int, tuple[float, AckermannDriveStamped]] = {}
     node.create_subscription(AckermannDriveStamped, "/drive",
                              lambda m: got.setdefault(m.header.stamp.nanosec + 10**9 * m.header.stamp.sec,
                                                       (time.perf_counter(), m)), 10)
-    executor = rclpy.executors.SingleThreadedExecutor()
+    executor = SingleThreadedExecutor()
     executor.add_node(node)
     cfg = sim.lidar_config
     latencies: list[float] = []
@@ -72,7 +75,8 @@ def run_case(controller: str, lidar_name: str, n_scans: int, warmup: int = 20) -
             if got:
                 break
         else:
-            raise RuntimeError("wall_follower never answered: " + proc.stderr.read1().decode(errors="replace"))
+            err.seek(0)
+            raise RuntimeError("wall_follower never answered: " + err.read().decode(errors="replace"))
         period = cfg.period
         for i in range(n_scans + warmup):
             t_next = time.perf_counter() + period
@@ -99,7 +103,12 @@ def run_case(controller: str, lidar_name: str, n_scans: int, warmup: int = 20) -
         executor.remove_node(node)
         node.destroy_node()
         proc.send_signal(2)
-        proc.wait(10)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+        err.close()
     return np.array(latencies)
 
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import rclpy
 from ackermann_msgs.msg import AckermannDriveStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -82,26 +82,13 @@ def int_to_double_pre_set(node: Node) -> Callable[[list[Parameter]], list[Parame
     return callback
 
 
-PARAMETER_TYPE_NAMES = {v: k for k, v in vars(ParameterType).items() if k.startswith("PARAMETER_")}
-
-
 def stamp_to_sec(stamp: Any) -> float:
     """builtin_interfaces/Time -> seconds [s]."""
     return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
 
 
-def sec_to_stamp(t: float, stamp: Any) -> Any:
-    """Write seconds [s] into a builtin_interfaces/Time (0 for a non-finite time)."""
-    if not math.isfinite(t) or t < 0.0:
-        t = 0.0
-    sec = int(math.floor(t))
-    stamp.sec = sec
-    stamp.nanosec = min(int(round((t - sec) * 1e9)), 999_999_999)
-    return stamp
-
-
 def scan_ranges(msg: Any) -> np.ndarray:
-    """LaserScan.ranges as a float64 array (zero-copy view of the float32 buffer when possible)."""
+    """LaserScan.ranges as a new float64 array (read straight from the float32 buffer when possible)."""
     r = msg.ranges
     try:
         return np.frombuffer(r, dtype=np.float32).astype(np.float64)

@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 from ackermann_msgs.msg import AckermannDriveStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -28,6 +27,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
 
+from models.lidar import beam_angles
 from models.params import preset
 from nodes.config_params import ParamSpec, flatten, rebuild
 from nodes.ros_common import (
@@ -93,16 +93,16 @@ class SafetyControllerNode(Node):
         )
 
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Validate the whole set first, then apply it (a rejected set changes nothing)."""
         updates = {p.name.removeprefix("safety."): p.value for p in params if p.name in self._config_names}
-        for p in params:
-            if p.name == "scan_timeout":
-                self._scan_timeout = float(p.value)
+        timeout = next((float(p.value) for p in params if p.name == "scan_timeout"), self._scan_timeout)
         if updates:
             try:
                 config = rebuild(self.monitor.config, updates)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             self.monitor = SafetyMonitor(self.vehicle, config)
+        self._scan_timeout = timeout
         return SetParametersResult(successful=True)
 
     def _on_command(self, msg: AckermannDriveStamped) -> None:
@@ -116,7 +116,7 @@ class SafetyControllerNode(Node):
         try:
             ranges = scan_ranges(msg)
             n = ranges.shape[0]
-            angles = float(msg.angle_min) + float(msg.angle_increment) * np.arange(n, dtype=float)
+            angles = beam_angles(msg.angle_min, msg.angle_increment, n)  # cached per scan geometry
             verdict = self.monitor.check(ranges, angles, self.speed, stamp_to_sec(msg.header.stamp),
                                          steering=self.steering)
             stop, reason = verdict.stop, verdict.reason

@@ -31,6 +31,7 @@ import numpy as np
 from ackermann_msgs.msg import AckermannDriveStamped
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
@@ -130,6 +131,7 @@ class SimBridgeNode(Node):
         p = declare_specs(self, bridge_specs(), read_only=ro,
                           ranges={"time_scale": (0.01, 100.0), "command_timeout": (0.0, 60.0)})
         self.add_pre_set_parameters_callback(int_to_double_pre_set(self))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.vehicle = preset(p["vehicle_preset"])
         scene, start, lidar = build_world(p["scenario"], p["map"], p["segments"], p["boxes"])
         if p["lidar_preset"] or lidar is None:
@@ -142,6 +144,7 @@ class SimBridgeNode(Node):
                            seed=int(p["seed"]))
         self.sim = Simulator(scene, CarState(*start), config)
         self.p = p
+        self._command_timeout = float(p["command_timeout"])  # MUTABLE: updated by _on_set_parameters
         self._frames = (p["laser_frame_id"], p["odom_frame_id"], p["base_frame_id"])
         self._command: tuple[float, float] | None = None
         self._command_time = -math.inf
@@ -190,6 +193,13 @@ class SimBridgeNode(Node):
         self.get_logger().info(f"reset to ({pose.position.x:.2f}, {pose.position.y:.2f}, "
                                f"{yaw_of(pose.orientation):.2f} rad)")
 
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Runtime changes of the MUTABLE parameters (the read-only ones and the ranges are enforced by rclpy)."""
+        for prm in params:
+            if prm.name == "command_timeout":
+                self._command_timeout = float(prm.value)
+        return SetParametersResult(successful=True)
+
     def _tick(self) -> None:
         if self.collided:  # frozen at the contact until a reset
             st = self.sim.car.state
@@ -197,7 +207,7 @@ class SimBridgeNode(Node):
             obs = self.sim.step(None, None)
         else:
             steering, speed = 0.0, 0.0
-            if self._command is not None and time.monotonic() - self._command_time <= self.p["command_timeout"]:
+            if self._command is not None and time.monotonic() - self._command_time <= self._command_timeout:
                 steering, speed = self._command
             obs = self.sim.step(steering, speed)
         if obs.collision and not self.collided:

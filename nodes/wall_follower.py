@@ -48,18 +48,13 @@ from nodes.ros_common import (
     stamp_to_sec,
 )
 
-try:  # the MPC is optional at import time (PD works without it)
-    from mpc_wall.mpc import MPCConfig
-except ImportError:  # pragma: no cover - depends on the MPC module being present
-    MPCConfig = None
-
 NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",)}
 DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "invalid_scan", "no_returns", "exception", "stale_scan")
 
-# Ranges for the descriptors of the MIT-compatible parameters (the library validates the rest).
+# Ranges for the descriptors of the MIT-compatible parameters (the library validates the rest;
+# velocity's range is the vehicle's max_speed, set in the node).
 RANGES = {
     "side": (-1, 1, 2),
-    "velocity": (0.0, 4.0),
     "desired_distance": (0.0, 10.0),
     "pd.kp": (0.0, 100.0),
     "pd.kd": (0.0, 100.0),
@@ -67,10 +62,8 @@ RANGES = {
 
 
 def base_config(vehicle_preset: str) -> FollowerConfig:
-    """Library defaults for a named vehicle, with the MPC defaults filled in when the MPC exists."""
-    vehicle = preset(vehicle_preset)
-    mpc = MPCConfig() if MPCConfig is not None else None
-    return FollowerConfig(vehicle=vehicle, mpc=mpc)
+    """Library defaults (MPC settings included) for a named vehicle."""
+    return FollowerConfig(vehicle=preset(vehicle_preset))
 
 
 def node_specs() -> list[ParamSpec]:
@@ -94,11 +87,11 @@ class WallFollowerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("wall_follower", **kwargs)
         own = declare_specs(self, node_specs(), ranges={"scan_timeout": (0.01, 60.0)}, read_only=READ_ONLY)
-        self._base = base_config(own["vehicle_preset"])
-        specs = flatten(self._base, exclude=("vehicle",))
+        base = base_config(own["vehicle_preset"])
+        specs = flatten(base, exclude=("vehicle",))
         self._config_names = {s.name for s in specs}
-        values = declare_specs(self, specs, ranges=dict(RANGES, velocity=(0.0, self._base.vehicle.max_speed)))
-        self.config = rebuild(self._base, values)  # ValueError -> main() reports the bad params file
+        values = declare_specs(self, specs, ranges=dict(RANGES, velocity=(0.0, base.vehicle.max_speed)))
+        self.config = rebuild(base, values)  # ValueError -> main() reports the bad params file
         self.follower = WallFollower(self.config)
         self._scan_timeout = float(own["scan_timeout"])
         self._marker_length = float(own["marker_length"])
@@ -111,7 +104,7 @@ class WallFollowerNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, "~/markers", 1)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(LaserScan, own["scan_topic"], self._on_scan, qos_profile_sensor_data)
-        self._watchdog = self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
+        self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
         self.create_timer(1.0, self._publish_diagnostics)
 
         self._started = time.monotonic()
@@ -128,24 +121,25 @@ class WallFollowerNode(Node):
 
     # -- parameters ------------------------------------------------------------
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Validate the whole set first, then apply it (a rejected set changes nothing)."""
         updates = {p.name: p.value for p in params if p.name in self._config_names}
-        for p in params:
-            if p.name == "scan_timeout":
-                self._scan_timeout = float(p.value)
-            elif p.name == "marker_length":
-                if not (isinstance(p.value, float) and math.isfinite(p.value) and p.value > 0.0):
-                    return SetParametersResult(successful=False, reason="marker_length must be > 0 [m]")
-                self._marker_length = float(p.value)
-        if not updates:
-            return SetParametersResult(successful=True)
-        try:
-            config = rebuild(self.config, updates)
-            follower = WallFollower(config)  # built once, here, not in the scan callback
-        except (ValueError, ImportError, RuntimeError) as exc:
-            self.get_logger().warn(f"rejected {updates}: {exc}")
-            return SetParametersResult(successful=False, reason=str(exc))
+        own = {p.name: p.value for p in params if p.name in ("scan_timeout", "marker_length")}
+        ml = own.get("marker_length", self._marker_length)
+        if not (isinstance(ml, float) and math.isfinite(ml) and ml > 0.0):
+            return SetParametersResult(successful=False, reason="marker_length must be > 0 [m]")
+        config, follower = self.config, self.follower
+        if updates:
+            try:
+                config = rebuild(self.config, updates)
+                follower = WallFollower(config)  # built once, here, not in the scan callback
+            except (ValueError, ImportError, RuntimeError) as exc:
+                self.get_logger().warn(f"rejected {updates}: {exc}")
+                return SetParametersResult(successful=False, reason=str(exc))
         self.config, self.follower = config, follower
-        self.get_logger().info(f"parameters updated: {updates}")
+        self._scan_timeout = float(own.get("scan_timeout", self._scan_timeout))
+        self._marker_length = float(ml)
+        if updates:
+            self.get_logger().info(f"parameters updated: {updates}")
         return SetParametersResult(successful=True)
 
     # -- scans -----------------------------------------------------------------

@@ -15,7 +15,6 @@ ament index (AMENT_PREFIX_PATH = <install>:<venv>), then the executable file nam
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess
@@ -57,9 +56,14 @@ def wait_for(predicate: Callable[[], Any], timeout: float, spin: Callable[[float
 
 
 # -- packaging: a colcon-layout install and ros2-run resolution -------------------------
+def site_packages(prefix: Path) -> Path:
+    """The purelib directory of an install prefix (where colcon puts the package's modules)."""
+    return Path(sysconfig.get_path("purelib", vars={"base": str(prefix), "platbase": str(prefix)}))
+
+
 def colcon_install(prefix: Path, build: Path) -> subprocess.CompletedProcess:
     """Install the package into prefix the way colcon-core's Python build task does."""
-    site = Path(sysconfig.get_path("purelib", vars={"base": str(prefix), "platbase": str(prefix)}))
+    site = site_packages(prefix)
     site.mkdir(parents=True, exist_ok=True)
     build.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(site) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -76,7 +80,7 @@ class RosInstall:
 
     def __init__(self, prefix: Path) -> None:
         self.prefix = prefix
-        self.site = Path(sysconfig.get_path("purelib", vars={"base": str(prefix), "platbase": str(prefix)}))
+        self.site = site_packages(prefix)
         self.env = dict(os.environ)
         self.env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix), str(VENV_PREFIX)])
         self.env["PYTHONPATH"] = os.pathsep.join([str(self.site), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
@@ -184,9 +188,12 @@ def start_node(ros_install, tmp_path):
         return p
 
     yield start
-    for p in procs:
+    for p in procs:  # every process is gone before the next test, even one that ignores Ctrl-C
         if p.alive():
-            p.interrupt()
+            try:
+                p.interrupt()
+            except subprocess.TimeoutExpired:
+                p.kill()
         else:
             p.kill()
 
@@ -211,15 +218,12 @@ class Probe:
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.messages: dict[str, list] = {}
-        self.times: dict[str, list[float]] = {}
 
     def subscribe(self, msg_type, topic: str, qos=10) -> list:
         box = self.messages.setdefault(topic, [])
-        times = self.times.setdefault(topic, [])
 
         def callback(msg) -> None:
             box.append(msg)
-            times.append(time.monotonic())
 
         self.node.create_subscription(msg_type, topic, callback, qos)
         return box
@@ -237,13 +241,6 @@ class Probe:
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float) -> Any:
         return wait_for(predicate, timeout, self.spin)
-
-    def latest(self, topic: str):
-        box = self.messages.get(topic) or []
-        return box[-1] if box else None
-
-    def since(self, topic: str, t0: float) -> list:
-        return [m for m, t in zip(self.messages.get(topic, []), self.times.get(topic, []), strict=True) if t >= t0]
 
     def set_parameters(self, node_name: str, values: dict[str, Any], timeout: float = 20.0):
         """Call <node>/set_parameters (rcl_interfaces/srv/SetParameters) -> list of SetParametersResult."""
@@ -288,10 +285,6 @@ def probe(rclpy_session, request):
 
 def no_traceback(text: str) -> bool:
     return "Traceback" not in text
-
-
-def finite(x: float) -> bool:
-    return math.isfinite(x)
 
 
 # -- config/params.yaml --------------------------------------------------------------
@@ -353,15 +346,7 @@ def params_yaml_text(declared: dict[str, dict[str, tuple[Any, str]]]) -> str:
     ]
     for node_name, params in declared.items():
         lines += [f"{node_name}:", "  ros__parameters:"]
-        tree: dict[str, Any] = {}
-        for name in params:
-            parts = name.split(".")
-            d = tree
-            for part in parts[:-1]:
-                d = d.setdefault(part, {})
-            d[parts[-1]] = name
-
-        _emit(tree, 4, params, lines, fmt)
+        _emit(nest({name: name for name in params}), 4, params, lines, fmt)
         lines.append("")
     return "\n".join(lines)
 

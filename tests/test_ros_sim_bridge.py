@@ -61,3 +61,32 @@ def test_occupancy_map_scenario(start_node, probe):
     r = np.asarray(scans[-1].ranges, dtype=float)
     assert np.isfinite(r).sum() > 0.5 * r.size and np.nanmin(r) > 0.0
     assert node.interrupt() == 0
+
+
+def test_command_timeout_can_be_changed_at_runtime(start_node, probe):
+    # command_timeout is the bridge's one writable parameter: a command older than it counts as zero speed
+    from ackermann_msgs.msg import AckermannDriveStamped
+
+    from nodes.ros_common import COMMAND_QOS
+
+    odom = probe.subscribe(Odometry, "/odom")
+    drive = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd", COMMAND_QOS)
+    node = start_node("sim_bridge", {"scenario": "", "segments": [-5.0, -6.0, 100.0, -6.0], "start_x": 0.0,
+                                     "start_y": 0.0, "start_yaw": 0.0, "command_timeout": 0.5})
+    msg = AckermannDriveStamped()
+    msg.drive.speed = 1.0
+
+    def speed() -> float:
+        return odom[-1].twist.twist.linear.x if odom else 0.0
+
+    def drive_until_moving() -> bool:
+        return probe.spin_until(lambda: drive.publish(msg) or speed() > 0.5, 30.0)
+
+    assert drive_until_moving(), node.output()
+    assert probe.spin_until(lambda: speed() == 0.0, 5.0), node.output()  # 0.5 s after the last command: stopped
+    results = probe.set_parameters("sim_bridge", {"command_timeout": 30.0})
+    assert results[0].successful, results[0].reason
+    assert drive_until_moving(), node.output()
+    probe.spin(2.0)  # no command for 2 s: within the new 30 s timeout the last one still holds
+    assert speed() > 0.5
+    assert node.interrupt() == 0

@@ -188,7 +188,10 @@ def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, p
         assert feed.steady().drive.speed == pytest.approx(1.0), name  # recovers on the next good scan
     assert "unusable scan" in node.output()
 
-    # stale: no scan for longer than scan_timeout -> zero speed, repeatedly
+    # stale: no scan for longer than scan_timeout -> zero speed, repeatedly (a late answer to a repeated good
+    # scan may still arrive: wait for the first stop, then count from there)
+    feed.drives.clear()
+    assert probe.spin_until(lambda: any(d.drive.speed == 0.0 for d in feed.drives), 10.0), node.output()
     feed.drives.clear()
     assert probe.spin_until(lambda: len(feed.drives) >= 5, 10.0), node.output()
     assert all(d.drive.speed == 0.0 for d in feed.drives[-5:])
