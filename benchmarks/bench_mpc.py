@@ -1,15 +1,18 @@
-"""Solver timing benchmark: `python -m benchmarks.bench_mpc [--quick]`.
+"""Solver timing benchmark: `python -m benchmarks.bench_mpc [--quick] [--mpc-set FIELD=VALUE ...]`.
 
 Prints per-step latency of the full WallFollower.step (perception + linearise +
 solve) median / p99 / max [ms], median / max iterations, and the closed-loop cost
 on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the
-default OSQP MPC, the same QP through casadi.conic (osqp, qpoases, daqp), the
-ipopt NMPC and the PD law; N in {10, 20, 40}; 100 and 1081 beams.
+default OSQP MPC, the same QP through casadi.conic (osqp, qpoases; daqp is
+skipped, see main), the ipopt NMPC and the PD law; N in {10, 20, 40}; 100 and
+1081 beams. --mpc-set changes MPCConfig fields of every MPC variant (e.g.
+check_termination=5, adaptive_rho=False).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import time
 from dataclasses import replace
 
@@ -37,8 +40,7 @@ class CasadiConicBackend:
         self.A_pattern = A.tocsc().copy()
         opts = {"osqp": {"osqp": {"verbose": False, "max_iter": cfg.max_iter, "eps_abs": cfg.eps_abs,
                                   "eps_rel": cfg.eps_rel}},
-                "qpoases": {"printLevel": "none", "sparse": True},
-                "daqp": {}}.get(self.plugin, {})
+                "qpoases": {"printLevel": "none", "sparse": True}}.get(self.plugin, {})
         self.solver = ca.conic("qp", self.plugin, {"h": self.P.sparsity(), "a": ca.DM(self.A_pattern).sparsity()},
                                {"error_on_fail": False, **opts})
 
@@ -59,9 +61,9 @@ class CasadiConicBackend:
                         np.asarray(sol["lam_a"]).ravel() if ok else None, it, time.perf_counter() - t0)
 
 
-def run_variant(name: str, n_steps: int, beams: int, duration: float) -> dict:
+def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: dict | None = None) -> dict:
     ctrl = "pd" if name == "pd" else "mpc"
-    cfg = FollowerConfig(controller=ctrl, velocity=1.0, mpc=MPCConfig(horizon_steps=n_steps))
+    cfg = FollowerConfig(controller=ctrl, velocity=1.0, mpc=MPCConfig(horizon_steps=n_steps, **(mpc_set or {})))
     f = WallFollower(cfg)
     if name == "ipopt":
         f._mpc = NMPCLaw(cfg)
@@ -90,7 +92,22 @@ def run_variant(name: str, n_steps: int, beams: int, duration: float) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter closed loops, fewer variants")
+    ap.add_argument("--mpc-set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="an MPCConfig field for every MPC variant (Python literal value), repeatable")
     args = ap.parse_args()
+    mpc_set = {}
+    for item in args.mpc_set:
+        field, sep, value = item.partition("=")
+        if not sep:
+            ap.error(f"--mpc-set needs FIELD=VALUE, got {item!r}")
+        try:
+            mpc_set[field] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            ap.error(f"--mpc-set {field}: not a Python literal: {value!r}")
+    try:
+        MPCConfig(**mpc_set)
+    except (TypeError, ValueError) as exc:
+        ap.error(f"--mpc-set: {exc}")
     duration = 4.0 if args.quick else 9.0
     variants = ["osqp", "conic_osqp", "conic_qpoases"]
     # DAQP is a dual active-set method that factors the Hessian and needs it positive definite;
@@ -105,7 +122,7 @@ def main() -> None:
             for v in variants:
                 if args.quick and v != "osqp" and n != 20:
                     continue
-                rows.append(run_variant(v, n, beams, duration))
+                rows.append(run_variant(v, n, beams, duration, mpc_set))
     head = f"{'variant':15s} {'N':>3s} {'beams':>5s} {'med ms':>7s} {'p99 ms':>7s} {'max ms':>7s} " \
            f"{'it med':>6s} {'it max':>6s} {'cost':>9s} {'mean|e|':>8s}  sources"
     print(head)

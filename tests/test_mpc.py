@@ -149,7 +149,7 @@ def test_predicted_path_keeps_corner_clearance():
 
 
 def test_stopping_distance_vectorised_matches_scalar():
-    for model in (StoppingDistance(), StoppingDistance(model="physics")):
+    for model in (StoppingDistance(model="seed"), StoppingDistance(model="physics")):
         v = np.linspace(0.0, 4.0, 41)
         d, s = stopping_distance_vec(model, v)
         np.testing.assert_allclose(d, [model.distance(x) for x in v])
@@ -214,7 +214,7 @@ def test_fail_next_seam_and_recovery():
 
 # (f) speed drops before a sharp corner and recovers after it
 def test_speed_drops_before_corner_and_recovers():
-    cfg = FollowerConfig(controller="mpc", velocity=3.5, mpc=MPCConfig(time_limit=1.0))
+    cfg = FollowerConfig(controller="mpc", velocity=3.5, mpc=GENEROUS)
     run = closed_loop(cfg, inside_corner(), n_beams=271)
     speed = np.array(run.speed)
     pose = np.array(run.pose)
@@ -270,19 +270,18 @@ def test_law_returns_commands_for_no_wall():
     assert cmd.source in ("no_returns", "no_wall")
     cmd = f.step(np.full(271, 20.0), -2.35, 4.7 / 270)
     assert cmd.source == "no_wall" and math.isfinite(cmd.steering_angle)
-    _ = IV
 
 
 # (h) behaviours fixed after the first closed-loop comparison (sim/ scenarios and analytic worlds)
-def _sim_run(name: str, **mpc_overrides):
+def _sim_run(name: str, max_time: float | None = None, **follower_overrides):
+    """The MPC closed loop on a simulator scenario, with the generous solver cap."""
     from sim.env import SimConfig, follower_config, run_episode
     from sim.scenarios import make_scenario
 
     sc = make_scenario(name)
     cfg = SimConfig(seed=sc.seed)
-    mcfg = MPCConfig(time_limit=1.0, **mpc_overrides)
-    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=mcfg))
-    return run_episode(sc, "mpc", cfg, follower=follower)
+    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS, **follower_overrides))
+    return run_episode(sc, "mpc", cfg, follower=follower, max_time=max_time)
 
 
 @pytest.mark.parametrize("velocity", [0.5, 2.0])
@@ -330,7 +329,7 @@ def test_doorway_is_passed_closed_loop():
 
     wall, room = _doorway_world()
     sc = Scenario("doorway", np.vstack([wall, room]), wall, (0.0, 0.0, 0.0), 6.0)
-    cfg = FollowerConfig(controller="mpc", velocity=1.5, mpc=MPCConfig(time_limit=1.0))
+    cfg = FollowerConfig(controller="mpc", velocity=1.5, mpc=GENEROUS)
     run = closed_loop(cfg, sc, n_beams=1081)
     pose = np.array(run.pose)
     assert pose[-1, 0] > 7.0  # drove past the doorway
@@ -430,14 +429,8 @@ def test_stata_corner_deadlock_is_left():
     # (Without wall tracking: with it, the side fit does not switch to the alcove's back wall and the car
     # never drives into it; see the next test.)
     from mpc_wall.perception import PerceptionConfig
-    from sim.env import SimConfig, follower_config, run_episode
-    from sim.scenarios import make_scenario
 
-    sc = make_scenario("stata")
-    cfg = SimConfig(seed=sc.seed)
-    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS,
-                                            perception=PerceptionConfig(track_wall=False)))
-    log = run_episode(sc, "mpc", cfg, follower=follower, max_time=14.0)
+    log = _sim_run("stata", 14.0, perception=PerceptionConfig(track_wall=False))
     assert not log.collided
     assert "front_turn" in set(log.source)  # it did get stuck and turned out
     assert log.x[-1] < 6.0  # past the alcove at x = 7.7 .. 9.2, going on westwards
@@ -448,13 +441,7 @@ def test_stata_alcove_is_driven_past_with_wall_tracking():
     # The same stretch with the default perception: the previous scan's wall is the prior of the side fit,
     # so beside the alcove (x = 7.7 .. 9.2) the car keeps following the corridor wall: no safety stop, no
     # swerve into the alcove: the car stays in its lane (y of the lane before it, within 0.1 m).
-    from sim.env import SimConfig, follower_config, run_episode
-    from sim.scenarios import make_scenario
-
-    sc = make_scenario("stata")
-    cfg = SimConfig(seed=sc.seed)
-    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS))
-    log = run_episode(sc, "mpc", cfg, follower=follower, max_time=14.0)
+    log = _sim_run("stata", 14.0)
     assert not log.collided and not log.safety_stop.any()
     before = (log.x > 10.5) & (log.x < 12.0)
     beside = (log.x > 6.5) & (log.x < 10.5)
@@ -515,8 +502,10 @@ def test_buffered_call_equals_the_casadi_function_call():
     for _ in range(3):
         arg = np.concatenate(([0.0, 0.0, 0.1, 0.05, 1.5], rng.uniform(-1.0, 1.0, 40)))
         out = fast(arg)
-        assert np.array_equal(out, np.asarray(lin.rollout_and_jacobians(arg)).ravel())
-        assert out is not fast(arg)  # a fresh copy each call: plans keep views of earlier results
+        ref = np.asarray(lin.rollout_and_jacobians(arg)).ravel()
+        assert np.array_equal(out, ref)
+        fast(arg + 0.1)  # a later call must not change an earlier result (plans keep views of it)
+        assert np.array_equal(out, ref)
     x, y = ca.SX.sym("x"), ca.SX.sym("y")
     with pytest.raises(ValueError, match="one input and one output"):
         BufferedCall(ca.Function("f", [x, y], [x * y]))

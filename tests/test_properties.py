@@ -8,7 +8,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from models import VehicleParams
+from models.lidar import MIN_RANGE
 from mpc_wall import FollowerConfig, WallFollower
+from mpc_wall.mpc_config import MPCConfig
 from safety import SafetyConfig, check_scan
 
 CAR = VehicleParams()
@@ -58,7 +60,9 @@ def assert_safe(cmd, cfg):
 
 @pytest.fixture(scope="module", params=["pd", "mpc"])
 def follower(request):
-    return WallFollower(FollowerConfig(side=-1, velocity=2.0, desired_distance=0.8, controller=request.param))
+    # the MPC's wall-clock cap lifted (max_iter still bounds): a loaded machine must not change the answers
+    return WallFollower(FollowerConfig(side=-1, velocity=2.0, desired_distance=0.8, controller=request.param,
+                                       mpc=MPCConfig(time_limit=1.0)))
 
 
 @SETTINGS
@@ -66,7 +70,7 @@ def follower(request):
 def test_step_never_raises_and_is_bounded(follower, scan):
     r, a0, inc, amax, stamp = scan
     with np.errstate(all="ignore"):
-        usable = np.isfinite(r) & (r > 0) & (r <= 30.0)
+        usable = np.isfinite(r) & (r > MIN_RANGE) & (r <= 30.0)  # models.lidar.parse_scan's validity rule
     cmd = follower.step(r, a0, inc, stamp, angle_max=amax)
     assert_safe(cmd, follower.config)
     if r.size == 0 or not math.isfinite(a0) or not math.isfinite(inc):

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import pytest
 
-from safety import SafetyMonitor  # noqa: F401 - the check under test (through sim.env.run_episode)
 from sim.cli import main
 from sim.faults import STOP_TEST_SPEEDS, stop_run
 
