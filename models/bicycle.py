@@ -11,7 +11,7 @@ Continuous dynamics (no slip):
 
 With v and delta constant over a step dt the path is a circular arc of radius
 R = L / tan(delta) (a straight line when delta = 0), which `arc_step` integrates
-exactly:
+exactly (`arc_step_xy`: the same on scalars):
 
     kappa = tan(delta) / L,   dtheta = v kappa dt
     x+ = x + (sin(theta + dtheta) - sin(theta)) / kappa
@@ -38,21 +38,24 @@ def derivatives(state: np.ndarray, v: float, delta: float, wheelbase: float) -> 
     return np.array([v * math.cos(theta), v * math.sin(theta), v * math.tan(delta) / wheelbase])
 
 
-def arc_step(state: np.ndarray, v: float, delta: float, dt: float, wheelbase: float) -> np.ndarray:
-    """Exact integration over dt [s] at constant speed v [m/s] and steering delta [rad]."""
-    x, y, theta = float(state[0]), float(state[1]), float(state[2])
+def arc_step_xy(x: float, y: float, theta: float, v: float, delta: float, dt: float,
+                wheelbase: float) -> tuple[float, float, float]:
+    """`arc_step` on scalars: (x, y, theta) after dt [s] at constant v [m/s] and delta [rad] (no array)."""
     kappa = math.tan(delta) / wheelbase
     dtheta = v * kappa * dt
-    ds = v * dt
     if abs(dtheta) < _SMALL_TURN:
         # chord of a nearly straight arc: heading at the midpoint
         mid = theta + 0.5 * dtheta
-        return np.array([x + ds * math.cos(mid), y + ds * math.sin(mid), theta + dtheta])
-    return np.array([
-        x + (math.sin(theta + dtheta) - math.sin(theta)) / kappa,
-        y - (math.cos(theta + dtheta) - math.cos(theta)) / kappa,
-        theta + dtheta,
-    ])
+        ds = v * dt
+        return x + ds * math.cos(mid), y + ds * math.sin(mid), theta + dtheta
+    return (x + (math.sin(theta + dtheta) - math.sin(theta)) / kappa,
+            y - (math.cos(theta + dtheta) - math.cos(theta)) / kappa,
+            theta + dtheta)
+
+
+def arc_step(state: np.ndarray, v: float, delta: float, dt: float, wheelbase: float) -> np.ndarray:
+    """Exact integration over dt [s] at constant speed v [m/s] and steering delta [rad]."""
+    return np.array(arc_step_xy(float(state[0]), float(state[1]), float(state[2]), v, delta, dt, wheelbase))
 
 
 def rk4_step(state: np.ndarray, v: float, delta: float, dt: float, wheelbase: float) -> np.ndarray:

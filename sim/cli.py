@@ -1,7 +1,7 @@
 """`mpc-wall`: the offline simulator's command line.
 
     mpc-wall compare [--quick] [--out DIR] [--jobs N]      MPC vs PD report (DIR/report.md, results.json, plots/)
-    mpc-wall sim --scenario NAME --controller pd|mpc [--plot FILE] [--record FILE.mcap]
+    mpc-wall sim --scenario NAME --controller pd|mpc [--plot FILE] [--record FILE.mcap] [--no-finish]
     mpc-wall faults [--quick] [--out DIR] [--jobs N]       fault-injection campaign (DIR/faults.md, faults.json)
     mpc-wall stop-test                                     safety-stop margins at 0.5 .. 4 m/s
     mpc-wall bench-sim                                     simulated seconds per wall second
@@ -30,39 +30,39 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    from sim.env import SimConfig, run_episode
-    from sim.metrics import summarise
-    from sim.report import run_task, write_plots
+    from dataclasses import replace
+
+    from sim.report import run_result, run_scenario, write_plots
     from sim.scenarios import make_scenario
 
     scenario = make_scenario(args.scenario)
-    cfg = SimConfig(seed=args.seed + scenario.seed, keep_scans=bool(args.record))
+    if args.no_finish:
+        scenario = replace(scenario, finish=None)
     if args.record:
-        log = run_episode(scenario, args.controller, cfg)
+        from sim.env import SimConfig, run_episode
         from sim.record import write_bag
 
+        log = run_episode(scenario, args.controller, SimConfig(seed=args.seed + scenario.seed, keep_scans=True))
         lid = scenario.lidar
         bag = write_bag(log, args.record, lid.range_min, lid.range_max)
         print(f"recorded {bag}")
-        metrics = summarise(log, scenario)
+        result = run_result(log, scenario)  # no wall_time: the episode also stored every scan
     else:
-        metrics = None
-    if args.plot or metrics is None:
-        result = run_task((args.scenario, args.controller, args.seed))
-        metrics = metrics or result["metrics"]
-        if args.plot:
-            import shutil
-            import tempfile
-            from pathlib import Path
+        result = run_scenario(scenario, args.controller, args.seed, args.scenario)
+    metrics = result["metrics"]
+    if args.plot:
+        import shutil
+        import tempfile
+        from pathlib import Path
 
-            with tempfile.TemporaryDirectory() as tmp:
-                write_plots(Path(tmp), [result])
-                shutil.copyfile(Path(tmp) / "plots" / f"path_{args.scenario}.png", args.plot)
-                err = Path(tmp) / "plots" / f"error_{args.scenario}.png"
-                if err.exists():
-                    root, ext = os.path.splitext(args.plot)
-                    shutil.copyfile(err, f"{root}_error{ext or '.png'}")
-            print(f"plotted {args.plot}")
+        with tempfile.TemporaryDirectory() as tmp:
+            write_plots(Path(tmp), [result], {scenario.name: scenario})
+            shutil.copyfile(Path(tmp) / "plots" / f"path_{scenario.name}.png", args.plot)
+            err = Path(tmp) / "plots" / f"error_{scenario.name}.png"
+            if err.exists():
+                root, ext = os.path.splitext(args.plot)
+                shutil.copyfile(err, f"{root}_error{ext or '.png'}")
+        print(f"plotted {args.plot}")
     print(json.dumps(metrics, indent=1))
     return 1 if metrics.get("error") else 0
 
@@ -91,18 +91,10 @@ def _cmd_stop_test(args: argparse.Namespace) -> int:
     return 1 if any(r["contact"] or r["min_clearance"] < 0.0 for r in rows) else 0
 
 
-def _cmd_bench(args: argparse.Namespace) -> int:
-    from sim.bench import main as bench_main
-
-    return bench_main(args.rest)
-
-
 def _cmd_list(args: argparse.Namespace) -> int:
-    from sim.scenarios import SUITE, grid_names
+    from sim.scenarios import scenario_names
 
-    for name in SUITE:
-        print(name)
-    for name in grid_names():
+    for name in scenario_names():
         print(name)
     return 0
 
@@ -126,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controller", default="pd", choices=("pd", "mpc"))
     s.add_argument("--plot", default="", help="write the path plot here (PNG; the error plot goes next to it)")
     s.add_argument("--record", default="", help="record scan/drive/odom as a rosbag2 MCAP (needs rosbags)")
+    s.add_argument("--no-finish", action="store_true",
+                   help="ignore the scenario's finish gate: run until its time limit (max_time)")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=_cmd_sim)
     f = sub.add_parser("faults", help="fault-injection campaign over the suite and the grid (+ the stop test)")
@@ -140,9 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--speeds", default="", help="comma-separated speeds [m/s] (default: 0.5,1.0,...,4.0)")
     st.add_argument("--controllers", default="", help="comma-separated controllers (default: pd,mpc)")
     st.set_defaults(func=_cmd_stop_test)
+    # listed for --help only: main() hands `bench-sim ...` to sim.bench before parsing
     b = sub.add_parser("bench-sim", help="simulator speed benchmark")
     b.add_argument("rest", nargs=argparse.REMAINDER)
-    b.set_defaults(func=_cmd_bench)
     a = sub.add_parser("list", help="list scenario names")
     a.set_defaults(func=_cmd_list)
     return ap

@@ -10,7 +10,7 @@ actual steering angle delta [rad]. Input: a command (delta_c [rad], v_c [m/s]).
   vehicle.steering_time_constant; tau = 0: delta* = delta_c), then the slew
   limit |delta+ - delta| <= max_steering_rate h.
 * Speed: v+ = v + clip(v_c - v, -max_decel h, max_accel h), 0 <= v <= max_speed.
-* Pose: models.bicycle.arc_step (inlined on scalars), the exact circular arc for the sub-step with v
+* Pose: models.bicycle.arc_step_xy (arc_step on scalars), the exact circular arc for the sub-step with v
   and delta held at their sub-step means (exact when they are constant).
 
 One LiDAR period dt is split into ceil(dt / physics_dt) equal sub-steps.
@@ -25,21 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from models import VehicleParams
-from models.bicycle import _SMALL_TURN
-
-
-def _arc(x: float, y: float, theta: float, v: float, delta: float, dt: float,
-         wheelbase: float) -> tuple[float, float, float]:
-    """models.bicycle.arc_step on scalars (the same arithmetic, no array; tests check they agree bit for bit)."""
-    kappa = math.tan(delta) / wheelbase
-    dtheta = v * kappa * dt
-    if abs(dtheta) < _SMALL_TURN:
-        mid = theta + 0.5 * dtheta
-        ds = v * dt
-        return x + ds * math.cos(mid), y + ds * math.sin(mid), theta + dtheta
-    return (x + (math.sin(theta + dtheta) - math.sin(theta)) / kappa,
-            y - (math.cos(theta + dtheta) - math.cos(theta)) / kappa,
-            theta + dtheta)
+from models.bicycle import arc_step_xy
 
 
 @dataclass(frozen=True)
@@ -134,7 +120,7 @@ class Car:
             d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
             v_new = v + max(dv_lo, min(dv_hi, vc - v))
             v_new = max(0.0, min(v_max, v_new))
-            x, y, th = _arc(x, y, th, 0.5 * (v + v_new), 0.5 * (delta + d_new), h, wheelbase)
+            x, y, th = arc_step_xy(x, y, th, 0.5 * (v + v_new), 0.5 * (delta + d_new), h, wheelbase)
             delta, v = d_new, v_new
             t += h
         self._target = (dc, vc)

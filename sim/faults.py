@@ -357,12 +357,10 @@ def unsafe_commands(log, velocity: float, vehicle: VehicleParams | None = None) 
 
 # ============================================================================ campaign
 def campaign_plan(quick: bool) -> list[str]:
-    from sim.report import QUICK_GRID
-    from sim.scenarios import QUICK_SUITE, SUITE, grid_names
+    """The campaign's scenarios: those of `mpc-wall compare` (sim.report.plan: suite + grid, or the quick subset)."""
+    from sim.report import plan
 
-    if quick:
-        return list(QUICK_SUITE) + [f"grid_d{d:.2f}_v{v:.1f}" for d, v in QUICK_GRID]
-    return list(SUITE) + grid_names()
+    return plan(quick)
 
 
 def fault_seed(name: str, controller: str, seed: int) -> int:

@@ -20,12 +20,12 @@ import math
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from sim.scenarios import GRID_DISTANCES, GRID_SPEEDS, QUICK_SUITE, SUITE, grid_names, make_scenario
+from sim.scenarios import GRID_DISTANCES, GRID_SPEEDS, QUICK_SUITE, SUITE, grid_name, grid_names, make_scenario
 
 QUICK_GRID = ((0.5, 1.0), (0.5, 2.0), (1.0, 1.0), (1.5, 2.0))
 _TRACE_POINTS = 1500
@@ -47,25 +47,15 @@ def mpc_status() -> tuple[bool, str]:
     return True, "ok"
 
 
-def run_task(task: tuple[str, str, int]) -> dict:
-    """Worker: run one (scenario, controller, seed) -> {"metrics": ..., "trace": ...}."""
-    from sim.env import SimConfig, run_episode
+def run_result(log, scenario, wall: float | None = None) -> dict:
+    """A finished RunLog -> {"metrics": sim.metrics.summarise (+ wall_time [s] and realtime_factor when the
+    episode's wall-clock time `wall` is given), "trace": the path and error, thinned to <= _TRACE_POINTS}."""
     from sim.metrics import summarise
 
-    name, controller, seed = task
-    scenario = make_scenario(name)
-    w0 = time.perf_counter()
-    try:
-        log = run_episode(scenario, controller, SimConfig(seed=seed + scenario.seed))
-    except Exception as exc:  # noqa: BLE001 - one broken run must not sink the report
-        return {"metrics": {"scenario": name, "controller": controller, "group": scenario.group,
-                            "error": f"{type(exc).__name__}: {exc}", "failed": True,
-                            "desired_distance": scenario.desired_distance, "velocity": scenario.velocity},
-                "trace": None}
-    wall = time.perf_counter() - w0
     m = summarise(log, scenario)
-    m["wall_time"] = wall
-    m["realtime_factor"] = (m["duration"] or 0.0) / wall if wall > 0 else None
+    if wall is not None:
+        m["wall_time"] = wall
+        m["realtime_factor"] = (m["duration"] or 0.0) / wall if wall > 0 else None
     step = max(1, math.ceil(log.t.size / _TRACE_POINTS))
     err = log.true_distance - scenario.desired_distance
     trace = {"t": log.t[::step].tolist(), "x": log.x[::step].tolist(), "y": log.y[::step].tolist(),
@@ -74,12 +64,34 @@ def run_task(task: tuple[str, str, int]) -> dict:
     return {"metrics": m, "trace": trace}
 
 
+def run_scenario(scenario, controller: str, seed: int = 0, name: str | None = None) -> dict:
+    """Run one scenario (a Scenario) -> {"metrics": ..., "trace": ...}; a failing run gives error metrics
+    (named `name`, default scenario.name) and no trace."""
+    from sim.env import SimConfig, run_episode
+
+    w0 = time.perf_counter()
+    try:
+        log = run_episode(scenario, controller, SimConfig(seed=seed + scenario.seed))
+    except Exception as exc:  # noqa: BLE001 - one broken run must not sink the report
+        return {"metrics": {"scenario": name or scenario.name, "controller": controller, "group": scenario.group,
+                            "error": f"{type(exc).__name__}: {exc}", "failed": True,
+                            "desired_distance": scenario.desired_distance, "velocity": scenario.velocity},
+                "trace": None}
+    return run_result(log, scenario, time.perf_counter() - w0)
+
+
+def run_task(task: tuple[str, str, int]) -> dict:
+    """Worker: run one (scenario, controller, seed) -> {"metrics": ..., "trace": ...}."""
+    name, controller, seed = task
+    return run_scenario(make_scenario(name), controller, seed, name)
+
+
 def plan(quick: bool, scenarios: Sequence[str] | None = None, grid: bool = True) -> list[str]:
     if scenarios:
         return list(scenarios)
     names = list(QUICK_SUITE if quick else SUITE)
     if grid:
-        names += ([f"grid_d{d:.2f}_v{v:.1f}" for d, v in QUICK_GRID] if quick else grid_names())
+        names += ([grid_name(d, v) for d, v in QUICK_GRID] if quick else grid_names())
     return names
 
 
@@ -222,7 +234,8 @@ def _draw_world(ax, scenario, bbox=None) -> None:
 _COLORS = {"pd": "tab:blue", "mpc": "tab:red"}
 
 
-def write_plots(out: Path, results: list[dict]) -> None:
+def write_plots(out: Path, results: list[dict], scenarios: Mapping | None = None) -> None:
+    """Path, error and grid plots into out/plots; scenarios: name -> Scenario to draw (default: make_scenario)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -234,7 +247,7 @@ def write_plots(out: Path, results: list[dict]) -> None:
     for r in results:
         by_name.setdefault(r["metrics"]["scenario"], []).append(r)
     for name, runs in by_name.items():
-        scenario = make_scenario(name)
+        scenario = scenarios[name] if scenarios and name in scenarios else make_scenario(name)
         traced = [r for r in runs if r["trace"]]
         if not traced:
             continue

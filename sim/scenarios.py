@@ -48,12 +48,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from models import VehicleParams
 from sim.lidar import LIDAR_PRESETS, LidarConfig
 from sim.world import MovingBox, Scene, SegmentWorld
 
 GRID_DISTANCES = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 GRID_SPEEDS = (0.5, 1.0, 1.5, 2.0)
-LIDAR_X = 0.275  # MIT racecar mount [m]; the grid start puts the LiDAR 3 m from the wall
+LIDAR_X = VehicleParams().lidar_x  # MIT racecar mount [m]; the grid start puts the LiDAR 3 m from the wall
 
 
 @dataclass(frozen=True)
@@ -242,7 +243,7 @@ def stata(velocity: float = 1.5, desired_distance: float = 1.0, duration: float 
 
 def grid_cell(desired_distance: float, velocity: float, **kw) -> Scenario:
     wall, other, width, gate = _inside_corner_world(desired_distance)
-    name = f"grid_d{desired_distance:.2f}_v{velocity:.1f}"
+    name = grid_name(desired_distance, velocity)
     return Scenario(name, f"front-turn grid: d = {desired_distance} m, v = {velocity} m/s, LiDAR 3 m before the wall",
                     Scene(wall + other), (-3.0 - LIDAR_X, desired_distance, 0.0), -1, desired_distance, velocity,
                     wall, gates=np.array([gate]), finish=(-width, 5.0, 0.0, 5.0), max_time=6.0 + 14.0 / velocity,
@@ -263,8 +264,13 @@ SUITE: dict[str, Callable[..., Scenario]] = {
 QUICK_SUITE = ("straight", "step", "inside_corner", "outside_corner", "irregular", "obstacle", "loop_right")
 
 
+def grid_name(desired_distance: float, velocity: float) -> str:
+    """Name of the grid cell at desired distance [m] and speed [m/s]: grid_d<d:.2f>_v<v:.1f>."""
+    return f"grid_d{desired_distance:.2f}_v{velocity:.1f}"
+
+
 def grid_names(distances=GRID_DISTANCES, speeds=GRID_SPEEDS) -> list[str]:
-    return [f"grid_d{d:.2f}_v{v:.1f}" for d in distances for v in speeds]
+    return [grid_name(d, v) for d in distances for v in speeds]
 
 
 def scenario_names() -> list[str]:

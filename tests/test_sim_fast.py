@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
+import sim.dynamics as dynamics_mod
 import sim.lidar as lidar_mod
 from models import VehicleParams
-from models.bicycle import arc_step
+from models.bicycle import arc_step, arc_step_xy
 from sim.collision import Footprint
-from sim.dynamics import _arc
 from sim.env import (
     SimConfig,
     _crossed,
@@ -157,6 +157,7 @@ def test_fast_clearance_on_grid_matches_reference():
 
 
 def test_scalar_arc_is_bit_identical_to_models_arc_step():
+    assert dynamics_mod.arc_step_xy is arc_step_xy  # the car integrates with the scalar form
     rng = np.random.default_rng(0)
     for _ in range(2000):
         x, y, th = rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-4, 4)
@@ -164,7 +165,7 @@ def test_scalar_arc_is_bit_identical_to_models_arc_step():
         delta = rng.choice([0.0, 1e-12, rng.uniform(-0.34, 0.34)])
         h = rng.uniform(1e-4, 0.05)
         ref = arc_step(np.array([x, y, th]), v, delta, h, 0.325)
-        assert _arc(x, y, th, v, delta, h, 0.325) == (ref[0], ref[1], ref[2])
+        assert arc_step_xy(x, y, th, v, delta, h, 0.325) == (ref[0], ref[1], ref[2])
 
 
 def test_batched_ground_truth_equals_per_step():
