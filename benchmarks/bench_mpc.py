@@ -91,7 +91,7 @@ def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: d
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="shorter closed loops, fewer variants")
+    ap.add_argument("--quick", action="store_true", help="fewer variants: casadi.conic and ipopt only at N = 20")
     ap.add_argument("--mpc-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="an MPCConfig field for every MPC variant (Python literal value), repeatable")
     args = ap.parse_args()
@@ -108,7 +108,7 @@ def main() -> None:
         MPCConfig(**mpc_set)
     except (TypeError, ValueError) as exc:
         ap.error(f"--mpc-set: {exc}")
-    duration = 4.0 if args.quick else 9.0
+    duration = 9.0  # the whole corner: a shorter run ends on the straight, where every variant's cost is 0
     variants = ["osqp", "conic_osqp", "conic_qpoases"]
     # DAQP is a dual active-set method that factors the Hessian and needs it positive definite;
     # the MPC's Hessian is only semidefinite (positions x, y, the initial state and the speed

@@ -68,13 +68,14 @@ class MPCConfig:
         eps_abs, eps_rel: OSQP tolerances.
         rho: OSQP's ADMM step size (its default) [-].
         adaptive_rho: let OSQP adapt rho during a solve. On: with a fixed rho the inside-corner
-            benchmark's p99 iterations halve (182 vs 391), but the hard solves (outside corners
-            at d = 0.25 m, the inner-wall loop) hit max_iter and fall back.
+            benchmark's p99 iterations halve (174 vs 396), but the hard solves (the d = 0.25 m
+            front-turn corners, the inner-wall loop) fail and fall back (92 failed solves and a
+            safety stop at d = 0.25 m, 0.5 m/s); `python -m benchmarks.osqp_settings`.
         check_termination: OSQP checks convergence every this many iterations (the least
-            number of iterations of a solve). Warm-started, the median solve meets the
-            tolerances after one iteration, but stopping that early leaves iterates whose
-            objectives mislead the turn-candidate comparison: at 5, the 3.5 m/s inside corner
-            ends crawling at the corner speed floor instead of recovering (tests/test_mpc.py).
+            number of iterations of a solve). Stopping earlier leaves iterates whose objectives
+            mislead the turn-candidate comparison: at 5, the 3.5 m/s inside corner of
+            tests/test_mpc.py ends crawling at 0.5 m/s, 0.024 m from the wall, instead of
+            recovering (`python -m benchmarks.osqp_settings`).
         max_shifted_steps: consecutive failed solves answered from the shifted
             previous plan ("mpc_shifted") before the PD law takes over.
         max_pd_steps: further failed solves answered by the PD law
