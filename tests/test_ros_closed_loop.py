@@ -13,6 +13,7 @@ from nav_msgs.msg import Odometry
 from std_msgs.msg import Bool
 
 from models.params import mit_racecar
+from safety import SafetyConfig
 from tests.ros_helpers import no_traceback
 
 pytestmark = pytest.mark.ros
@@ -120,7 +121,10 @@ def test_safety_controller_stops_before_an_obstacle_at_2_m_s(start_node, probe):
     assert abs(odom[-1].pose.pose.position.x - x_stop) < 0.02
     assert not any(m.data for m in collision)
     bumper = odom[-1].pose.pose.position.x + VEHICLE.front_overhang
-    assert 0.0 < wall_x - bumper < 1.5, wall_x - bumper
+    # the stop fires once the clearance ahead is below d(v) at the commanded speed, then the car brakes:
+    # it ends closer than d(v) (1.17 m at 2 m/s) but short of the wall
+    d_stop = SafetyConfig().stopping.distance(max(cmd.drive.speed, top_speed[0]))
+    assert 0.0 < wall_x - bumper < d_stop, (wall_x - bumper, d_stop)
 
     # RViz's /initialpose puts the car back at the start, at rest; the obstacle is far again, the safety stop
     # releases (hysteresis: clearance above d(2 m/s) + margin for release_time) and the car drives off
