@@ -26,6 +26,7 @@ import numpy as np
 
 from models import VehicleParams
 from models.bicycle import arc_step_xy
+from models.validation import require_number
 
 
 @dataclass(frozen=True)
@@ -43,14 +44,10 @@ class DynamicsConfig:
     steering_lag: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("latency", "physics_dt"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"DynamicsConfig.{name} must be a finite number >= 0, got {v!r}")
-        if self.physics_dt <= 0.0:
-            raise ValueError("DynamicsConfig.physics_dt must be > 0")
+        require_number("DynamicsConfig", "latency", self.latency, minimum=0.0)
+        require_number("DynamicsConfig", "physics_dt", self.physics_dt, minimum=0.0, strict=True)
         if not isinstance(self.steering_lag, bool):
-            raise ValueError("DynamicsConfig.steering_lag must be a bool")
+            raise ValueError(f"DynamicsConfig.steering_lag must be a bool, got {self.steering_lag!r}")
 
 
 @dataclass(frozen=True)

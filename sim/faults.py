@@ -421,7 +421,9 @@ SOURCE_ORDER = ("pd", "front_turn", "no_wall", "mpc", "mpc_shifted", "pd_fallbac
 
 
 def totals(rows: list[dict]) -> dict:
-    """Campaign totals per controller and overall."""
+    """Campaign totals per controller and overall ("faults_injected": `_faults_injected` summed over the runs;
+    "finished": runs that crossed the scenario's finish gate, end_reason "finished"; runs with an error count
+    in "runs" and "errors" only)."""
     out: dict = {}
     for key in sorted({r["controller"] for r in rows}) + ["all"]:
         sel = [r for r in rows if key == "all" or r["controller"] == key]
@@ -441,7 +443,9 @@ def totals(rows: list[dict]) -> dict:
                     "collisions": sum(1 for r in ok if r["collision"]),
                     "unsafe_commands": sum(r["unsafe_commands"] for r in ok),
                     "scans": sum(r["scans"] for r in ok), "sources": src, "faults": fl,
-                    "safety_stops": sum(r["safety_stops"] for r in ok)}
+                    "safety_stops": sum(r["safety_stops"] for r in ok),
+                    "faults_injected": sum(_faults_injected(r["faults"]) for r in ok),
+                    "finished": sum(1 for r in ok if r["end_reason"] == "finished")}
     return out
 
 
@@ -454,16 +458,15 @@ def _faults_injected(f: dict) -> int:
 def write_faults_report(out: Path, rows: list[dict], stop_rows: list[dict], meta: dict) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     tot = totals(rows)
-    ok = [r for r in rows if "error" not in r]
-    n_inj = sum(_faults_injected(r["faults"]) for r in ok)
+    n_inj = tot["all"]["faults_injected"]
     lines = ["# Fault-injection campaign", ""]
     lines += [f"- {n}" for n in meta.get("notes", [])]
     lines += [f"- faults: `{meta['faults']}`", ""]
-    lines += ["## Totals", "", "| controller | runs | scans | collisions | unsafe commands | safety stops | errors |",
-              "|---|---|---|---|---|---|---|"]
+    lines += ["## Totals", "", "| controller | runs | scans | faults injected | finished | collisions | unsafe commands "
+              "| safety stops | errors |", "|---|---|---|---|---|---|---|---|---|"]
     for k, v in tot.items():
-        lines.append(f"| {k} | {v['runs']} | {v['scans']} | {v['collisions']} | {v['unsafe_commands']} | "
-                     f"{v['safety_stops']} | {v['errors']} |")
+        lines.append(f"| {k} | {v['runs']} | {v['scans']} | {v['faults_injected']} | {v['finished']} | "
+                     f"{v['collisions']} | {v['unsafe_commands']} | {v['safety_stops']} | {v['errors']} |")
     lines += ["", f"Faults injected in total: {n_inj} (beams, scans, commands), by kind:", "",
               "| kind | " + " | ".join(k for k in tot if k != "all") + " | all |", "|---|" + "---|" * len(tot)]
     kinds = sorted({k for v in tot.values() for k in v["faults"]})

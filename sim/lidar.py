@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.validation import require_number
 from sim.occupancy import OccupancyMap
 
 DROPOUT_VALUES = ("nan", "inf")
@@ -73,18 +74,15 @@ class LidarConfig:
     def __post_init__(self) -> None:
         if isinstance(self.n_beams, bool) or not isinstance(self.n_beams, int) or self.n_beams < 2:
             raise ValueError(f"LidarConfig.n_beams must be an int >= 2, got {self.n_beams!r}")
-        for name in ("fov", "rate", "range_min", "range_max", "noise_std", "dropout_prob"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"LidarConfig.{name} must be a finite number >= 0, got {v!r}")
-        if not 0.0 < self.fov <= 2.0 * math.pi:
-            raise ValueError(f"LidarConfig.fov must be in (0, 2 pi], got {self.fov!r}")
-        if self.rate <= 0.0:
-            raise ValueError(f"LidarConfig.rate must be > 0, got {self.rate!r}")
+        require_number("LidarConfig", "fov", self.fov, minimum=0.0, strict=True, maximum=2.0 * math.pi)
+        require_number("LidarConfig", "rate", self.rate, minimum=0.0, strict=True)
+        require_number("LidarConfig", "range_min", self.range_min, minimum=0.0)
+        require_number("LidarConfig", "range_max", self.range_max, minimum=0.0)
         if not self.range_min < self.range_max:
-            raise ValueError("LidarConfig.range_min must be < range_max")
-        if self.dropout_prob > 1.0:
-            raise ValueError(f"LidarConfig.dropout_prob must be <= 1, got {self.dropout_prob!r}")
+            raise ValueError(f"LidarConfig.range_min must be < range_max, got {self.range_min!r} >= "
+                             f"{self.range_max!r}")
+        require_number("LidarConfig", "noise_std", self.noise_std, minimum=0.0)
+        require_number("LidarConfig", "dropout_prob", self.dropout_prob, minimum=0.0, maximum=1.0)
         if self.dropout_value not in DROPOUT_VALUES:
             raise ValueError(f"LidarConfig.dropout_value must be one of {DROPOUT_VALUES}, got {self.dropout_value!r}")
 
@@ -246,7 +244,8 @@ _SCALAR_TAIL = 16  # march the last few (grazing) beams one at a time: a numpy p
 
 class _GridRays:
     """Beams in the padded cell frame of an occupancy map: cell index of the point at range t [m] along beam i is
-    (floor(v0 + t dv_i), floor(u0 + t du_i)), clipped to the padding ring (as OccupancyMap.distance_lookup)."""
+    (floor(v0 + t dv_i), floor(u0 + t du_i)), clipped to the padding ring
+    (OccupancyMap._flat: the distance transform with a ring of zeros, flattened row by row)."""
 
     __slots__ = ("flat", "width", "umax", "vmax", "u0", "v0", "du", "dv", "cells")
 

@@ -80,20 +80,11 @@ class OccupancyMap:
         yaw = self.origin[2]
         object.__setattr__(self, "_cos", math.cos(yaw))
         object.__setattr__(self, "_sin", math.sin(yaw))
-        # distance transform padded with a ring of zeros (outside = occupied), flattened for fast lookups
+        # distance transform padded with a ring of zeros (outside = occupied), flattened for the ray marcher
+        # (sim.lidar._GridRays: flat index j (cols + 2) + i of padded cell column i, row j)
         padded = np.zeros((occ.shape[0] + 2, occ.shape[1] + 2))
         padded[1:-1, 1:-1] = self.distance
         object.__setattr__(self, "_flat", padded.ravel())
-
-    def distance_lookup(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """`distance_at` with fewer numpy calls (the ray marcher's inner loop)."""
-        c, s, r = self._cos, self._sin, self.resolution  # type: ignore[attr-defined]
-        dx = x - self.origin[0]
-        dy = y - self.origin[1]
-        rows, cols = self.occupied.shape
-        i = np.clip(np.floor((c * dx + s * dy) / r) + 1.0, 0, cols + 1).astype(np.intp)
-        j = np.clip(np.floor((c * dy - s * dx) / r) + 1.0, 0, rows + 1).astype(np.intp)
-        return self._flat[j * (cols + 2) + i]  # type: ignore[attr-defined]
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -132,17 +123,6 @@ class OccupancyMap:
         """Distance transform [m] of the cell containing each point (0 outside the map)."""
         i, j, inside = self._cells(x, y)
         return np.where(inside, self.distance[j, i], 0.0)
-
-    def bounds(self) -> tuple[float, float, float, float]:
-        """(xmin, ymin, xmax, ymax) of the map's corners in the map frame [m]."""
-        rows, cols = self.occupied.shape
-        r = self.resolution
-        gx = np.array([0.0, cols * r, cols * r, 0.0])
-        gy = np.array([0.0, 0.0, rows * r, rows * r])
-        c, s = self._cos, self._sin  # type: ignore[attr-defined]
-        xs = self.origin[0] + c * gx - s * gy
-        ys = self.origin[1] + s * gx + c * gy
-        return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())
 
 
 def threshold_image(pixels: np.ndarray, negate: bool, occupied_thresh: float, free_thresh: float) -> np.ndarray:

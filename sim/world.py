@@ -22,10 +22,26 @@ from typing import Any
 
 import numpy as np
 
+from models.validation import require_number
+
 
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=float)
     a.setflags(write=False)
+    return a
+
+
+def _rows(what: str, value: object, width: int, columns: str) -> np.ndarray:
+    """`value` as a float array of shape (n, width) (rows `columns`); an empty input is (0, width). Raises
+    ValueError naming `what` for anything else (a reshape would silently regroup, e.g. (2, 6) into (3, 4))."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{what} must be numbers of shape (n, {width}) (rows {columns}), got {value!r}") from None
+    if a.size == 0:
+        return np.zeros((0, width))
+    if a.ndim != 2 or a.shape[1] != width:
+        raise ValueError(f"{what} must have shape (n, {width}) (rows {columns}), got shape {a.shape}")
     return a
 
 
@@ -40,9 +56,7 @@ class SegmentWorld:
     segments: np.ndarray
 
     def __post_init__(self) -> None:
-        seg = np.asarray(self.segments, dtype=float).reshape(-1, 4) if np.size(self.segments) else np.zeros((0, 4))
-        if seg.ndim != 2 or seg.shape[1] != 4:
-            raise ValueError(f"SegmentWorld.segments must have shape (n, 4), got {np.shape(self.segments)}")
+        seg = _rows("SegmentWorld.segments", self.segments, 4, "x0, y0, x1, y1")
         if not np.all(np.isfinite(seg)):
             raise ValueError("SegmentWorld.segments must be finite")
         keep = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]) > 1e-12
@@ -53,7 +67,7 @@ class SegmentWorld:
         """Segments joining consecutive vertices of each polyline [(x, y), ...] [m]."""
         rows = []
         for line in polylines:
-            p = np.asarray(line, dtype=float).reshape(-1, 2)
+            p = _rows("SegmentWorld.from_polylines: a polyline", line, 2, "x, y")
             if closed and p.shape[0] > 2:
                 p = np.vstack([p, p[:1]])
             if p.shape[0] >= 2:
@@ -63,27 +77,20 @@ class SegmentWorld:
     def __add__(self, other: SegmentWorld) -> SegmentWorld:
         return SegmentWorld(np.vstack([self.segments, other.segments]))
 
-    @property
-    def n_segments(self) -> int:
-        return int(self.segments.shape[0])
-
-    def bounds(self) -> tuple[float, float, float, float]:
-        """(xmin, ymin, xmax, ymax) [m]."""
-        s = self.segments
-        xs = np.concatenate([s[:, 0], s[:, 2]])
-        ys = np.concatenate([s[:, 1], s[:, 3]])
-        return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())
-
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance [m] of each point (shape (k, 2)) to the nearest segment (inf if none)."""
-        return point_segment_distance(np.asarray(points, dtype=float).reshape(-1, 2), self.segments).min(
-            axis=1, initial=math.inf)
+        return point_segment_distance(points, self.segments).min(axis=1, initial=math.inf)
 
 
 def point_segment_distance(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Distances [m], shape (k, n), of k points to n segments (rows x0, y0, x1, y1)."""
-    p = np.asarray(points, dtype=float).reshape(-1, 2)
-    s = np.asarray(segments, dtype=float).reshape(-1, 4)
+    """Distances [m], shape (k, n), of k points (shape (k, 2)) to n segments (shape (n, 4), rows x0, y0, x1, y1)."""
+    p = np.asarray(points, dtype=float)
+    s = np.asarray(segments, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"point_segment_distance: points must have shape (k, 2), got shape {p.shape}")
+    if s.ndim != 2 or s.shape[1] != 4:
+        raise ValueError(f"point_segment_distance: segments must have shape (n, 4) (rows x0, y0, x1, y1), "
+                         f"got shape {s.shape}")
     ax, ay = s[:, 0], s[:, 1]
     ex, ey = s[:, 2] - ax, s[:, 3] - ay
     qx = p[:, :1] - ax
@@ -109,14 +116,17 @@ class MovingBox:
     size: tuple[float, float] = (0.4, 0.4)
 
     def __post_init__(self) -> None:
-        try:
-            p = np.asarray(self.path, dtype=float).reshape(-1, 3)
-        except (TypeError, ValueError):
-            raise ValueError(f"MovingBox.path must be (t, x, y) triples, got {self.path!r}") from None
+        p = _rows("MovingBox.path", self.path, 3, "t, x, y")
         if p.shape[0] < 2 or not np.all(np.isfinite(p)) or not np.all(np.diff(p[:, 0]) > 0):
             raise ValueError("MovingBox.path needs >= 2 finite waypoints with increasing times")
-        if len(self.size) != 2 or min(self.size) <= 0.0:
+        try:
+            n_size = len(self.size)
+        except TypeError:
+            n_size = -1
+        if n_size != 2:
             raise ValueError(f"MovingBox.size must be two numbers > 0, got {self.size!r}")
+        for k, v in enumerate(self.size):
+            require_number("MovingBox", f"size[{k}]", v, minimum=0.0, strict=True)
         object.__setattr__(self, "path", tuple(tuple(float(v) for v in row) for row in p))
         object.__setattr__(self, "_p", p)
 

@@ -198,3 +198,48 @@ def test_campaign_subset_no_collisions_no_unsafe_commands():
     assert sum(v for k, v in fl.items() if k.startswith("solver_failure_scans.")) > 0
     src = totals(rows)["mpc"]["sources"]
     assert src.get("mpc_shifted", 0) > 0 and src.get("pd_fallback", 0) > 0 and src.get("stop", 0) > 0
+
+
+# -- the report's Totals table ----------------------------------------------------------------
+def _row(controller: str, end_reason: str, dropouts: int, lost: int, solver: int, delayed: int) -> dict:
+    """A hand-made run_fault_task row: `dropouts + lost + solver + delayed` faults injected (+ 5 spikes, 2 sector
+    scans; the steering lag flag and the window / period / burst counters are not fault events)."""
+    return {"scenario": f"s_{end_reason}", "controller": controller, "group": "suite", "seed": 0, "fault_seed": 1,
+            "scans": 100, "duration": 2.5, "end_reason": end_reason, "collision": False, "min_clearance": 0.5,
+            "unsafe_commands": 0, "sources": {"pd": 100}, "safety_stops": 0, "safety_stop_scans": 0,
+            "faults": {"beam_dropout": dropouts, "sector_blackout_scans": 2, "sector_blackout_periods": 1,
+                       "scan_lost": lost, "scan_loss_windows": 1, "stale_scan_stops": 1, "noise_spike": 5,
+                       "solver_failure_scans": {"infeasible": solver, "exception": 0, "time_limit": 1},
+                       "solver_failure_bursts": 2, "delayed_command": delayed, "steering_lag": 1,
+                       "solver_failed_solves": {"infeasible": 99, "exception": 0, "time_limit": 99}},
+            "travelled": 3.0, "wall_time": 0.1}
+
+
+def test_totals_table_counts_faults_injected_and_finished_runs(tmp_path):
+    from sim.faults import write_faults_report
+
+    rows = [_row("pd", "finished", 10, 3, 0, 100), _row("pd", "timeout", 1, 0, 0, 50),
+            _row("pd", "finished", 0, 0, 0, 0),
+            _row("mpc", "finished", 20, 0, 4, 100), _row("mpc", "collision", 2, 1, 0, 0),
+            {"scenario": "broken", "controller": "mpc", "group": "suite", "seed": 0, "fault_seed": 1,
+             "error": "RuntimeError: boom", "collision": None, "unsafe_commands": None}]  # counts in runs / errors only
+    # faults per run: beams + spikes (5) + sector scans (2) + lost scans + solver scans (+1 time_limit) + delayed
+    pd_inj = (10 + 5 + 2 + 3 + 1 + 100) + (1 + 5 + 2 + 0 + 1 + 50) + (0 + 5 + 2 + 0 + 1 + 0)
+    mpc_inj = (20 + 5 + 2 + 0 + 5 + 100) + (2 + 5 + 2 + 1 + 1 + 0)
+    payload = write_faults_report(tmp_path, rows, [], {"notes": [], "faults": "FaultConfig()"})
+    md = (tmp_path / "faults.md").read_text().splitlines()
+    head = md.index("## Totals") + 2
+    cols = [c.strip() for c in md[head].strip("|").split("|")]
+    table = {}
+    for line in md[head + 2:]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        table[cells[0]] = dict(zip(cols, cells, strict=True))
+    assert set(table) == {"pd", "mpc", "all"}
+    assert (table["pd"]["faults injected"], table["mpc"]["faults injected"], table["all"]["faults injected"]) == \
+        (str(pd_inj), str(mpc_inj), str(pd_inj + mpc_inj))
+    assert (table["pd"]["finished"], table["mpc"]["finished"], table["all"]["finished"]) == ("2", "1", "3")
+    assert (table["pd"]["runs"], table["mpc"]["runs"], table["mpc"]["errors"]) == ("3", "3", "1")
+    assert payload["totals"]["mpc"]["faults_injected"] == mpc_inj and payload["faults_injected"] == pd_inj + mpc_inj
+    assert f"Faults injected in total: {pd_inj + mpc_inj} " in "\n".join(md)

@@ -18,12 +18,16 @@ pytestmark = pytest.mark.ros
 
 
 def test_scan_and_odom_match_the_world(start_node, probe):
-    # walls: y = 0 (right of the car) and x = 5 (ahead); car at (0, 1) heading +x
+    # walls: y = 0 (right of the car) and x = 5 (ahead); car at (0, 1) heading +x; a static 0.4 x 0.4 m box
+    # left of the LiDAR, its near face at y = 2.8
+    lidar_x = mit_racecar().lidar_x
     segments = [-5.0, 0.0, 5.0, 0.0, 5.0, 0.0, 5.0, 5.0]
+    boxes = [lidar_x, 3.0, 0.4, 0.4]
     scans = probe.subscribe(LaserScan, "/scan", qos_profile_sensor_data)
     odom = probe.subscribe(Odometry, "/odom")
-    node = start_node("sim_bridge", {"scenario": "", "segments": segments, "start_x": 0.0, "start_y": 1.0,
-                                     "start_yaw": 0.0, "lidar_preset": "hokuyo_ust10lx", "noise_std": 0.0})
+    node = start_node("sim_bridge", {"scenario": "", "segments": segments, "boxes": boxes, "start_x": 0.0,
+                                     "start_y": 1.0, "start_yaw": 0.0, "lidar_preset": "hokuyo_ust10lx",
+                                     "noise_std": 0.0})
     assert probe.spin_until(lambda: len(scans) >= 3 and len(odom) >= 3, 30.0), node.output()
     msg = scans[-1]
     cfg = lidar_preset("hokuyo_ust10lx")
@@ -39,13 +43,14 @@ def test_scan_and_odom_match_the_world(start_node, probe):
     assert t1 > t0
     r = np.asarray(msg.ranges, dtype=float)
     angles = msg.angle_min + msg.angle_increment * np.arange(n)
-    lidar_x = mit_racecar().lidar_x
     right = int(np.argmin(np.abs(angles + math.pi / 2)))
     ahead = int(np.argmin(np.abs(angles)))
     assert r[right] == pytest.approx(1.0 / math.cos(angles[right] + math.pi / 2), abs=1e-3)  # d / cos(theta)
     assert r[ahead] == pytest.approx((5.0 - lidar_x) / math.cos(angles[ahead]), abs=1e-3)
     left = int(np.argmin(np.abs(angles - math.pi / 2)))
-    assert math.isinf(r[left])  # no return: +inf (REP 117)
+    assert r[left] == pytest.approx(1.8 / math.cos(angles[left] - math.pi / 2), abs=1e-3)  # the box
+    back_left = int(np.argmin(np.abs(angles - 2.0)))
+    assert math.isinf(r[back_left])  # no return: +inf (REP 117)
     o = odom[-1]
     assert (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
     assert (o.pose.pose.position.x, o.pose.pose.position.y) == pytest.approx((0.0, 1.0), abs=1e-6)
@@ -90,3 +95,20 @@ def test_command_timeout_can_be_changed_at_runtime(start_node, probe):
     probe.spin(2.0)  # no command for 2 s: within the new 30 s timeout the last one still holds
     assert speed() > 0.5
     assert node.interrupt() == 0
+
+
+@pytest.mark.parametrize(
+    ("params", "needle"),
+    [
+        ({"scenario": "", "segments": [0.0, 0.0, 1.0]}, "segments needs a multiple of 4"),
+        ({"scenario": "", "segments": [0.0, 0.0, 5.0, 0.0], "boxes": [1.0, 2.0, 0.4]}, "boxes needs a multiple of 4"),
+        ({"scenario": "", "segments": [0.0, 0.0, 5.0, 0.0], "boxes": [1.0, 2.0, 0.4, -0.4]}, "MovingBox.size"),
+        ({"scenario": "no_such_scenario"}, "no_such_scenario"),
+    ],
+)
+def test_invalid_world_exits_with_a_message_and_no_traceback(start_node, params, needle):
+    node = start_node("sim_bridge", params)
+    assert node.proc.wait(30) == 1, node.output()
+    err = node.stderr()
+    assert "invalid configuration" in err and needle in err, err
+    assert no_traceback(err), err

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from sim.cli import main
 
 
@@ -43,3 +45,20 @@ def test_bad_scenario_and_list(capsys):
     assert main(["sim", "--scenario", "nope"]) == 2
     assert main(["list"]) == 0
     assert "stata" in capsys.readouterr().out
+
+
+def test_sim_no_finish_runs_to_the_time_limit(capsys):
+    from sim.scenarios import make_scenario
+
+    name = "grid_d1.50_v2.0"  # crosses its finish gate after ~2.5 s of a 13 s limit
+    sc = make_scenario(name)
+    max_time, dt = sc.max_time, sc.lidar.period  # [s]
+    assert main(["sim", "--scenario", name]) == 0
+    gated = json.loads(capsys.readouterr().out)
+    assert main(["sim", "--scenario", name, "--no-finish"]) == 0
+    free = json.loads(capsys.readouterr().out)
+    assert gated["end_reason"] == "finished" and gated["duration"] < 0.5 * max_time
+    assert free["end_reason"] == "timeout" and free["finish_time"] is None
+    assert free["duration"] == pytest.approx(max_time, abs=dt)
+    assert free["distance_travelled"] > 2.0 * gated["distance_travelled"]
+    assert not free["collision"]

@@ -62,10 +62,19 @@ def test_latency_and_accel_limit():
     assert car.step(None, None, 1.0).speed == pytest.approx(2.0)
 
 
-@pytest.mark.parametrize(("field", "value"), [("latency", -0.1), ("physics_dt", 0.0), ("steering_lag", 1)])
+@pytest.mark.parametrize(("field", "value"), [
+    ("latency", -0.1), ("latency", math.nan), ("latency", math.inf), ("latency", True), ("latency", "0.02"),
+    ("physics_dt", 0.0), ("physics_dt", -0.005), ("physics_dt", math.nan), ("physics_dt", None),
+    ("steering_lag", 1),
+])
 def test_dynamics_config_validation(field, value):
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ValueError, match=rf"^DynamicsConfig\.{field} must be "):
         DynamicsConfig(**{field: value})
+
+
+def test_dynamics_config_accepts_its_boundaries():
+    cfg = DynamicsConfig(latency=0.0, physics_dt=1e-6, steering_lag=False)
+    assert (cfg.latency, cfg.physics_dt, cfg.steering_lag) == (0.0, 1e-6, False)
 
 
 # -- collision --------------------------------------------------------------------

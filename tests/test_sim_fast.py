@@ -10,7 +10,7 @@ import pytest
 import sim.dynamics as dynamics_mod
 import sim.lidar as lidar_mod
 from models import VehicleParams
-from models.bicycle import arc_step, arc_step_xy
+from models.bicycle import arc_step_xy, rk4_step
 from sim.collision import Footprint
 from sim.env import (
     SimConfig,
@@ -156,16 +156,44 @@ def test_fast_clearance_on_grid_matches_reference():
             assert fp.clearance(pose, scene, 0.5) == pytest.approx(fp.clearance_reference(pose, scene, 0.5), abs=1e-12)
 
 
-def test_scalar_arc_is_bit_identical_to_models_arc_step():
+WHEELBASE = VehicleParams().wheelbase  # [m]
+
+
+def _rk4_reference(x: float, y: float, th: float, v: float, delta: float, dt: float, n_sub: int) -> np.ndarray:
+    """(x, y, theta) after dt [s] by n_sub classical RK4 sub-steps of the bicycle ODE (an independent oracle)."""
+    s = np.array([x, y, th])
+    for _ in range(n_sub):
+        s = rk4_step(s, v, delta, dt / n_sub, WHEELBASE)
+    return s
+
+
+@pytest.mark.parametrize("branch", ["straight", "near_straight", "turning"])
+def test_scalar_arc_matches_fine_rk4_integration(branch):
     assert dynamics_mod.arc_step_xy is arc_step_xy  # the car integrates with the scalar form
-    rng = np.random.default_rng(0)
-    for _ in range(2000):
+    rng = np.random.default_rng({"straight": 0, "near_straight": 1, "turning": 2}[branch])
+    # straight: RK4 is exact up to rounding; turning: 200 sub-steps of <= 2.5 ms leave an RK4 error ~1e-12 m
+    atol = 1e-12 if branch != "turning" else 1e-10
+    for _ in range(120):
         x, y, th = rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-4, 4)
         v = rng.uniform(0, 4)
-        delta = rng.choice([0.0, 1e-12, rng.uniform(-0.34, 0.34)])
-        h = rng.uniform(1e-4, 0.05)
-        ref = arc_step(np.array([x, y, th]), v, delta, h, 0.325)
-        assert arc_step_xy(x, y, th, v, delta, h, 0.325) == (ref[0], ref[1], ref[2])
+        delta = {"straight": 0.0, "near_straight": float(rng.choice([1e-12, -1e-12])),
+                 "turning": rng.uniform(-0.34, 0.34)}[branch]
+        dt = rng.uniform(1e-4, 0.5)  # up to 20 LiDAR periods: up to ~2 rad of turn
+        got = np.array(arc_step_xy(x, y, th, v, delta, dt, WHEELBASE))
+        np.testing.assert_allclose(got, _rk4_reference(x, y, th, v, delta, dt, 200), rtol=0, atol=atol)
+
+
+@pytest.mark.parametrize("dtheta", [0.5e-9, 0.99e-9, 1.01e-9, 2e-9, 1e-7, 1e-4])
+def test_scalar_arc_across_the_straight_line_switch(dtheta):
+    # the series branch holds below |dtheta| = 1e-9 rad; just above it the closed form
+    # (sin(theta + dtheta) - sin(theta)) / kappa cancels: its error is ~ eps v dt / dtheta (1e-8 m here)
+    v, dt, th = 2.0, 0.05, 1.3
+    delta = math.atan(dtheta * WHEELBASE / (v * dt))
+    got = np.array(arc_step_xy(3.0, -2.0, th, v, delta, dt, WHEELBASE))
+    ref = _rk4_reference(3.0, -2.0, th, v, delta, dt, 50)
+    assert got[2] == pytest.approx(th + dtheta, rel=0, abs=1e-15)
+    series = dtheta < 1e-9
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 if series else 8 * np.finfo(float).eps * v * dt / dtheta)
 
 
 def test_batched_ground_truth_equals_per_step():

@@ -113,12 +113,19 @@ def test_presets():
 
 
 @pytest.mark.parametrize(("field", "value"), [
-    ("n_beams", 1), ("n_beams", 2.5), ("fov", 0.0), ("fov", 7.0), ("rate", 0.0), ("range_max", math.inf),
-    ("noise_std", -0.1), ("dropout_prob", 1.5), ("dropout_value", "zero"),
+    ("n_beams", 1), ("n_beams", 2.5), ("fov", 0.0), ("fov", 7.0), ("fov", True), ("rate", 0.0), ("rate", math.nan),
+    ("range_min", -0.01), ("range_min", 30.0), ("range_max", math.inf), ("range_max", "30"),
+    ("noise_std", -0.1), ("dropout_prob", 1.5), ("dropout_prob", -0.1), ("dropout_value", "zero"),
 ])
 def test_config_validation(field, value):
-    with pytest.raises(ValueError, match=field):
+    with pytest.raises(ValueError, match=rf"^LidarConfig\.{field} must be "):
         LidarConfig(**{field: value})
+
+
+def test_config_accepts_its_boundaries():
+    cfg = LidarConfig(n_beams=2, fov=2.0 * math.pi, range_min=0.0, noise_std=0.0, dropout_prob=1.0)
+    assert cfg.angle_increment == pytest.approx(2.0 * math.pi)
+    assert LidarConfig(dropout_prob=0.0).dropout_prob == 0.0
 
 
 def test_mount_offset_and_measurement_model():
