@@ -20,6 +20,10 @@ fitted by least squares with residual weights 1/R (np.polyfit(x, y, 1, w=1/R)).
 The robust default first finds the dominant line by a deterministic RANSAC
 over point pairs (perpendicular residuals), then runs the same weighted fit on
 its inliers: a doorway, a chair leg or a person next to the wall drop out.
+A dominant line steeper than max_wall_angle is not a wall to follow: past an
+outside corner it is the far wall of the new corridor, close to an inside corner
+the wall ahead, which then outweighs the followed wall in the sector; the fit is
+repeated on the points off that line (the followed wall, if it is seen).
 
 Wall tracking (PerceptionConfig.track_wall): the previous scan's wall, moved into
 the current laser frame by the car's motion since (WallEstimate.moved), is a prior.
@@ -297,6 +301,14 @@ def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: Percep
     n_cand = int(r.shape[0])
     fresh = (WallEstimate(valid=False, side=side, n_points=n_cand) if n_cand < config.min_points
              else _fit_fresh(x, y, 1.0 / r, side, config))
+    if not fresh.valid and fresh.n_points >= config.min_points and abs(fresh.angle) > config.max_wall_angle:
+        # the sector's dominant line is the wall ahead (an inside corner close by): the followed wall, if
+        # seen, is among the other points
+        rest = np.abs(fresh.signed_distance(x, y)) > config.inlier_threshold
+        if np.count_nonzero(rest) >= config.min_points:
+            second = _fit_fresh(x[rest], y[rest], 1.0 / r[rest], side, config)
+            if second.valid:
+                fresh = second
     if prior is None or not config.track_wall or not prior.valid or prior.side != side:
         return fresh
     if fresh.valid:

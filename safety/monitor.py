@@ -39,6 +39,7 @@ from models.validation import require_number
 from safety.stopping import StoppingDistance
 
 CLEAR = "clear"
+SIDE_NOISE = 0.02  # [m] range-noise allowance when a side stop's release compares with the clearance before it
 
 
 @dataclass(frozen=True)
@@ -205,11 +206,21 @@ def check_scan(
 class SafetyMonitor:
     """`check_scan` with release hysteresis (one verb: `check`).
 
-    Once stopped, the stop holds until the front clearance exceeds the stopping
-    distance at the speed the car had when it stopped plus release_margin, and
-    the side clearance exceeds side_distance + release_margin, continuously for
-    release_time [s]. This keeps a car from creeping into an obstacle in
-    stop-go cycles.
+    Once stopped, the stop holds until the scan is clear and, for each zone that
+    triggered the stop while it was held, clear with a margin, continuously for
+    release_time [s]:
+
+    * front (any reason but "side"): clearance >= the stopping distance at the speed
+      the car had when it stopped + release_margin;
+    * side ("side", "contact"): clearance >= side_distance + release_margin, or, if the
+      car was driving closer than that before the stop (a wall followed at d = 0.25 m
+      puts the body 0.10 m from it), >= the side clearance of the last clear scan before
+      the stop less SIDE_NOISE (never below side_distance).
+
+    This keeps a car from creeping into an obstacle in stop-go cycles. A zone that did
+    not trigger needs no margin. A stopped car cannot gain side clearance by itself: with
+    a fixed side margin, one spurious return beside it (a noise spike) would hold a car
+    that follows a wall closely for good.
     """
 
     def __init__(self, vehicle: VehicleParams, config: SafetyConfig | None = None) -> None:
@@ -218,6 +229,9 @@ class SafetyMonitor:
         self._stopped = False
         self._stop_speed = 0.0
         self._clear_since: float | None = None
+        self._front_stop = False  # the front zone triggered the held stop (its release needs the margin)
+        self._side_stop = False  # ... the side zone
+        self._side_before = math.inf  # side clearance of the last clear scan before the stop [m]
         self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
         self._command = 0.0  # last commanded steering [rad]
         self._last_stamp: float | None = None
@@ -231,6 +245,8 @@ class SafetyMonitor:
         self._stopped = False
         self._stop_speed = 0.0
         self._clear_since = None
+        self._front_stop = self._side_stop = False
+        self._side_before = math.inf
 
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit
@@ -254,18 +270,24 @@ class SafetyMonitor:
             if not self._stopped:
                 self._stop_speed = abs(float(speed)) if math.isfinite(float(speed)) else self.vehicle.max_speed
             self._stopped = True
+            self._front_stop |= verdict.reason != "side"
+            self._side_stop |= verdict.reason in ("side", "contact")
             self._clear_since = None
             return verdict
         if not self._stopped:
+            self._side_before = verdict.side_clearance
             return verdict
-        need_front = self.config.stopping.distance(self._stop_speed) + self.config.release_margin
-        need_side = self.config.side_distance + self.config.release_margin
+        cfg = self.config
+        need_front = cfg.stopping.distance(self._stop_speed) + cfg.release_margin if self._front_stop else 0.0
+        need_side = (max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, self._side_before - SIDE_NOISE))
+                     if self._side_stop else 0.0)
         t = float(stamp) if math.isfinite(float(stamp)) else None
         if verdict.front_clearance >= need_front and verdict.side_clearance >= need_side and t is not None:
             if self._clear_since is None or t < self._clear_since:
                 self._clear_since = t
             if t - self._clear_since >= self.config.release_time:
                 self.reset()
+                self._side_before = verdict.side_clearance
                 return verdict
         else:
             self._clear_since = None

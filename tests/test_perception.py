@@ -183,6 +183,21 @@ def test_a_wall_across_the_path_is_not_a_side_wall():
     assert math.degrees(est.angle) == pytest.approx(75.0, abs=0.5)
 
 
+@pytest.mark.parametrize("heading_deg", [19.0, 27.0])
+def test_the_followed_wall_is_found_behind_a_close_wall_ahead(heading_deg):
+    """Close to an inside corner, turned towards the turn: the wall ahead (x = 0) dominates the side sector
+    (more and nearer points) and is too steep to follow; the followed wall (y = 0, ending at the corner) is
+    the rest of the sector and is fitted (a fault-campaign deadlock: the car sought the wall, towards the
+    wall ahead, and the safety stop held it there)."""
+    corner = [[-12.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 14.0]]
+    heading = math.radians(heading_deg)
+    lidar = (-0.48, 1.36, heading)
+    est = fit_side_wall(_scan_at(lidar, corner, 1081), -1, 1.0, ROBUST)
+    assert est.valid
+    assert est.distance == pytest.approx(1.36, abs=0.01)  # LiDAR -> y = 0
+    assert est.angle == pytest.approx(-heading, abs=0.01)
+
+
 def test_rear_axle_frame_is_the_laser_frame_shifted_by_the_mount():
     s = parse_scan([1.0, 2.0], 0.0, math.pi / 2)
     x, y = s.rear_axle_points(0.275, 0.01)

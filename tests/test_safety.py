@@ -158,6 +158,70 @@ def test_monitor_hysteresis_releases_only_after_clear_for_release_time():
     assert not released.stop and not mon.stopped
 
 
+def _right_wall(angles, body_clearance):
+    """A wall along the right side, `body_clearance` [m] from the body."""
+    return ray_to_line(angles, 0.0, -1.0, CAR.width / 2 + body_clearance - CAR.lidar_y)
+
+
+def test_a_front_stop_beside_a_close_wall_releases_without_the_side_margin():
+    # following a wall 0.10 m from the body (d = 0.25 m): inside side_distance + release_margin (0.15 m) but
+    # outside side_distance (0.05 m). A front stop (a noise spike, a person crossing) must release once the
+    # front is clear: the side zone did not trigger it (the car stood there for good before).
+    cfg = SafetyConfig(release_time=0.2)
+    mon = SafetyMonitor(CAR, cfg)
+    close, a = obstacle_ahead(0.5)
+    wall = _right_wall(a, 0.10)
+    assert not check_scan(wall, a, 1.0, CAR, cfg).stop
+    assert mon.check(np.minimum(close, wall), a, 1.0, 0.0).reason == "front"
+    assert mon.check(wall, a, 0.0, 0.1).stop  # clear since 0.1: held for release_time
+    assert mon.check(wall, a, 0.0, 0.2).stop
+    assert not mon.check(wall, a, 0.0, 0.35).stop and not mon.stopped
+
+
+def _beside(angles, body_clearance):
+    """Someone standing beside the body (only along it, not ahead), `body_clearance` [m] from it."""
+    r = _right_wall(angles, body_clearance)
+    x_rear = CAR.lidar_x + np.where(np.isfinite(r), r, 0.0) * np.cos(angles)
+    r[(x_rear > CAR.front_overhang) | (x_rear < 0.0)] = np.inf
+    return r
+
+
+def test_a_side_stop_needs_the_side_margin_to_release():
+    cfg = SafetyConfig(release_time=0.2)
+    mon = SafetyMonitor(CAR, cfg)
+    a = beam_angles(1081)[0]
+    assert mon.check(_beside(a, 0.03), a, 0.5, 0.0).reason == "side"
+    near = _beside(a, 0.10)  # clear of side_distance, not of side_distance + release_margin
+    assert not check_scan(near, a, 0.0, CAR, cfg).stop
+    for k in range(1, 6):
+        assert mon.check(near, a, 0.0, 0.1 * k).reason == "hold"
+    far = _beside(a, 0.20)
+    assert mon.check(far, a, 0.0, 0.6).stop
+    assert not mon.check(far, a, 0.0, 0.85).stop
+
+
+def test_a_spurious_return_beside_the_body_does_not_hold_a_car_that_follows_a_wall_closely():
+    # d = 0.25 m: the body is 0.10 m from the wall. One noise spike inside the footprint (contact) or beside it
+    # stops the car; the wall is where it was, so the stop releases after release_time (a stopped car cannot
+    # gain side clearance: a fixed 0.15 m release clearance held it for good).
+    cfg = SafetyConfig(release_time=0.2)
+    a = beam_angles(1081)[0]
+    wall = _right_wall(a, 0.10)
+    right = int(np.argmin(np.abs(a + math.pi / 2)))
+    for spike_range, reason in ((0.05, "contact"), (CAR.width / 2 + 0.02, "side")):
+        mon = SafetyMonitor(CAR, cfg)
+        assert not mon.check(wall, a, 1.0, 0.0).stop
+        spiked = wall.copy()
+        spiked[right] = spike_range
+        assert mon.check(spiked, a, 1.0, 0.025).reason == reason
+        assert mon.check(wall, a, 0.0, 0.05).stop
+        assert mon.check(wall, a, 0.0, 0.2).stop
+        assert not mon.check(wall, a, 0.0, 0.3).stop and not mon.stopped
+        # a person standing closer than the wall was stays a stop
+        mon.check(spiked, a, 0.0, 0.35)
+        assert mon.check(_beside(a, 0.07), a, 0.0, 0.4).stop and mon.check(_beside(a, 0.07), a, 0.0, 0.9).stop
+
+
 def test_monitor_nan_stamp_never_releases():
     mon = SafetyMonitor(CAR)
     close, a = obstacle_ahead(0.2)
