@@ -9,7 +9,7 @@ Cases: the 3.5 m/s inside corner of tests/test_mpc.py::test_speed_drops_before_c
 (benchmarks.scenarios, 271 beams: minimum and final speed [m/s], minimum clearance [m]); the same corner at 1 m/s
 with 1081 beams, the solver benchmark's run (ADMM iterations median / p99 / max); and three simulator scenarios
 (the d = 0.25 m front-turn grid cells at 0.5 and 2 m/s, the inner-wall loop: end, mean |distance error| [m],
-safety stops). "failed solves" counts the steps not answered by a fresh MPC solution (mpc_shifted, pd_fallback,
+safety stops). "non-MPC steps" counts the steps not answered by a fresh MPC solution (mpc_shifted, pd_fallback,
 front_turn, stop).
 """
 
@@ -40,7 +40,7 @@ def corner_at_speed(overrides: dict) -> str:
     run = closed_loop(cfg, inside_corner(), n_beams=271)
     speed = np.array(run.speed)
     return (f"inside corner 3.5 m/s: min speed {speed.min():.2f}, final speed {speed[-1]:.2f} m/s, "
-            f"min clearance {min(run.clearance):.3f} m, failed solves {_failed(c.source for c in run.commands)}")
+            f"min clearance {min(run.clearance):.3f} m, non-MPC steps {_failed(c.source for c in run.commands)}")
 
 
 def corner_iterations(overrides: dict) -> str:
@@ -59,7 +59,7 @@ def sim_case(name: str, overrides: dict) -> str:
     log = run_episode(scenario, "mpc", cfg, follower=follower)
     m = summarise(log, scenario)
     return (f"{name}: {log.end_reason}, mean |e| {m['mean_abs_error']:.3f} m, safety stops {m['safety_stops']}, "
-            f"failed solves {_failed(log.source)}")
+            f"non-MPC steps {_failed(log.source)}")
 
 
 def main() -> int:

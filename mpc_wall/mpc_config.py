@@ -69,13 +69,13 @@ class MPCConfig:
         rho: OSQP's ADMM step size (its default) [-].
         adaptive_rho: let OSQP adapt rho during a solve. On: with a fixed rho the inside-corner
             benchmark's p99 iterations halve (174 vs 396), but the hard solves (the d = 0.25 m
-            front-turn corners, the inner-wall loop) fail and fall back (92 failed solves and a
-            safety stop at d = 0.25 m, 0.5 m/s); `python -m benchmarks.osqp_settings`.
+            front-turn corners, the inner-wall loop) fail and fall back (92 steps not from a fresh
+            solve and a safety stop at d = 0.25 m, 0.5 m/s); `python -m benchmarks.osqp_settings`.
         check_termination: OSQP checks convergence every this many iterations (the least
             number of iterations of a solve). Stopping earlier leaves iterates whose objectives
             mislead the turn-candidate comparison: at 5, the 3.5 m/s inside corner of
-            tests/test_mpc.py ends crawling at 0.5 m/s, 0.024 m from the wall, instead of
-            recovering (`python -m benchmarks.osqp_settings`).
+            tests/test_mpc.py comes within 0.024 m of the wall and ends at 1.35 m/s instead of
+            recovering to 3.5 m/s (`python -m benchmarks.osqp_settings`).
         max_shifted_steps: consecutive failed solves answered from the shifted
             previous plan ("mpc_shifted") before the PD law takes over.
         max_pd_steps: further failed solves answered by the PD law

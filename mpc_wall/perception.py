@@ -22,8 +22,10 @@ over point pairs (perpendicular residuals), then runs the same weighted fit on
 its inliers: a doorway, a chair leg or a person next to the wall drop out.
 A dominant line steeper than max_wall_angle is not a wall to follow: past an
 outside corner it is the far wall of the new corridor, close to an inside corner
-the wall ahead, which then outweighs the followed wall in the sector; the fit is
-repeated on the points off that line (the followed wall, if it is seen).
+the wall ahead, which then outweighs the followed wall in the sector: the fit is
+repeated on the points off that line, and kept if the steep line lies on the
+car's side of it (an inside corner; past an outside corner the rest is the old
+wall's tail behind the car).
 
 Wall tracking (PerceptionConfig.track_wall): the previous scan's wall, moved into
 the current laser frame by the car's motion since (WallEstimate.moved), is a prior.
@@ -302,12 +304,14 @@ def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: Percep
     fresh = (WallEstimate(valid=False, side=side, n_points=n_cand) if n_cand < config.min_points
              else _fit_fresh(x, y, 1.0 / r, side, config))
     if not fresh.valid and fresh.n_points >= config.min_points and abs(fresh.angle) > config.max_wall_angle:
-        # the sector's dominant line is the wall ahead (an inside corner close by): the followed wall, if
-        # seen, is among the other points
+        # the sector's dominant line is too steep to follow. Close to an inside corner it is the wall ahead and
+        # the followed wall is among the other points; the wall ahead then lies on the car's side of it. Past
+        # an outside corner it is the wall's continuation round the corner, beyond the old line (whose tail
+        # behind the car must not be followed again): no wall.
         rest = np.abs(fresh.signed_distance(x, y)) > config.inlier_threshold
         if np.count_nonzero(rest) >= config.min_points:
             second = _fit_fresh(x[rest], y[rest], 1.0 / r[rest], side, config)
-            if second.valid:
+            if second.valid and float(np.median(second.signed_distance(x[~rest], y[~rest]))) > config.inlier_threshold:
                 fresh = second
     if prior is None or not config.track_wall or not prior.valid or prior.side != side:
         return fresh

@@ -101,7 +101,7 @@ class SafetyControllerNode(Node):
                 config = rebuild(self.monitor.config, updates)
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
-            self.monitor = SafetyMonitor(self.vehicle, config)
+            self.monitor.configure(config)  # a held stop stays held
         self._scan_timeout = timeout
         return SetParametersResult(successful=True)
 

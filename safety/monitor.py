@@ -29,6 +29,7 @@ x = front_overhang, |y| <= width / 2):
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,7 @@ from safety.stopping import StoppingDistance
 
 CLEAR = "clear"
 SIDE_NOISE = 0.02  # [m] range-noise allowance when a side stop's release compares with the clearance before it
+SIDE_MEMORY = 1.0  # [s] the clear scans this long before a stop give the side clearance the car had
 
 
 @dataclass(frozen=True)
@@ -214,8 +216,10 @@ class SafetyMonitor:
       the car had when it stopped + release_margin;
     * side ("side", "contact"): clearance >= side_distance + release_margin, or, if the
       car was driving closer than that before the stop (a wall followed at d = 0.25 m
-      puts the body 0.10 m from it), >= the side clearance of the last clear scan before
-      the stop less SIDE_NOISE (never below side_distance).
+      puts the body 0.10 m from it), >= the largest side clearance of the clear scans in
+      the SIDE_MEMORY before the stop less SIDE_NOISE (never below side_distance): a wall
+      beside the car keeps its clearance, something closing in from the side does not set
+      the bar (it was farther away a moment before).
 
     This keeps a car from creeping into an obstacle in stop-go cycles. A zone that did
     not trigger needs no margin. A stopped car cannot gain side clearance by itself: with
@@ -231,7 +235,7 @@ class SafetyMonitor:
         self._clear_since: float | None = None
         self._front_stop = False  # the front zone triggered the held stop (its release needs the margin)
         self._side_stop = False  # ... the side zone
-        self._side_before = math.inf  # side clearance of the last clear scan before the stop [m]
+        self._side_seen: deque[tuple[float, float]] = deque()  # (stamp [s], side clearance [m]) of clear scans
         self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
         self._command = 0.0  # last commanded steering [rad]
         self._last_stamp: float | None = None
@@ -240,13 +244,33 @@ class SafetyMonitor:
     def stopped(self) -> bool:
         return self._stopped
 
+    def configure(self, config: SafetyConfig) -> None:
+        """Use `config` from the next check on, keeping the latched state: a held stop stays held until the
+        new configuration's release conditions are met (a runtime parameter change must not release it)."""
+        if not isinstance(config, SafetyConfig):
+            raise ValueError(f"SafetyMonitor.configure needs a SafetyConfig, got {type(config).__name__}")
+        self.config = config
+
     def reset(self) -> None:
         """Release the stop (the steering estimate is kept: the wheels do not move on a reset)."""
         self._stopped = False
         self._stop_speed = 0.0
         self._clear_since = None
         self._front_stop = self._side_stop = False
-        self._side_before = math.inf
+        self._side_seen.clear()
+
+    def _remember_side(self, stamp: object, side_clearance: float) -> None:
+        """Keep the side clearance [m] of a clear scan at stamp [s] for SIDE_MEMORY (non-finite stamps: not kept;
+        a stamp going backwards restarts the memory)."""
+        t = float(stamp) if isinstance(stamp, (int, float)) else math.nan
+        if not math.isfinite(t):
+            return
+        seen = self._side_seen
+        if seen and t < seen[-1][0]:
+            seen.clear()
+        seen.append((t, side_clearance))
+        while seen[0][0] < t - SIDE_MEMORY:
+            seen.popleft()
 
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit
@@ -275,11 +299,12 @@ class SafetyMonitor:
             self._clear_since = None
             return verdict
         if not self._stopped:
-            self._side_before = verdict.side_clearance
+            self._remember_side(stamp, verdict.side_clearance)
             return verdict
         cfg = self.config
         need_front = cfg.stopping.distance(self._stop_speed) + cfg.release_margin if self._front_stop else 0.0
-        need_side = (max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, self._side_before - SIDE_NOISE))
+        side_before = max((c for _, c in self._side_seen), default=math.inf)
+        need_side = (max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, side_before - SIDE_NOISE))
                      if self._side_stop else 0.0)
         t = float(stamp) if math.isfinite(float(stamp)) else None
         if verdict.front_clearance >= need_front and verdict.side_clearance >= need_side and t is not None:
@@ -287,7 +312,7 @@ class SafetyMonitor:
                 self._clear_since = t
             if t - self._clear_since >= self.config.release_time:
                 self.reset()
-                self._side_before = verdict.side_clearance
+                self._remember_side(stamp, verdict.side_clearance)  # the first clear scan after the stop
                 return verdict
         else:
             self._clear_since = None

@@ -198,6 +198,16 @@ def test_the_followed_wall_is_found_behind_a_close_wall_ahead(heading_deg):
     assert est.angle == pytest.approx(-heading, abs=0.01)
 
 
+def test_the_old_wall_behind_the_car_is_not_refitted_past_an_outside_corner():
+    """sim's loop_left (inner wall on the left) past its corner at (2.5, 7.5): the inner wall's continuation
+    (x = 2.5, going down) dominates the side sector and is too steep; what is left is the tail of the wall just
+    passed (y = 7.5), behind the car. It must not be followed again: no wall."""
+    inner = [[2.5, 2.5, 13.5, 2.5], [13.5, 2.5, 13.5, 7.5], [13.5, 7.5, 2.5, 7.5], [2.5, 7.5, 2.5, 2.5]]
+    outer = [[0.0, 0.0, 16.0, 0.0], [16.0, 0.0, 16.0, 10.0], [16.0, 10.0, 0.0, 10.0], [0.0, 10.0, 0.0, 0.0]]
+    est = fit_side_wall(_scan_at((1.74, 8.28, math.radians(200.0)), inner + outer, 1081), 1, 1.0, ROBUST)
+    assert not est.valid
+
+
 def test_rear_axle_frame_is_the_laser_frame_shifted_by_the_mount():
     s = parse_scan([1.0, 2.0], 0.0, math.pi / 2)
     x, y = s.rear_axle_points(0.275, 0.01)

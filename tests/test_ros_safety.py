@@ -58,6 +58,22 @@ def test_safety_controller_verdicts_over_dds(start_node, probe):
     safety.clear()
     assert probe.spin_until(lambda: scans.publish(scan(wall_ahead)) or len(safety) >= 3, 5.0)
     assert all(m.drive.speed == 0.0 for m in safety)
+    # a wall 1.2 m ahead of the bumper: clear at 2 m/s (d = 1.17 m) but inside the release margin (1.27 m); a
+    # runtime parameter change keeps the held stop (the node used to build a fresh, released monitor)
+    band = np.minimum(corridor, ray_to_line(ANGLES, 1.0, 0.0, 1.375))
+    for _ in range(10):
+        command.publish(moving)
+        scans.publish(scan(band))
+        probe.spin(0.05)
+    assert stop[-1].data
+    (result,) = probe.set_parameters("safety_controller", {"safety.release_time": 0.3})
+    assert result.successful, result.reason
+    stop.clear()
+    for _ in range(20):
+        command.publish(moving)
+        scans.publish(scan(band))
+        probe.spin(0.05)
+    assert stop and all(m.data for m in stop), [m.data for m in stop]
     assert verdict(clear, False)  # released after the hysteresis
     bad_scans = {
         "all_nan": lambda: scan([math.nan] * 100),

@@ -186,18 +186,38 @@ def _beside(angles, body_clearance):
     return r
 
 
-def test_a_side_stop_needs_the_side_margin_to_release():
+@pytest.mark.parametrize("approach_speed", [0.2, 0.5, 1.0])
+def test_a_side_stop_needs_the_side_margin_to_release(approach_speed):
+    # someone walks up to the side of the car (40 Hz scans) and stops the car at 0.05 m from the body; a moment
+    # before they were farther away, so the release needs side_distance + release_margin (0.15 m), not the
+    # clearance of the last clear scan (just above 0.05 m)
     cfg = SafetyConfig(release_time=0.2)
     mon = SafetyMonitor(CAR, cfg)
     a = beam_angles(1081)[0]
-    assert mon.check(_beside(a, 0.03), a, 0.5, 0.0).reason == "side"
-    near = _beside(a, 0.10)  # clear of side_distance, not of side_distance + release_margin
-    assert not check_scan(near, a, 0.0, CAR, cfg).stop
-    for k in range(1, 6):
-        assert mon.check(near, a, 0.0, 0.1 * k).reason == "hold"
-    far = _beside(a, 0.20)
-    assert mon.check(far, a, 0.0, 0.6).stop
-    assert not mon.check(far, a, 0.0, 0.85).stop
+    t, c = 0.0, 0.30
+    while not mon.check(_beside(a, c), a, 0.5, t).stop:
+        t, c = t + 0.025, c - approach_speed * 0.025
+    assert mon.check(_beside(a, c), a, 0.5, t).reason in ("side", "hold")
+    for clearance in (0.06, 0.10, 0.13):  # clear of side_distance, not of side_distance + release_margin
+        assert not check_scan(_beside(a, clearance), a, 0.0, CAR, cfg).stop
+        for _ in range(12):
+            t += 0.025
+            assert mon.check(_beside(a, clearance), a, 0.0, t).reason == "hold", (clearance, t)
+    far = _beside(a, 0.16)
+    assert mon.check(far, a, 0.0, t + 0.025).stop
+    assert not mon.check(far, a, 0.0, t + 0.3).stop
+
+
+def test_a_side_only_stop_needs_no_front_margin():
+    # a side stop with a wall 0.6 m ahead: d(0.5 m/s) + release_margin would be 0.42 m, but the front zone did not
+    # stop the car: once the side is clear the car may go (the front is checked on every scan anyway)
+    cfg = SafetyConfig(release_time=0.2)
+    mon = SafetyMonitor(CAR, cfg)
+    ahead, a = obstacle_ahead(0.35)
+    assert not check_scan(ahead, a, 0.0, CAR, cfg).stop
+    assert mon.check(np.minimum(ahead, _beside(a, 0.03)), a, 0.5, 0.0).reason == "side"
+    assert mon.check(ahead, a, 0.0, 0.1).stop
+    assert not mon.check(ahead, a, 0.0, 0.35).stop
 
 
 def test_a_spurious_return_beside_the_body_does_not_hold_a_car_that_follows_a_wall_closely():
@@ -217,9 +237,27 @@ def test_a_spurious_return_beside_the_body_does_not_hold_a_car_that_follows_a_wa
         assert mon.check(wall, a, 0.0, 0.05).stop
         assert mon.check(wall, a, 0.0, 0.2).stop
         assert not mon.check(wall, a, 0.0, 0.3).stop and not mon.stopped
+        # another spike on the next scan after the release: released again (the release scan saw the wall)
+        assert mon.check(spiked, a, 0.0, 0.325).stop
+        assert mon.check(wall, a, 0.0, 0.4).stop
+        assert not mon.check(wall, a, 0.0, 0.65).stop
         # a person standing closer than the wall was stays a stop
-        mon.check(spiked, a, 0.0, 0.35)
-        assert mon.check(_beside(a, 0.07), a, 0.0, 0.4).stop and mon.check(_beside(a, 0.07), a, 0.0, 0.9).stop
+        mon.check(spiked, a, 0.0, 0.7)
+        assert mon.check(_beside(a, 0.07), a, 0.0, 0.75).stop and mon.check(_beside(a, 0.07), a, 0.0, 1.25).stop
+
+
+def test_a_new_configuration_keeps_a_held_stop():
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    close, a = obstacle_ahead(0.5)
+    assert mon.check(close, a, 2.0, 0.0).stop
+    band, _ = obstacle_ahead(1.2)  # clear at 2 m/s (d = 1.17 m), inside the release margin (1.27 m)
+    assert not check_scan(band, a, 2.0, CAR, mon.config).stop
+    mon.configure(SafetyConfig(release_time=0.3))
+    assert mon.stopped and mon.config.release_time == 0.3
+    for k in range(1, 20):
+        assert mon.check(band, a, 2.0, 0.05 * k).reason == "hold"
+    with pytest.raises(ValueError, match="SafetyConfig"):
+        mon.configure({"release_time": 0.3})
 
 
 def test_monitor_nan_stamp_never_releases():
