@@ -24,8 +24,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     scenarios = args.scenarios.split(",") if args.scenarios else None
     payload = compare(args.out, quick=args.quick, jobs=args.jobs, scenarios=scenarios, controllers=controllers,
                       grid=not args.no_grid, progress=not args.no_progress, seed=args.seed)
-    n_fail = sum(1 for m in payload["runs"] if m.get("failed"))
-    print(f"wrote {args.out}/report.md, results.json, plots/ ({len(payload['runs'])} runs, {n_fail} failed)")
+    runs = payload["runs"]
+    failed = {c: [m["scenario"] for m in runs if m["controller"] == c and m.get("failed")]
+              for c in dict.fromkeys(m["controller"] for m in runs)}
+    summary = "; ".join(f"{c}: {len(names)} failed" + (f" ({', '.join(names)})" if names else "")
+                        for c, names in failed.items())
+    print(f"wrote {args.out}/report.md, results.json, plots/ ({len(runs)} runs; {summary}; a run fails on a "
+          f"collision, a timeout or a wrong safety stop)")
     return 0
 
 

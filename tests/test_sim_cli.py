@@ -20,7 +20,18 @@ def test_compare_writes_report(tmp_path, capsys):
     assert "| step | pd |" in md
     for name in ("path_step.png", "error_step.png", "path_grid_d1.00_v1.0.png", "grid_error_pd.png"):
         assert (out / "plots" / name).stat().st_size > 1000
-    assert "wrote" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "wrote" in printed and "(2 runs; pd: 0 failed;" in printed  # both pass with the PD
+
+
+def test_compare_names_the_failed_runs(tmp_path, capsys):
+    # the PD stops for safety at d = 0.5 m, 2 m/s (README: one of the 4 grid cells it fails)
+    rc = main(["compare", "--scenarios", "grid_d0.50_v2.0", "--controllers", "pd", "--out", str(tmp_path),
+               "--no-progress"])
+    assert rc == 0
+    run = json.loads((tmp_path / "results.json").read_text())["runs"][0]
+    assert run["failed"] and run["safety_stops"] > 0
+    assert "pd: 1 failed (grid_d0.50_v2.0)" in capsys.readouterr().out
 
 
 def test_sim_with_plot(tmp_path, capsys):
