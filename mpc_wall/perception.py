@@ -24,8 +24,8 @@ A dominant line steeper than max_wall_angle is not a wall to follow: past an
 outside corner it is the far wall of the new corridor, close to an inside corner
 the wall ahead, which then outweighs the followed wall in the sector: the fit is
 repeated on the points off that line, and kept if the steep line lies on the
-car's side of it (an inside corner; past an outside corner the rest is the old
-wall's tail behind the car).
+car's side of it and does not go on beyond it (an inside corner; past an outside
+corner or across a junction the rest is the old wall's tail behind the car).
 
 Wall tracking (PerceptionConfig.track_wall): the previous scan's wall, moved into
 the current laser frame by the car's motion since (WallEstimate.moved), is a prior.
@@ -311,8 +311,13 @@ def fit_side_wall(scan: Scan, side: int, desired_distance: float, config: Percep
         rest = np.abs(fresh.signed_distance(x, y)) > config.inlier_threshold
         if np.count_nonzero(rest) >= config.min_points:
             second = _fit_fresh(x[rest], y[rest], 1.0 / r[rest], side, config)
-            if second.valid and float(np.median(second.signed_distance(x[~rest], y[~rest]))) > config.inlier_threshold:
-                fresh = second
+            if second.valid:
+                sd = second.signed_distance(x[~rest], y[~rest])
+                thr = config.inlier_threshold
+                # an inside corner's wall ahead is on the car's side and ends at the followed wall; a far wall
+                # across a junction goes on beyond the refitted line
+                if float(np.median(sd)) > thr and np.count_nonzero(sd < -thr) < config.min_points:
+                    fresh = second
     if prior is None or not config.track_wall or not prior.valid or prior.side != side:
         return fresh
     if fresh.valid:

@@ -42,6 +42,17 @@ from safety.stopping import StoppingDistance
 CLEAR = "clear"
 SIDE_NOISE = 0.02  # [m] range-noise allowance when a side stop's release compares with the clearance before it
 SIDE_MEMORY = 1.0  # [s] the clear scans this long before a stop give the side clearance the car had
+SIDE_PATIENCE = 2.0  # [s] a steady side clearance this long releases a side stop (nothing is closing in)
+_SIDE_SEEN_MAX = 256  # entries of the side memory (40 Hz x SIDE_MEMORY is 40; a frozen stamp cannot grow it)
+
+
+def _stamp(stamp: object) -> float | None:
+    """A scan stamp as a finite float [s], or None (NaN, inf, None, not a number)."""
+    try:
+        t = float(stamp)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return t if math.isfinite(t) else None
 
 
 @dataclass(frozen=True)
@@ -219,7 +230,10 @@ class SafetyMonitor:
       puts the body 0.10 m from it), >= the largest side clearance of the clear scans in
       the SIDE_MEMORY before the stop less SIDE_NOISE (never below side_distance): a wall
       beside the car keeps its clearance, something closing in from the side does not set
-      the bar (it was farther away a moment before).
+      the bar (it was farther away a moment before); or, whatever came before, once the
+      side clearance has stayed within SIDE_NOISE of itself and >= side_distance +
+      SIDE_NOISE for SIDE_PATIENCE while held (nothing is closing in: the car itself may
+      have come closer, along a wall that converges or after a doorway).
 
     This keeps a car from creeping into an obstacle in stop-go cycles. A zone that did
     not trigger needs no margin. A stopped car cannot gain side clearance by itself: with
@@ -235,7 +249,9 @@ class SafetyMonitor:
         self._clear_since: float | None = None
         self._front_stop = False  # the front zone triggered the held stop (its release needs the margin)
         self._side_stop = False  # ... the side zone
-        self._side_seen: deque[tuple[float, float]] = deque()  # (stamp [s], side clearance [m]) of clear scans
+        # (stamp [s], side clearance [m]) of the clear scans before a stop
+        self._side_seen: deque[tuple[float, float]] = deque(maxlen=_SIDE_SEEN_MAX)
+        self._steady: tuple[float, float, float] | None = None  # held: (since [s], min, max side clearance [m])
         self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
         self._command = 0.0  # last commanded steering [rad]
         self._last_stamp: float | None = None
@@ -250,6 +266,8 @@ class SafetyMonitor:
         if not isinstance(config, SafetyConfig):
             raise ValueError(f"SafetyMonitor.configure needs a SafetyConfig, got {type(config).__name__}")
         self.config = config
+        self._clear_since = None  # the new release conditions must hold for release_time from now on
+        self._steady = None
 
     def reset(self) -> None:
         """Release the stop (the steering estimate is kept: the wheels do not move on a reset)."""
@@ -258,19 +276,34 @@ class SafetyMonitor:
         self._clear_since = None
         self._front_stop = self._side_stop = False
         self._side_seen.clear()
+        self._steady = None
 
-    def _remember_side(self, stamp: object, side_clearance: float) -> None:
-        """Keep the side clearance [m] of a clear scan at stamp [s] for SIDE_MEMORY (non-finite stamps: not kept;
-        a stamp going backwards restarts the memory)."""
-        t = float(stamp) if isinstance(stamp, (int, float)) else math.nan
-        if not math.isfinite(t):
+    def _remember_side(self, t: float | None, side_clearance: float) -> None:
+        """Keep the side clearance [m] of a clear scan at stamp t [s] for SIDE_MEMORY (no stamp: not kept; a
+        repeated stamp keeps the larger clearance; a stamp going backwards drops the entries after it)."""
+        if t is None:
             return
         seen = self._side_seen
-        if seen and t < seen[-1][0]:
-            seen.clear()
+        while seen and seen[-1][0] > t:
+            seen.pop()
+        if seen and seen[-1][0] == t:
+            side_clearance = max(side_clearance, seen.pop()[1])
         seen.append((t, side_clearance))
         while seen[0][0] < t - SIDE_MEMORY:
             seen.popleft()
+
+    def _patient(self, t: float | None, side_clearance: float) -> bool:
+        """Held: has the side clearance [m] been steady (within SIDE_NOISE) and >= side_distance + SIDE_NOISE
+        for SIDE_PATIENCE up to this scan at t [s]?"""
+        if t is None or side_clearance < self.config.side_distance + SIDE_NOISE:
+            self._steady = None
+            return False
+        st = self._steady
+        if st is None or t < st[0] or max(st[2], side_clearance) - min(st[1], side_clearance) > SIDE_NOISE:
+            self._steady = (t, side_clearance, side_clearance)
+            return False
+        self._steady = (st[0], min(st[1], side_clearance), max(st[2], side_clearance))
+        return t - st[0] >= SIDE_PATIENCE
 
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit
@@ -288,7 +321,8 @@ class SafetyMonitor:
               steering: float = 0.0) -> SafetyVerdict:
         """Check one scan at speed [m/s], time stamp [s] and commanded steering [rad]; returns the latched
         verdict. The front zone covers the arcs between the wheels' estimated angle and the command."""
-        wheels = self._track_wheels(float(stamp) if isinstance(stamp, (int, float)) else math.nan, steering)
+        t = _stamp(stamp)
+        wheels = self._track_wheels(t if t is not None else math.nan, steering)
         verdict = check_scan(ranges, angles, speed, self.vehicle, self.config, steering, steering_now=wheels)
         if verdict.stop:
             if not self._stopped:
@@ -297,22 +331,28 @@ class SafetyMonitor:
             self._front_stop |= verdict.reason != "side"
             self._side_stop |= verdict.reason in ("side", "contact")
             self._clear_since = None
+            self._steady = None
             return verdict
         if not self._stopped:
-            self._remember_side(stamp, verdict.side_clearance)
+            self._remember_side(t, verdict.side_clearance)
             return verdict
         cfg = self.config
         need_front = cfg.stopping.distance(self._stop_speed) + cfg.release_margin if self._front_stop else 0.0
         side_before = max((c for _, c in self._side_seen), default=math.inf)
         need_side = (max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, side_before - SIDE_NOISE))
                      if self._side_stop else 0.0)
-        t = float(stamp) if math.isfinite(float(stamp)) else None
-        if verdict.front_clearance >= need_front and verdict.side_clearance >= need_side and t is not None:
+        side = verdict.side_clearance
+        side_ok = side >= need_side
+        if self._side_stop:
+            side_ok = self._patient(t, side) or side_ok
+        if verdict.front_clearance >= need_front and side_ok and t is not None:
             if self._clear_since is None or t < self._clear_since:
                 self._clear_since = t
             if t - self._clear_since >= self.config.release_time:
                 self.reset()
-                self._remember_side(stamp, verdict.side_clearance)  # the first clear scan after the stop
+                # the first clear scan after the stop; never below the bar just met (stop-go cycles must not
+                # lower it a step each time)
+                self._remember_side(t, max(side, need_side + SIDE_NOISE) if side >= need_side else side)
                 return verdict
         else:
             self._clear_since = None

@@ -208,6 +208,20 @@ def test_the_old_wall_behind_the_car_is_not_refitted_past_an_outside_corner():
     assert not est.valid
 
 
+@pytest.mark.parametrize("side", [-1, 1])
+def test_the_old_wall_behind_the_car_is_not_refitted_at_a_t_junction(side):
+    """A T-junction: the followed wall (y = 0) ends at x = 0, a far wall x = 1 runs across both ways, the
+    corridor goes on to both sides. The far wall dominates the side sector, on the car's side of the old wall's
+    line, but it goes on beyond it: not an inside corner, and the old wall's tail behind the LiDAR must not be
+    followed again. (Mirrored for the left wall.)"""
+    f = float(-side)  # +1: the followed wall on the right, below the car
+    junction = [[-12.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -f * 12.0], [1.0, -12.0, 1.0, 12.0],
+                [-12.0, f * 2.0, 0.0, f * 2.0], [0.0, f * 2.0, 0.0, f * 12.0]]
+    lidar = (0.3, f * 1.0, f * math.radians(15.0))
+    est = fit_side_wall(_scan_at(lidar, junction, 1081), side, 1.0, ROBUST)
+    assert not est.valid
+
+
 def test_rear_axle_frame_is_the_laser_frame_shifted_by_the_mount():
     s = parse_scan([1.0, 2.0], 0.0, math.pi / 2)
     x, y = s.rear_axle_points(0.275, 0.01)

@@ -246,6 +246,103 @@ def test_a_spurious_return_beside_the_body_does_not_hold_a_car_that_follows_a_wa
         assert mon.check(_beside(a, 0.07), a, 0.0, 0.75).stop and mon.check(_beside(a, 0.07), a, 0.0, 1.25).stop
 
 
+def _spike_beside(scan, angles):
+    spiked = scan.copy()
+    spiked[int(np.argmin(np.abs(angles + math.pi / 2)))] = CAR.width / 2 + 0.02
+    return spiked
+
+
+def _hold_time(mon, scan, angles, t0, dt=0.025, limit=5.0):
+    """Feed `scan` from t0 [s] every dt until the stop releases -> how long it was held [s] (inf: > limit)."""
+    t = t0
+    while t - t0 <= limit:
+        if not mon.check(scan, angles, 0.0, t).stop:
+            return t - t0
+        t += dt
+    return math.inf
+
+
+@pytest.mark.parametrize("stamp_type", [float, np.float32, np.float64])
+def test_only_the_last_second_before_a_stop_sets_the_side_bar(stamp_type):
+    # open space beside the car (a doorway) 1.5 s before, then the wall at 0.10 m for 1.2 s, then a spike:
+    # the doorway is older than SIDE_MEMORY, the bar is the wall's 0.10 m less SIDE_NOISE: released at once
+    cfg = SafetyConfig(release_time=0.2)
+    mon = SafetyMonitor(CAR, cfg)
+    a = beam_angles(1081)[0]
+    wall, door = _right_wall(a, 0.10), _right_wall(a, 1.0)
+    t = 0.0
+    for scan, duration in ((door, 0.3), (wall, 1.2)):
+        for _ in range(int(round(duration / 0.025))):
+            assert not mon.check(scan, a, 1.0, stamp_type(t)).stop
+            t += 0.025
+    assert mon.check(_spike_beside(wall, a), a, 1.0, stamp_type(t)).reason == "side"
+    assert _hold_time(mon, wall, a, t + 0.025) == pytest.approx(cfg.release_time, abs=0.03)
+
+
+def test_a_side_stop_after_a_doorway_releases_after_the_patience_time():
+    # the doorway ended 0.5 s before the spike: the bar is 0.15 m (the car was far from anything a moment
+    # before), which a car beside a wall at 0.10 m cannot regain; the steady clearance releases it after
+    # SIDE_PATIENCE (before: held for good)
+    from safety.monitor import SIDE_PATIENCE
+
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    a = beam_angles(1081)[0]
+    wall, door = _right_wall(a, 0.10), _right_wall(a, 1.0)
+    t = 0.0
+    for scan, duration in ((wall, 1.0), (door, 0.3), (wall, 0.5)):
+        for _ in range(int(round(duration / 0.025))):
+            assert not mon.check(scan, a, 1.0, t).stop
+            t += 0.025
+    assert mon.check(_spike_beside(wall, a), a, 1.0, t).reason == "side"
+    held = _hold_time(mon, wall, a, t + 0.025)
+    assert SIDE_PATIENCE + 0.2 <= held <= SIDE_PATIENCE + 0.2 + 0.1  # patience, then release_time
+
+
+def test_someone_approaching_slowly_is_waited_for_until_they_stand_still():
+    # 0.1 m/s: the bar is ~0.13 m (the last second's largest clearance less SIDE_NOISE); while the person
+    # moves about below it (closer and back, more than SIDE_NOISE) the patience clock restarts: held; standing
+    # within SIDE_NOISE of the stop threshold: held; standing a little farther off: released SIDE_PATIENCE
+    # (+ release_time) later
+    from safety.monitor import SIDE_PATIENCE
+
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    a = beam_angles(1081)[0]
+    t, c = 0.0, 0.20
+    while not mon.check(_beside(a, c), a, 0.5, t).stop:
+        t, c = t + 0.025, c - 0.1 * 0.025
+    for k in range(120):  # 3 s of moving about 0.06 .. 0.12 m
+        t += 0.025
+        assert mon.check(_beside(a, 0.09 + 0.03 * math.sin(k / 4.0)), a, 0.0, t).stop
+    assert _hold_time(mon, _beside(a, 0.06), a, t + 0.025, limit=3.0) == math.inf  # within SIDE_NOISE of the stop
+    t += 3.05
+    held = _hold_time(mon, _beside(a, 0.08), a, t)  # steady, >= side_distance + SIDE_NOISE
+    assert SIDE_PATIENCE + 0.2 <= held <= SIDE_PATIENCE + 0.2 + 0.1
+
+
+def test_a_frozen_stamp_does_not_grow_the_side_memory():
+    mon = SafetyMonitor(CAR)
+    a = beam_angles(100)[0]
+    wall = _right_wall(a, 0.3)
+    for _ in range(5000):
+        mon.check(wall, a, 1.0, 12.5)
+    assert len(mon._side_seen) == 1
+    for k in range(5000):
+        mon.check(wall, a, 1.0, 12.5 + 0.025 * k)
+    assert len(mon._side_seen) <= 42  # SIDE_MEMORY at 40 Hz
+
+
+def test_a_new_configuration_restarts_the_release_timer():
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    close, a = obstacle_ahead(0.5)
+    far, _ = obstacle_ahead(3.0)
+    assert mon.check(close, a, 1.0, 0.0).stop
+    assert mon.check(far, a, 0.0, 0.05).stop  # clear since 0.05
+    mon.configure(SafetyConfig(release_time=0.2, release_margin=0.2))
+    assert mon.check(far, a, 0.0, 0.2).stop  # clear since 0.2 under the new configuration
+    assert mon.check(far, a, 0.0, 0.3).stop  # 0.25 s after the old timer started, 0.1 s after the new one
+    assert not mon.check(far, a, 0.0, 0.41).stop
+
+
 def test_a_new_configuration_keeps_a_held_stop():
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     close, a = obstacle_ahead(0.5)
