@@ -40,19 +40,65 @@ from models.validation import require_number
 from safety.stopping import StoppingDistance
 
 CLEAR = "clear"
-SIDE_NOISE = 0.02  # [m] range-noise allowance when a side stop's release compares with the clearance before it
+SIDE_NOISE = 0.02  # [m] range-noise allowance of a side clearance compared with one from before (a median)
 SIDE_MEMORY = 1.0  # [s] the clear scans this long before a stop give the side clearance the car had
-SIDE_PATIENCE = 2.0  # [s] a steady side clearance this long releases a side stop (nothing is closing in)
-_SIDE_SEEN_MAX = 256  # entries of the side memory (40 Hz x SIDE_MEMORY is 40; a frozen stamp cannot grow it)
+SIDE_PATIENCE = 2.0  # [s] held this long with the side clearance not closing in releases a side stop
+SIDE_TREND = 0.005  # [m] ... "not closing in": the last half's median not below the first half's by more
+SIDE_GAP = 0.25  # [s] a gap between scans longer than this restarts the side memories
+_SIDE_MAX = 512  # entries per side memory (40 Hz x SIDE_PATIENCE is 80; a frozen stamp cannot grow it)
 
 
 def _stamp(stamp: object) -> float | None:
-    """A scan stamp as a finite float [s], or None (NaN, inf, None, not a number)."""
+    """A scan stamp as a finite float [s], or None (NaN, inf, None, bool, str, bytes, not a number)."""
+    if isinstance(stamp, (bool, str, bytes)):
+        return None
     try:
         t = float(stamp)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return None
     return t if math.isfinite(t) else None
+
+
+class _SideMemory:
+    """Side clearances [m] of consecutive scans with their stamps [s], newest last, within `span` [s]."""
+
+    def __init__(self, span: float) -> None:
+        self.span = span
+        self._t: deque[float] = deque(maxlen=_SIDE_MAX)
+        self._c: deque[float] = deque(maxlen=_SIDE_MAX)
+
+    def clear(self) -> None:
+        self._t.clear()
+        self._c.clear()
+
+    def add(self, t: float | None, clearance: float) -> None:
+        """Add a scan (no stamp: not kept; a repeated stamp keeps the smaller clearance; a stamp going backwards
+        or after a gap > SIDE_GAP restarts the memory)."""
+        if t is None:
+            return
+        ts, cs = self._t, self._c
+        if ts and (t < ts[-1] or t - ts[-1] > SIDE_GAP):
+            self.clear()
+        if ts and t == ts[-1]:
+            cs[-1] = min(cs[-1], clearance)
+            return
+        ts.append(t)
+        cs.append(clearance)
+        while ts[0] < t - self.span:
+            ts.popleft()
+            cs.popleft()
+
+    def duration(self) -> float:
+        return self._t[-1] - self._t[0] if self._t else 0.0
+
+    def median(self) -> float:
+        return float(np.median(np.fromiter(self._c, float))) if self._c else math.inf
+
+    def halves(self) -> tuple[float, float]:
+        """Medians of the older and the newer half [m]."""
+        c = np.fromiter(self._c, float)
+        k = c.size // 2
+        return float(np.median(c[:k])), float(np.median(c[k:]))
 
 
 @dataclass(frozen=True)
@@ -220,25 +266,29 @@ class SafetyMonitor:
     """`check_scan` with release hysteresis (one verb: `check`).
 
     Once stopped, the stop holds until the scan is clear and, for each zone that
-    triggered the stop while it was held, clear with a margin, continuously for
+    caused the stop while it was held, clear with a margin, continuously for
     release_time [s]:
 
     * front (any reason but "side"): clearance >= the stopping distance at the speed
       the car had when it stopped + release_margin;
-    * side ("side", "contact"): clearance >= side_distance + release_margin, or, if the
-      car was driving closer than that before the stop (a wall followed at d = 0.25 m
-      puts the body 0.10 m from it), >= the largest side clearance of the clear scans in
-      the SIDE_MEMORY before the stop less SIDE_NOISE (never below side_distance): a wall
-      beside the car keeps its clearance, something closing in from the side does not set
-      the bar (it was farther away a moment before); or, whatever came before, once the
-      side clearance has stayed within SIDE_NOISE of itself and >= side_distance +
-      SIDE_NOISE for SIDE_PATIENCE while held (nothing is closing in: the car itself may
-      have come closer, along a wall that converges or after a doorway).
+    * side ("side", "contact", or a side clearance < side_distance behind a front stop):
+      clearance >= side_distance + release_margin, or, if the car was driving closer
+      than that before the stop (a wall followed at d = 0.25 m puts the body 0.10 m from
+      it), >= the median side clearance of the clear scans in the SIDE_MEMORY before the
+      stop less SIDE_NOISE (never below side_distance): a wall beside the car keeps its
+      clearance; something closing in from the side does not set the bar (it was farther
+      away a moment before); or, whatever came before, once the car has been held for
+      SIDE_PATIENCE with the side clearance not closing in (the median of the last half
+      not below the first half's by more than SIDE_TREND) and its last half's median
+      >= side_distance + SIDE_NOISE: the car itself may have come closer (a converging
+      wall, a doorway just passed), or someone stands beside it.
 
-    This keeps a car from creeping into an obstacle in stop-go cycles. A zone that did
-    not trigger needs no margin. A stopped car cannot gain side clearance by itself: with
-    a fixed side margin, one spurious return beside it (a noise spike) would hold a car
-    that follows a wall closely for good.
+    Medians, not single scans: a side clearance is the minimum over many noisy beams
+    (1 cm range noise spreads it by ~2 cm from scan to scan). This keeps a car from
+    creeping into an obstacle in stop-go cycles. A zone that did not cause the stop
+    needs no margin. A stopped car cannot gain side clearance by itself: with a fixed
+    side margin, one spurious return beside it (a noise spike) would hold a car that
+    follows a wall closely for good.
     """
 
     def __init__(self, vehicle: VehicleParams, config: SafetyConfig | None = None) -> None:
@@ -247,11 +297,10 @@ class SafetyMonitor:
         self._stopped = False
         self._stop_speed = 0.0
         self._clear_since: float | None = None
-        self._front_stop = False  # the front zone triggered the held stop (its release needs the margin)
+        self._front_stop = False  # the front zone caused the held stop (its release needs the margin)
         self._side_stop = False  # ... the side zone
-        # (stamp [s], side clearance [m]) of the clear scans before a stop
-        self._side_seen: deque[tuple[float, float]] = deque(maxlen=_SIDE_SEEN_MAX)
-        self._steady: tuple[float, float, float] | None = None  # held: (since [s], min, max side clearance [m])
+        self._before = _SideMemory(SIDE_MEMORY)  # clear scans before a stop
+        self._held = _SideMemory(SIDE_PATIENCE + 0.05)  # clear scans while held by a side stop
         self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
         self._command = 0.0  # last commanded steering [rad]
         self._last_stamp: float | None = None
@@ -262,12 +311,15 @@ class SafetyMonitor:
 
     def configure(self, config: SafetyConfig) -> None:
         """Use `config` from the next check on, keeping the latched state: a held stop stays held until the
-        new configuration's release conditions are met (a runtime parameter change must not release it)."""
+        new configuration's release conditions are met for release_time (a runtime parameter change must not
+        release it). The same configuration again changes nothing."""
         if not isinstance(config, SafetyConfig):
             raise ValueError(f"SafetyMonitor.configure needs a SafetyConfig, got {type(config).__name__}")
+        if config == self.config:
+            return
         self.config = config
-        self._clear_since = None  # the new release conditions must hold for release_time from now on
-        self._steady = None
+        self._clear_since = None
+        self._held.clear()
 
     def reset(self) -> None:
         """Release the stop (the steering estimate is kept: the wheels do not move on a reset)."""
@@ -275,35 +327,8 @@ class SafetyMonitor:
         self._stop_speed = 0.0
         self._clear_since = None
         self._front_stop = self._side_stop = False
-        self._side_seen.clear()
-        self._steady = None
-
-    def _remember_side(self, t: float | None, side_clearance: float) -> None:
-        """Keep the side clearance [m] of a clear scan at stamp t [s] for SIDE_MEMORY (no stamp: not kept; a
-        repeated stamp keeps the larger clearance; a stamp going backwards drops the entries after it)."""
-        if t is None:
-            return
-        seen = self._side_seen
-        while seen and seen[-1][0] > t:
-            seen.pop()
-        if seen and seen[-1][0] == t:
-            side_clearance = max(side_clearance, seen.pop()[1])
-        seen.append((t, side_clearance))
-        while seen[0][0] < t - SIDE_MEMORY:
-            seen.popleft()
-
-    def _patient(self, t: float | None, side_clearance: float) -> bool:
-        """Held: has the side clearance [m] been steady (within SIDE_NOISE) and >= side_distance + SIDE_NOISE
-        for SIDE_PATIENCE up to this scan at t [s]?"""
-        if t is None or side_clearance < self.config.side_distance + SIDE_NOISE:
-            self._steady = None
-            return False
-        st = self._steady
-        if st is None or t < st[0] or max(st[2], side_clearance) - min(st[1], side_clearance) > SIDE_NOISE:
-            self._steady = (t, side_clearance, side_clearance)
-            return False
-        self._steady = (st[0], min(st[1], side_clearance), max(st[2], side_clearance))
-        return t - st[0] >= SIDE_PATIENCE
+        self._before.clear()
+        self._held.clear()
 
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit
@@ -317,42 +342,55 @@ class SafetyMonitor:
         self._command = _steering(steering, self.vehicle)
         return self._wheels
 
+    def _side_released(self, side: float) -> tuple[bool, float]:
+        """Held by a side stop, this clear scan's side clearance [m] -> (side clear enough, the bar [m])."""
+        cfg = self.config
+        bar = max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, self._before.median() - SIDE_NOISE))
+        if side >= bar:
+            return True, bar
+        held = self._held
+        if held.duration() >= SIDE_PATIENCE:
+            older, newer = held.halves()
+            if newer >= older - SIDE_TREND and newer >= cfg.side_distance + SIDE_NOISE:
+                return True, bar
+        return False, bar
+
     def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float,
               steering: float = 0.0) -> SafetyVerdict:
         """Check one scan at speed [m/s], time stamp [s] and commanded steering [rad]; returns the latched
         verdict. The front zone covers the arcs between the wheels' estimated angle and the command."""
         t = _stamp(stamp)
         wheels = self._track_wheels(t if t is not None else math.nan, steering)
-        verdict = check_scan(ranges, angles, speed, self.vehicle, self.config, steering, steering_now=wheels)
+        cfg = self.config
+        verdict = check_scan(ranges, angles, speed, self.vehicle, cfg, steering, steering_now=wheels)
         if verdict.stop:
             if not self._stopped:
                 self._stop_speed = abs(float(speed)) if math.isfinite(float(speed)) else self.vehicle.max_speed
             self._stopped = True
             self._front_stop |= verdict.reason != "side"
-            self._side_stop |= verdict.reason in ("side", "contact")
+            # check_scan names the front first: a side intrusion behind a front stop counts too
+            self._side_stop |= verdict.reason in ("side", "contact") or (
+                verdict.reason == "front" and verdict.side_clearance < cfg.side_distance)
             self._clear_since = None
-            self._steady = None
+            self._held.clear()  # an intrusion restarts the patience
             return verdict
         if not self._stopped:
-            self._remember_side(t, verdict.side_clearance)
+            self._before.add(t, verdict.side_clearance)
             return verdict
-        cfg = self.config
         need_front = cfg.stopping.distance(self._stop_speed) + cfg.release_margin if self._front_stop else 0.0
-        side_before = max((c for _, c in self._side_seen), default=math.inf)
-        need_side = (max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, side_before - SIDE_NOISE))
-                     if self._side_stop else 0.0)
-        side = verdict.side_clearance
-        side_ok = side >= need_side
+        side_ok, bar = True, 0.0
         if self._side_stop:
-            side_ok = self._patient(t, side) or side_ok
+            self._held.add(t, verdict.side_clearance)
+            side_ok, bar = self._side_released(verdict.side_clearance)
         if verdict.front_clearance >= need_front and side_ok and t is not None:
             if self._clear_since is None or t < self._clear_since:
                 self._clear_since = t
-            if t - self._clear_since >= self.config.release_time:
+            if t - self._clear_since >= cfg.release_time:
                 self.reset()
-                # the first clear scan after the stop; never below the bar just met (stop-go cycles must not
-                # lower it a step each time)
-                self._remember_side(t, max(side, need_side + SIDE_NOISE) if side >= need_side else side)
+                # the first clear scan after the stop, never below the bar it met (else stop-go cycles would lower
+                # the bar by SIDE_NOISE each time)
+                side = verdict.side_clearance
+                self._before.add(t, max(side, bar + SIDE_NOISE) if side >= bar else side)
                 return verdict
         else:
             self._clear_since = None

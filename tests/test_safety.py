@@ -279,44 +279,107 @@ def test_only_the_last_second_before_a_stop_sets_the_side_bar(stamp_type):
     assert _hold_time(mon, wall, a, t + 0.025) == pytest.approx(cfg.release_time, abs=0.03)
 
 
-def test_a_side_stop_after_a_doorway_releases_after_the_patience_time():
-    # the doorway ended 0.5 s before the spike: the bar is 0.15 m (the car was far from anything a moment
-    # before), which a car beside a wall at 0.10 m cannot regain; the steady clearance releases it after
-    # SIDE_PATIENCE (before: held for good)
-    from safety.monitor import SIDE_PATIENCE
+def _drive(mon, scans_durations, angles, t=0.0, speed=1.0, noise=0.0, rng=None):
+    """Feed clear scans (scan, duration [s]) at 40 Hz from t, optionally with Gaussian range noise [m] -> t."""
+    for scan, duration in scans_durations:
+        for _ in range(int(round(duration / 0.025))):
+            assert not mon.check(_noisy(scan, noise, rng), angles, speed, t).stop
+            t += 0.025
+    return t
 
+
+def _noisy(scan, noise, rng):
+    return scan if noise == 0.0 else scan + rng.normal(0.0, noise, scan.shape)
+
+
+def test_a_doorway_just_passed_does_not_set_the_side_bar():
+    # the doorway is 0.3 s of the last second before the spike: the median is the wall's 0.10 m
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     a = beam_angles(1081)[0]
     wall, door = _right_wall(a, 0.10), _right_wall(a, 1.0)
-    t = 0.0
-    for scan, duration in ((wall, 1.0), (door, 0.3), (wall, 0.5)):
-        for _ in range(int(round(duration / 0.025))):
-            assert not mon.check(scan, a, 1.0, t).stop
-            t += 0.025
+    t = _drive(mon, ((wall, 1.0), (door, 0.3), (wall, 0.5)), a)
     assert mon.check(_spike_beside(wall, a), a, 1.0, t).reason == "side"
-    held = _hold_time(mon, wall, a, t + 0.025)
-    assert SIDE_PATIENCE + 0.2 <= held <= SIDE_PATIENCE + 0.2 + 0.1  # patience, then release_time
+    assert _hold_time(mon, wall, a, t + 0.025) == pytest.approx(0.2, abs=0.03)
 
 
-def test_someone_approaching_slowly_is_waited_for_until_they_stand_still():
-    # 0.1 m/s: the bar is ~0.13 m (the last second's largest clearance less SIDE_NOISE); while the person
-    # moves about below it (closer and back, more than SIDE_NOISE) the patience clock restarts: held; standing
-    # within SIDE_NOISE of the stop threshold: held; standing a little farther off: released SIDE_PATIENCE
-    # (+ release_time) later
+def test_a_car_that_closed_on_the_wall_itself_is_released_after_the_patience_time():
+    # converging on the wall at 0.05 m/s (0.15 -> 0.10 m in the last second): the bar is ~0.105 m, above the
+    # 0.10 m it now has; nothing closes in while it stands: released after SIDE_PATIENCE (+ release_time)
     from safety.monitor import SIDE_PATIENCE
 
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     a = beam_angles(1081)[0]
-    t, c = 0.0, 0.20
-    while not mon.check(_beside(a, c), a, 0.5, t).stop:
-        t, c = t + 0.025, c - 0.1 * 0.025
-    for k in range(120):  # 3 s of moving about 0.06 .. 0.12 m
+    t = 0.0
+    for k in range(41):
+        assert not mon.check(_right_wall(a, 0.15 - 0.05 * k / 40), a, 1.0, t).stop
         t += 0.025
-        assert mon.check(_beside(a, 0.09 + 0.03 * math.sin(k / 4.0)), a, 0.0, t).stop
-    assert _hold_time(mon, _beside(a, 0.06), a, t + 0.025, limit=3.0) == math.inf  # within SIDE_NOISE of the stop
-    t += 3.05
-    held = _hold_time(mon, _beside(a, 0.08), a, t)  # steady, >= side_distance + SIDE_NOISE
+    wall = _right_wall(a, 0.10)
+    assert mon.check(_spike_beside(wall, a), a, 1.0, t).reason == "side"
+    held = _hold_time(mon, wall, a, t + 0.025)
     assert SIDE_PATIENCE + 0.2 <= held <= SIDE_PATIENCE + 0.2 + 0.1
+
+
+@pytest.mark.parametrize("noise", [0.01, 0.02])
+def test_side_releases_work_with_range_noise(noise):
+    # the real sensor: 1 cm noise on 1081 beams spreads the side clearance (a minimum over many beams) by ~2 cm
+    # from scan to scan; the bar and the patience compare medians, so both releases still happen
+    from safety.monitor import SIDE_PATIENCE
+
+    rng = np.random.default_rng(3)
+    cfg = SafetyConfig(release_time=0.2)
+    a = beam_angles(1081)[0]
+    wall = _right_wall(a, 0.13)  # the noisy minimum stays above side_distance
+    mon = SafetyMonitor(CAR, cfg)
+    t = _drive(mon, ((wall, 1.0),), a, noise=noise, rng=rng)
+    assert mon.check(_spike_beside(wall, a), a, 1.0, t).reason == "side"
+    held = 0.0
+    while mon.check(_noisy(wall, noise, rng), a, 0.0, t + held + 0.025).stop:
+        held += 0.025
+        assert held < 1.0, "the bar (the median before the stop) is not met in noise"
+    # converging before the stop: only the patience releases it
+    mon = SafetyMonitor(CAR, cfg)
+    t = 0.0
+    for k in range(41):
+        assert not mon.check(_noisy(_right_wall(a, 0.18 - 0.05 * k / 40), noise, rng), a, 1.0, t).stop
+        t += 0.025
+    assert mon.check(_spike_beside(wall, a), a, 1.0, t).reason == "side"
+    held = 0.0
+    while mon.check(_noisy(wall, noise, rng), a, 0.0, t + held + 0.025).stop:
+        held += 0.025
+        assert held < SIDE_PATIENCE + 1.0, "the patience does not release in noise"
+    assert held >= SIDE_PATIENCE
+
+
+def test_someone_closing_in_from_the_side_is_waited_for():
+    # a person runs up to the car's side and stops it; then they stay below the bar (0.15 m) and creep closer at
+    # 1 cm/s: held (they are closing in); standing still: released within SIDE_PATIENCE (+ release_time)
+    from safety.monitor import SIDE_PATIENCE
+
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    a = beam_angles(1081)[0]
+    t, c = 0.0, 0.60
+    while not mon.check(_beside(a, c), a, 0.5, t).stop:
+        t, c = t + 0.025, c - 1.0 * 0.025
+    c = 0.14
+    for _ in range(160):  # 4 s
+        t, c = t + 0.025, c - 0.01 * 0.025
+        assert mon.check(_beside(a, c), a, 0.0, t).reason == "hold", (t, c)
+    held = _hold_time(mon, _beside(a, c), a, t + 0.025)
+    # released once the last SIDE_PATIENCE no longer shows them closing in (the halves' medians within
+    # SIDE_TREND), then release_time
+    assert 0.5 < held <= SIDE_PATIENCE + 0.2 + 0.1
+
+
+def test_a_side_intrusion_behind_a_front_stop_needs_the_side_margin():
+    # check_scan names the front first; someone 0.02 m from the body while the front is blocked is a side stop too
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    close, a = obstacle_ahead(0.3)
+    v = mon.check(np.minimum(close, _beside(a, 0.02)), a, 1.0, 0.0)
+    assert v.reason == "front" and v.side_clearance < 0.05
+    far, _ = obstacle_ahead(3.0)
+    scan = np.minimum(far, _beside(a, 0.06))  # front clear, the person 0.06 m away
+    for k in range(1, 40):
+        assert mon.check(scan, a, 0.0, 0.025 * k).stop
 
 
 def test_a_frozen_stamp_does_not_grow_the_side_memory():
@@ -325,10 +388,10 @@ def test_a_frozen_stamp_does_not_grow_the_side_memory():
     wall = _right_wall(a, 0.3)
     for _ in range(5000):
         mon.check(wall, a, 1.0, 12.5)
-    assert len(mon._side_seen) == 1
+    assert len(mon._before._t) == 1
     for k in range(5000):
         mon.check(wall, a, 1.0, 12.5 + 0.025 * k)
-    assert len(mon._side_seen) <= 42  # SIDE_MEMORY at 40 Hz
+    assert len(mon._before._t) <= 42  # SIDE_MEMORY at 40 Hz
 
 
 def test_a_new_configuration_restarts_the_release_timer():
@@ -341,6 +404,31 @@ def test_a_new_configuration_restarts_the_release_timer():
     assert mon.check(far, a, 0.0, 0.2).stop  # clear since 0.2 under the new configuration
     assert mon.check(far, a, 0.0, 0.3).stop  # 0.25 s after the old timer started, 0.1 s after the new one
     assert not mon.check(far, a, 0.0, 0.41).stop
+
+
+def test_the_same_configuration_again_changes_nothing():
+    # a node re-setting unchanged parameters periodically must not keep restarting the release timer
+    cfg = SafetyConfig(release_time=0.2)
+    mon = SafetyMonitor(CAR, cfg)
+    close, a = obstacle_ahead(0.5)
+    far, _ = obstacle_ahead(3.0)
+    assert mon.check(close, a, 1.0, 0.0).stop
+    assert mon.check(far, a, 0.0, 0.05).stop
+    mon.configure(SafetyConfig(release_time=0.2))
+    assert not mon.check(far, a, 0.0, 0.26).stop
+
+
+def test_a_gap_in_the_scans_is_not_patience():
+    # held by a side stop, two scans 2.5 s apart: no scans in between is no evidence that nothing closed in
+    from safety.monitor import SIDE_PATIENCE
+
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    a = beam_angles(1081)[0]
+    assert mon.check(_beside(a, 0.03), a, 0.5, 0.0).reason == "side"
+    near = _beside(a, 0.10)  # below the bar (0.15 m: nothing beside the car before)
+    assert mon.check(near, a, 0.0, 0.025).stop
+    assert mon.check(near, a, 0.0, 0.025 + SIDE_PATIENCE + 0.5).stop
+    assert mon.check(near, a, 0.0, 0.05 + SIDE_PATIENCE + 0.5).stop
 
 
 def test_a_new_configuration_keeps_a_held_stop():
