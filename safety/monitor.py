@@ -44,7 +44,7 @@ SIDE_NOISE = 0.02  # [m] range-noise allowance of a side clearance compared with
 SIDE_MEMORY = 1.0  # [s] the clear scans this long before a stop give the side clearance the car had
 SIDE_PATIENCE = 2.0  # [s] held this long with the side clearance not closing in releases a side stop
 SIDE_TREND = 0.005  # [m] ... "not closing in": the last half's median not below the first half's by more
-SIDE_GAP = 0.25  # [s] a gap between scans longer than this restarts the side memories
+SIDE_GAP = 0.25  # [s] a gap between scans longer than this restarts the side memories and the release timer
 _SIDE_MAX = 512  # entries per side memory (40 Hz x SIDE_PATIENCE is 80; a frozen stamp cannot grow it)
 
 
@@ -360,6 +360,8 @@ class SafetyMonitor:
         """Check one scan at speed [m/s], time stamp [s] and commanded steering [rad]; returns the latched
         verdict. The front zone covers the arcs between the wheels' estimated angle and the command."""
         t = _stamp(stamp)
+        if t is not None and self._last_stamp is not None and t - self._last_stamp > SIDE_GAP:
+            self._clear_since = None  # no scans in between: no evidence that it stayed clear
         wheels = self._track_wheels(t if t is not None else math.nan, steering)
         cfg = self.config
         verdict = check_scan(ranges, angles, speed, self.vehicle, cfg, steering, steering_now=wheels)

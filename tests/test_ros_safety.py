@@ -20,9 +20,10 @@ ANGLES, A0, INC = beam_angles(100)
 
 
 def scan(ranges, angle_min=A0, angle_increment=INC, k=[0]) -> LaserScan:  # noqa: B006 - a stamp counter
-    k[0] += 1
+    k[0] += 1  # stamps 25 ms apart (40 Hz), as from the LiDAR: the release hysteresis runs on them
     msg = LaserScan()
-    msg.header.stamp.sec = 2000 + k[0]
+    msg.header.stamp.sec = 2000 + k[0] // 40
+    msg.header.stamp.nanosec = (k[0] % 40) * 25_000_000
     msg.header.frame_id = "laser"
     msg.angle_min, msg.angle_increment = float(angle_min), float(angle_increment)
     msg.angle_max = float(angle_min + (len(ranges) - 1) * angle_increment) if len(ranges) else float(angle_min)

@@ -203,9 +203,7 @@ def test_a_side_stop_needs_the_side_margin_to_release(approach_speed):
         for _ in range(12):
             t += 0.025
             assert mon.check(_beside(a, clearance), a, 0.0, t).reason == "hold", (clearance, t)
-    far = _beside(a, 0.16)
-    assert mon.check(far, a, 0.0, t + 0.025).stop
-    assert not mon.check(far, a, 0.0, t + 0.3).stop
+    assert _hold_time(mon, _beside(a, 0.16), a, t + 0.025) == pytest.approx(0.2, abs=0.03)
 
 
 def test_a_side_only_stop_needs_no_front_margin():
@@ -429,6 +427,17 @@ def test_a_gap_in_the_scans_is_not_patience():
     assert mon.check(near, a, 0.0, 0.025).stop
     assert mon.check(near, a, 0.0, 0.025 + SIDE_PATIENCE + 0.5).stop
     assert mon.check(near, a, 0.0, 0.05 + SIDE_PATIENCE + 0.5).stop
+
+
+def test_a_gap_in_the_scans_restarts_the_release_timer():
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    close, a = obstacle_ahead(0.5)
+    far, _ = obstacle_ahead(3.0)
+    assert mon.check(close, a, 1.0, 0.0).stop
+    assert mon.check(far, a, 0.0, 0.05).stop  # clear since 0.05
+    assert mon.check(far, a, 0.0, 2.0).stop  # 2 s later: nothing seen in between, the timer restarts
+    assert mon.check(far, a, 0.0, 2.1).stop
+    assert not mon.check(far, a, 0.0, 2.225).stop
 
 
 def test_a_new_configuration_keeps_a_held_stop():
