@@ -31,7 +31,8 @@ VARIANTS = {"default": {}, "check_termination=5": {"check_termination": 5}, "ada
 SIM_CASES = ("grid_d0.25_v0.5", "grid_d0.25_v2.0", "loop_left")
 
 
-def _failed(sources) -> int:
+def _non_mpc_steps(sources) -> int:
+    """Steps not answered by a fresh MPC solution."""
     return sum(n for s, n in collections.Counter(sources).items() if s != "mpc")
 
 
@@ -40,7 +41,7 @@ def corner_at_speed(overrides: dict) -> str:
     run = closed_loop(cfg, inside_corner(), n_beams=271)
     speed = np.array(run.speed)
     return (f"inside corner 3.5 m/s: min speed {speed.min():.2f}, final speed {speed[-1]:.2f} m/s, "
-            f"min clearance {min(run.clearance):.3f} m, non-MPC steps {_failed(c.source for c in run.commands)}")
+            f"min clearance {min(run.clearance):.3f} m, non-MPC steps {_non_mpc_steps(c.source for c in run.commands)}")
 
 
 def corner_iterations(overrides: dict) -> str:
@@ -59,7 +60,7 @@ def sim_case(name: str, overrides: dict) -> str:
     log = run_episode(scenario, "mpc", cfg, follower=follower)
     m = summarise(log, scenario)
     return (f"{name}: {log.end_reason}, mean |e| {m['mean_abs_error']:.3f} m, safety stops {m['safety_stops']}, "
-            f"non-MPC steps {_failed(log.source)}")
+            f"non-MPC steps {_non_mpc_steps(log.source)}")
 
 
 def main() -> int:

@@ -86,7 +86,6 @@ def bridge_specs() -> list[ParamSpec]:
 
 
 MUTABLE = ("command_timeout",)
-STATIC_BOX_LIFETIME = 1e9  # [s] of simulated time: the `boxes` stay for the whole session
 
 
 def _rows(values, width: int, name: str) -> np.ndarray:
@@ -113,8 +112,7 @@ def build_world(scenario: str, map_name: str, segments, boxes):
         if seg.shape[0] == 0:
             raise ValueError("sim_bridge needs a scenario, a map or at least one wall segment")
         static, movers = SegmentWorld(seg), ()
-    # a static box is a mover that never moves and stays for STATIC_BOX_LIFETIME (movers work on maps too)
-    extra = tuple(MovingBox(path=((0.0, cx, cy), (STATIC_BOX_LIFETIME, cx, cy)), size=(length, width))
+    extra = tuple(MovingBox.static(cx, cy, size=(length, width))
                   for cx, cy, length, width in _rows(boxes, 4, "boxes").tolist())
     return Scene(static, tuple(movers) + extra), start, lidar
 

@@ -24,6 +24,8 @@ import numpy as np
 
 from models.validation import require_number
 
+STATIC_BOX_LIFETIME = 1e9  # [s] of simulated time a MovingBox.static stands
+
 
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.ascontiguousarray(a, dtype=float)
@@ -129,6 +131,12 @@ class MovingBox:
             require_number("MovingBox", f"size[{k}]", v, minimum=0.0, strict=True)
         object.__setattr__(self, "path", tuple(tuple(float(v) for v in row) for row in p))
         object.__setattr__(self, "_p", p)
+
+    @classmethod
+    def static(cls, x: float, y: float, size: tuple[float, float] = (0.4, 0.4)) -> MovingBox:
+        """A box that stands at (x, y) [m] from t = 0 for the whole session (STATIC_BOX_LIFETIME of simulated
+        time): a static obstacle that works on vector and occupancy-map worlds alike."""
+        return cls(path=((0.0, x, y), (STATIC_BOX_LIFETIME, x, y)), size=size)
 
     @property
     def t_appear(self) -> float:

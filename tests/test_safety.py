@@ -392,12 +392,19 @@ def test_a_frozen_stamp_does_not_grow_the_side_memory():
     assert len(mon._before._t) <= 42  # SIDE_MEMORY at 40 Hz
 
 
-def test_a_new_configuration_restarts_the_release_timer():
+def _front_stop_clear_since_0_05():
+    """A monitor (release_time 0.2 s) stopped at t = 0 by a wall 0.5 m ahead, clear since t = 0.05 s
+    -> (monitor, the clear scan, beam angles)."""
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     close, a = obstacle_ahead(0.5)
     far, _ = obstacle_ahead(3.0)
     assert mon.check(close, a, 1.0, 0.0).stop
     assert mon.check(far, a, 0.0, 0.05).stop  # clear since 0.05
+    return mon, far, a
+
+
+def test_a_new_configuration_restarts_the_release_timer():
+    mon, far, a = _front_stop_clear_since_0_05()
     mon.configure(SafetyConfig(release_time=0.2, release_margin=0.2))
     assert mon.check(far, a, 0.0, 0.2).stop  # clear since 0.2 under the new configuration
     assert mon.check(far, a, 0.0, 0.3).stop  # 0.25 s after the old timer started, 0.1 s after the new one
@@ -406,35 +413,28 @@ def test_a_new_configuration_restarts_the_release_timer():
 
 def test_the_same_configuration_again_changes_nothing():
     # a node re-setting unchanged parameters periodically must not keep restarting the release timer
-    cfg = SafetyConfig(release_time=0.2)
-    mon = SafetyMonitor(CAR, cfg)
-    close, a = obstacle_ahead(0.5)
-    far, _ = obstacle_ahead(3.0)
-    assert mon.check(close, a, 1.0, 0.0).stop
-    assert mon.check(far, a, 0.0, 0.05).stop
+    mon, far, a = _front_stop_clear_since_0_05()
     mon.configure(SafetyConfig(release_time=0.2))
     assert not mon.check(far, a, 0.0, 0.26).stop
 
 
 def test_a_gap_in_the_scans_is_not_patience():
-    # held by a side stop, two scans 2.5 s apart: no scans in between is no evidence that nothing closed in
+    # held by a side stop, two scans 0.5 s apart: no scans in between is no evidence that nothing closed in
     from safety.monitor import SIDE_PATIENCE
 
-    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
+    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.0))  # the patience alone decides
     a = beam_angles(1081)[0]
     assert mon.check(_beside(a, 0.03), a, 0.5, 0.0).reason == "side"
     near = _beside(a, 0.10)  # below the bar (0.15 m: nothing beside the car before)
     assert mon.check(near, a, 0.0, 0.025).stop
-    assert mon.check(near, a, 0.0, 0.025 + SIDE_PATIENCE + 0.5).stop
-    assert mon.check(near, a, 0.0, 0.05 + SIDE_PATIENCE + 0.5).stop
+    t = 0.525  # a gap of 0.5 s: longer than SIDE_GAP, well inside the patience window
+    assert mon.check(near, a, 0.0, t).stop
+    # the patience starts at the first scan after the gap: held for another SIDE_PATIENCE (not 1.5 s)
+    assert SIDE_PATIENCE - 0.05 <= _hold_time(mon, near, a, t + 0.025) <= SIDE_PATIENCE + 0.1
 
 
 def test_a_gap_in_the_scans_restarts_the_release_timer():
-    mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
-    close, a = obstacle_ahead(0.5)
-    far, _ = obstacle_ahead(3.0)
-    assert mon.check(close, a, 1.0, 0.0).stop
-    assert mon.check(far, a, 0.0, 0.05).stop  # clear since 0.05
+    mon, far, a = _front_stop_clear_since_0_05()
     assert mon.check(far, a, 0.0, 2.0).stop  # 2 s later: nothing seen in between, the timer restarts
     assert mon.check(far, a, 0.0, 2.1).stop
     assert not mon.check(far, a, 0.0, 2.225).stop
