@@ -1,38 +1,24 @@
-"""colcon / ament_python entry point (pip and pytest use pyproject.toml).
+"""colcon / ament_python entry point; everything else (name, packages, entry points) is in pyproject.toml.
 
 `colcon build` on the car runs `setup.py ... install --prefix <install>` with setup.cfg's
-install_scripts=$base/lib/mpc_wall, so `ros2 run mpc_wall <executable>` finds the
-executables below in <install>/lib/mpc_wall (ros2/examples minimal_publisher layout).
-The console scripts are also listed in pyproject.toml's [project.scripts], which
-setuptools prefers when both exist: keep the two lists equal (a test checks).
+install_scripts=$base/lib/mpc_wall, so `ros2 run mpc_wall <executable>` finds the executables
+of pyproject's [project.scripts] in <install>/lib/mpc_wall (ros2/examples minimal_publisher layout).
+This file only adds what pyproject.toml cannot say: the ament index marker, package.xml, the launch
+and config files under share/mpc_wall. Listing packages or entry points here as well would make
+setuptools warn that pyproject's configuration is ignored; there is one source for each.
 """
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import setup
 
 PACKAGE = "mpc_wall"
 
-CONSOLE_SCRIPTS = [
-    "wall_follower = nodes.wall_follower:main",
-    "safety_controller = nodes.safety_controller:main",
-    "drive_mux = nodes.drive_mux:main",
-    "sim_bridge = nodes.sim_bridge:main",
-    "mpc-wall = sim.cli:main",
-]
-
 setup(
-    name=PACKAGE,
-    version="0.1.0",
-    packages=find_packages(include=["models", "models.*", "safety", "safety.*", "mpc_wall", "mpc_wall.*",
-                                    "nodes", "nodes.*", "sim", "sim.*"]),
-    package_data={"sim": ["maps/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml"))),
     ],
-    zip_safe=True,
-    entry_points={"console_scripts": CONSOLE_SCRIPTS},
 )

@@ -1,7 +1,7 @@
 """ROS latency benchmark: `python -m benchmarks.bench_ros [--scans N] [--quick]`.
 
 Scan published -> drive received, over loopback Fast DDS, through a real `wall_follower`
-process (python -m nodes.wall_follower; own ROS_DOMAIN_ID, localhost-only discovery).
+process (python -m mpc_wall.nodes.wall_follower; own ROS_DOMAIN_ID, localhost-only discovery).
 The benchmark closes the loop itself: each scan comes from sim.env.Simulator on the
 inside_corner scenario (straight wall, then a 90 deg corner, 1 m/s), is published, the
 answering AckermannDriveStamped (header.stamp = the scan's stamp) is awaited, and the
@@ -33,10 +33,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import qos_profile_sensor_data  # noqa: E402
 from sensor_msgs.msg import LaserScan  # noqa: E402
 
-from sim.dynamics import CarState  # noqa: E402
-from sim.env import SimConfig, Simulator  # noqa: E402
-from sim.lidar import lidar_preset  # noqa: E402
-from sim.scenarios import make_scenario  # noqa: E402
+from mpc_wall.sim.dynamics import CarState  # noqa: E402
+from mpc_wall.sim.env import SimConfig, Simulator  # noqa: E402
+from mpc_wall.sim.lidar import lidar_preset  # noqa: E402
+from mpc_wall.sim.scenarios import make_scenario  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -46,7 +46,7 @@ def run_case(controller: str, lidar_name: str, n_scans: int, warmup: int = 20) -
     scenario = make_scenario("inside_corner", velocity=1.0)
     lidar = lidar_preset(lidar_name)
     sim = Simulator(scenario.scene, CarState(*scenario.start), SimConfig(lidar=lidar), lidar)
-    args = [sys.executable, "-m", "nodes.wall_follower", "--ros-args",
+    args = [sys.executable, "-m", "mpc_wall.nodes.wall_follower", "--ros-args",
             "-p", f"controller:={controller}", "-p", "velocity:=1.0", "-p", "side:=-1",
             "-p", f"desired_distance:={scenario.desired_distance}", "-p", "scan_timeout:=5.0",
             "--log-level", "warn"]

@@ -23,9 +23,9 @@ from benchmarks.scenarios import closed_loop, inside_corner
 from mpc_wall.config import FollowerConfig
 from mpc_wall.follower import WallFollower
 from mpc_wall.mpc_config import MPCConfig
-from sim.env import SIM_SOLVER_TIME_LIMIT, SimConfig, follower_config, run_episode
-from sim.metrics import summarise
-from sim.scenarios import make_scenario
+from mpc_wall.sim.env import SIM_SOLVER_TIME_LIMIT, SimConfig, follower_config, run_episode
+from mpc_wall.sim.metrics import summarise
+from mpc_wall.sim.scenarios import make_scenario
 
 VARIANTS = {"default": {}, "check_termination=5": {"check_termination": 5}, "adaptive_rho=False": {"adaptive_rho": False}}
 SIM_CASES = ("grid_d0.25_v0.5", "grid_d0.25_v2.0", "loop_left")

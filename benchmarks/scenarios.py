@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.bicycle import arc_step
 from mpc_wall.config import FollowerConfig
 from mpc_wall.follower import DriveCommand, WallFollower
+from mpc_wall.models.bicycle import arc_step
 
 
 def scan_segments(pose: tuple[float, float, float], segments: np.ndarray, n_beams: int = 1081,

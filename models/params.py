@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from models.validation import require_number
+from mpc_wall.models.validation import require_number
 
 
 @dataclass(frozen=True)

@@ -9,11 +9,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from models import VehicleParams
-from models.validation import require_number
+from mpc_wall.models import VehicleParams
+from mpc_wall.models.validation import require_number
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.perception import PerceptionConfig
-from safety import SafetyConfig
+from mpc_wall.safety import SafetyConfig
 
 CONTROLLERS = ("pd", "mpc")
 

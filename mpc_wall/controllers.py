@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 
-from models.lidar import Scan
 from mpc_wall.config import FollowerConfig
+from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import WallEstimate, sector_slice
 
 

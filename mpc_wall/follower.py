@@ -20,10 +20,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from models.bicycle import arc_step
-from models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import bounded, clip_steering, seed_law
+from mpc_wall.models.bicycle import arc_step
+from mpc_wall.models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.perception import FrontWall, WallEstimate, detect_front_wall, fit_side_wall
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",

@@ -127,8 +127,6 @@ import osqp
 import scipy.linalg
 import scipy.sparse as sp
 
-from models.bicycle import arc_step
-from models.lidar import Scan
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import (
     bounded,
@@ -138,10 +136,12 @@ from mpc_wall.controllers import (
     seek_command,
 )
 from mpc_wall.follower import DriveCommand, Percept
+from mpc_wall.models.bicycle import arc_step
+from mpc_wall.models.lidar import Scan
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.perception import FrontWall, WallEstimate
-from safety.monitor import front_clearance
-from safety.stopping import StoppingDistance
+from mpc_wall.safety.monitor import front_clearance
+from mpc_wall.safety.stopping import StoppingDistance
 
 __all__ = ["MPCConfig", "MPCLaw", "MPCPlan", "MPCProblem", "OSQPBackend", "QPResult", "WallGeometry",
            "FrontConstraint", "find_wall_end", "front_face", "stopping_distance_vec",

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.validation import require_number
+from mpc_wall.models.validation import require_number
 
 TERMINAL_COSTS = ("riccati", "diagonal")
 

@@ -51,8 +51,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from models.lidar import Scan
-from models.validation import require_number
+from mpc_wall.models.lidar import Scan
+from mpc_wall.models.validation import require_number
 
 FIT_METHODS = ("robust", "lstsq")
 

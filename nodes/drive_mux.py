@@ -23,9 +23,9 @@ from ackermann_msgs.msg import AckermannDriveStamped
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from nodes.config_params import ParamSpec
-from nodes.mux_logic import PriorityMux, make_inputs
-from nodes.ros_common import COMMAND_QOS, declare_specs, drive_msg, int_to_double_pre_set, main_for
+from mpc_wall.nodes.config_params import ParamSpec
+from mpc_wall.nodes.mux_logic import PriorityMux, make_inputs
+from mpc_wall.nodes.ros_common import COMMAND_QOS, declare_specs, drive_msg, int_to_double_pre_set, main_for
 
 
 def mux_specs() -> list[ParamSpec]:

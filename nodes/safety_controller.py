@@ -27,10 +27,10 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
 
-from models.lidar import beam_angles
-from models.params import preset
-from nodes.config_params import ParamSpec, flatten, rebuild
-from nodes.ros_common import (
+from mpc_wall.models.lidar import beam_angles
+from mpc_wall.models.params import preset
+from mpc_wall.nodes.config_params import ParamSpec, flatten, rebuild
+from mpc_wall.nodes.ros_common import (
     COMMAND_QOS,
     Throttle,
     declare_specs,
@@ -40,7 +40,7 @@ from nodes.ros_common import (
     scan_ranges,
     stamp_to_sec,
 )
-from safety import SafetyConfig, SafetyMonitor
+from mpc_wall.safety import SafetyConfig, SafetyMonitor
 
 
 def safety_specs() -> list[ParamSpec]:

@@ -38,15 +38,15 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool, Float32
 
-from models.params import preset
-from nodes.config_params import ParamSpec
-from nodes.ros_common import COMMAND_QOS, declare_specs, int_to_double_pre_set, main_for
-from sim.dynamics import CarState, DynamicsConfig
-from sim.env import Observation, SimConfig, Simulator
-from sim.lidar import lidar_preset
-from sim.occupancy import builtin_map, load_map
-from sim.scenarios import make_scenario
-from sim.world import MovingBox, Scene, SegmentWorld
+from mpc_wall.models.params import preset
+from mpc_wall.nodes.config_params import ParamSpec
+from mpc_wall.nodes.ros_common import COMMAND_QOS, declare_specs, int_to_double_pre_set, main_for
+from mpc_wall.sim.dynamics import CarState, DynamicsConfig
+from mpc_wall.sim.env import Observation, SimConfig, Simulator
+from mpc_wall.sim.lidar import lidar_preset
+from mpc_wall.sim.occupancy import builtin_map, load_map
+from mpc_wall.sim.scenarios import make_scenario
+from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
 try:  # TF for RViz where tf2_msgs exists (apt ROS 2); the PyPI wheels used in CI do not ship it
     from tf2_msgs.msg import TFMessage

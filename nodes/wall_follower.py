@@ -34,10 +34,10 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
 from visualization_msgs.msg import Marker, MarkerArray
 
-from models.params import preset
 from mpc_wall import DriveCommand, FollowerConfig, WallFollower
-from nodes.config_params import ParamSpec, flatten, rebuild
-from nodes.ros_common import (
+from mpc_wall.models.params import preset
+from mpc_wall.nodes.config_params import ParamSpec, flatten, rebuild
+from mpc_wall.nodes.ros_common import (
     COMMAND_QOS,
     Throttle,
     declare_specs,

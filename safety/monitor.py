@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models import VehicleParams
-from models.lidar import to_rear_axle
-from models.validation import require_number
-from safety.stopping import StoppingDistance
+from mpc_wall.models import VehicleParams
+from mpc_wall.models.lidar import to_rear_axle
+from mpc_wall.models.validation import require_number
+from mpc_wall.safety.stopping import StoppingDistance
 
 CLEAR = "clear"
 SIDE_NOISE = 0.02  # [m] range-noise allowance of a side clearance compared with one from before (a median)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from models.validation import require_number
+from mpc_wall.models.validation import require_number
 
 MODELS = ("seed", "physics")
 

@@ -5,12 +5,12 @@ sim.dynamics (the car), sim.collision (footprint), sim.env (`Simulator.step` and
 closed loop), sim.scenarios, sim.metrics, sim.report, sim.cli (`mpc-wall`).
 """
 
-from sim.dynamics import Car, CarState, DynamicsConfig
-from sim.env import Observation, SimConfig, Simulator, run_episode
-from sim.lidar import LIDAR_PRESETS, Lidar, LidarConfig, lidar_preset
-from sim.occupancy import OccupancyMap, builtin_map, load_map
-from sim.scenarios import Scenario, make_scenario, scenario_names
-from sim.world import MovingBox, Scene, SegmentWorld
+from mpc_wall.sim.dynamics import Car, CarState, DynamicsConfig
+from mpc_wall.sim.env import Observation, SimConfig, Simulator, run_episode
+from mpc_wall.sim.lidar import LIDAR_PRESETS, Lidar, LidarConfig, lidar_preset
+from mpc_wall.sim.occupancy import OccupancyMap, builtin_map, load_map
+from mpc_wall.sim.scenarios import Scenario, make_scenario, scenario_names
+from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
 __all__ = [
     "LIDAR_PRESETS",

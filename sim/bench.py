@@ -9,7 +9,7 @@ Targets: >= 200x real time with 100 beams and >= 50x with 1081 beams; at 40 Hz
 200x is a budget of 125 us per closed-loop step, controller included (each row
 also prints its cost per step and the mean WallFollower.step time).
 
-    python -m sim.bench        or        mpc-wall bench-sim
+    python -m mpc_wall.sim.bench      or        mpc-wall bench-sim
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ import argparse
 import time
 from dataclasses import replace
 
-from sim.dynamics import CarState
-from sim.env import SimConfig, Simulator, run_episode
-from sim.lidar import LIDAR_PRESETS
-from sim.scenarios import make_scenario
+from mpc_wall.sim.dynamics import CarState
+from mpc_wall.sim.env import SimConfig, Simulator, run_episode
+from mpc_wall.sim.lidar import LIDAR_PRESETS
+from mpc_wall.sim.scenarios import make_scenario
 
 
 def _closed_loop(name: str, preset: str, controller: str, sim_time: float) -> tuple[float, str]:

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from sim.report import compare
+    from mpc_wall.sim.report import compare
 
     controllers = args.controllers.split(",") if args.controllers else None
     scenarios = args.scenarios.split(",") if args.scenarios else None
@@ -37,15 +37,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_sim(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from sim.report import run_result, run_scenario, write_plots
-    from sim.scenarios import make_scenario
+    from mpc_wall.sim.report import run_result, run_scenario, write_plots
+    from mpc_wall.sim.scenarios import make_scenario
 
     scenario = make_scenario(args.scenario)
     if args.no_finish:
         scenario = replace(scenario, finish=None)
     if args.record:
-        from sim.env import SimConfig, run_episode
-        from sim.record import write_bag
+        from mpc_wall.sim.env import SimConfig, run_episode
+        from mpc_wall.sim.record import write_bag
 
         log = run_episode(scenario, args.controller, SimConfig(seed=args.seed + scenario.seed, keep_scans=True))
         lid = scenario.lidar
@@ -73,7 +73,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_faults(args: argparse.Namespace) -> int:
-    from sim.faults import campaign
+    from mpc_wall.sim.faults import campaign
 
     controllers = args.controllers.split(",") if args.controllers else ("pd", "mpc")
     payload = campaign(args.out, quick=args.quick, jobs=args.jobs, seed=args.seed, controllers=controllers,
@@ -87,7 +87,7 @@ def _cmd_faults(args: argparse.Namespace) -> int:
 
 
 def _cmd_stop_test(args: argparse.Namespace) -> int:
-    from sim.faults import STOP_TEST_SPEEDS, stop_table, stop_test
+    from mpc_wall.sim.faults import STOP_TEST_SPEEDS, stop_table, stop_test
 
     speeds = [float(v) for v in args.speeds.split(",")] if args.speeds else STOP_TEST_SPEEDS
     controllers = args.controllers.split(",") if args.controllers else ("pd", "mpc")
@@ -97,7 +97,7 @@ def _cmd_stop_test(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from sim.scenarios import scenario_names
+    from mpc_wall.sim.scenarios import scenario_names
 
     for name in scenario_names():
         print(name)
@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(argv) if argv is not None else sys.argv[1:]
     if argv[:1] == ["bench-sim"]:  # argparse.REMAINDER drops leading options: hand them to sim.bench as they are
-        from sim.bench import main as bench_main
+        from mpc_wall.sim.bench import main as bench_main
 
         return bench_main(argv[1:])
     args = build_parser().parse_args(argv)

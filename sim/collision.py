@@ -26,8 +26,8 @@ import math
 
 import numpy as np
 
-from models import VehicleParams
-from sim.world import Scene, point_segment_distance
+from mpc_wall.models import VehicleParams
+from mpc_wall.sim.world import Scene, point_segment_distance
 
 
 def footprint_box(vehicle: VehicleParams) -> tuple[float, float, float]:

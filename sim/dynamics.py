@@ -24,9 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models import VehicleParams
-from models.bicycle import arc_step_xy
-from models.validation import require_number
+from mpc_wall.models import VehicleParams
+from mpc_wall.models.bicycle import arc_step_xy
+from mpc_wall.models.validation import require_number
 
 
 @dataclass(frozen=True)

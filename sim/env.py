@@ -27,16 +27,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models import VehicleParams
 from mpc_wall import FollowerConfig, WallFollower
+from mpc_wall.models import VehicleParams
 from mpc_wall.mpc_config import MPCConfig
-from safety import SafetyMonitor
-from sim.collision import Footprint
-from sim.dynamics import Car, CarState, DynamicsConfig
-from sim.faults import FaultConfig, FaultInjector
-from sim.lidar import LIDAR_PRESETS, Lidar, LidarConfig
-from sim.scenarios import Scenario
-from sim.world import Scene, point_segment_distance
+from mpc_wall.safety import SafetyMonitor
+from mpc_wall.sim.collision import Footprint
+from mpc_wall.sim.dynamics import Car, CarState, DynamicsConfig
+from mpc_wall.sim.faults import FaultConfig, FaultInjector
+from mpc_wall.sim.lidar import LIDAR_PRESETS, Lidar, LidarConfig
+from mpc_wall.sim.scenarios import Scenario
+from mpc_wall.sim.world import Scene, point_segment_distance
 
 
 @dataclass(frozen=True)

@@ -45,8 +45,8 @@ from pathlib import Path
 
 import numpy as np
 
-from models import VehicleParams
-from safety.monitor import SafetyVerdict
+from mpc_wall.models import VehicleParams
+from mpc_wall.safety.monitor import SafetyVerdict
 
 SOLVER_FAILURE_KINDS = ("infeasible", "exception", "time_limit")
 #: what each forced failure returns (a status) or raises
@@ -358,7 +358,7 @@ def unsafe_commands(log, velocity: float, vehicle: VehicleParams | None = None) 
 # ============================================================================ campaign
 def campaign_plan(quick: bool) -> list[str]:
     """The campaign's scenarios: those of `mpc-wall compare` (sim.report.plan: suite + grid, or the quick subset)."""
-    from sim.report import plan
+    from mpc_wall.sim.report import plan
 
     return plan(quick)
 
@@ -371,8 +371,8 @@ def fault_seed(name: str, controller: str, seed: int) -> int:
 
 def run_fault_task(task: tuple) -> dict:
     """Worker: one (scenario, controller, seed[, FaultConfig]) with faults -> a JSON-ready row."""
-    from sim.env import SimConfig, run_episode
-    from sim.scenarios import make_scenario
+    from mpc_wall.sim.env import SimConfig, run_episode
+    from mpc_wall.sim.scenarios import make_scenario
 
     name, controller, seed = task[:3]
     base = task[3] if len(task) > 3 and task[3] is not None else CAMPAIGN_FAULTS
@@ -530,8 +530,8 @@ _BOX_DEPTH = 0.3         # along x [m]
 def _stop_scenario(speed: float, box_x: float | None, t0: float, t_end: float):
     """A straight corridor (right wall y = 0, left wall y = 3), the car at y = 1 heading +x; a box across the
     whole lane (y 0.05 .. 2.95) whose near face is at x = box_x, present from t0 on (None = no box)."""
-    from sim.scenarios import Scenario
-    from sim.world import MovingBox, Scene, SegmentWorld
+    from mpc_wall.sim.scenarios import Scenario
+    from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
     walls = SegmentWorld.from_polylines([[(-3.0, 0.0), (60.0, 0.0)], [(-3.0, _CORRIDOR), (60.0, _CORRIDOR)]])
     movers = ()
@@ -547,9 +547,9 @@ def stop_run(controller: str, speed: float) -> dict:
     """The box appears at the first scan at or after t0 (the car at `speed` for >= 1 s) with its near face
     exactly stopping.distance(speed) ahead of the front bumper; the run goes on until the car has stood
     still for 1 s. Returns the margins."""
-    from sim.collision import Footprint
-    from sim.env import SimConfig, follower_config, run_episode
-    from sim.world import Scene, SegmentWorld
+    from mpc_wall.sim.collision import Footprint
+    from mpc_wall.sim.env import SimConfig, follower_config, run_episode
+    from mpc_wall.sim.world import Scene, SegmentWorld
 
     veh = VehicleParams()
     t_acc = speed / veh.max_accel

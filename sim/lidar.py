@@ -41,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.validation import require_number
-from sim.occupancy import OccupancyMap
+from mpc_wall.models.validation import require_number
+from mpc_wall.sim.occupancy import OccupancyMap
 
 DROPOUT_VALUES = ("nan", "inf")
 

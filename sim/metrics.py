@@ -28,9 +28,9 @@ from collections import Counter
 
 import numpy as np
 
-from models import VehicleParams
-from sim.env import RunLog
-from sim.scenarios import Scenario
+from mpc_wall.models import VehicleParams
+from mpc_wall.sim.env import RunLog
+from mpc_wall.sim.scenarios import Scenario
 
 POST_WINDOW = 3.0   # [s]
 SETTLE_TOL = 0.10   # [m]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.env import RunLog
+from mpc_wall.sim.env import RunLog
 
 _ACKERMANN_DRIVE = """float32 steering_angle
 float32 steering_angle_velocity

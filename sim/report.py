@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.scenarios import GRID_DISTANCES, GRID_SPEEDS, QUICK_SUITE, SUITE, grid_name, grid_names, make_scenario
+from mpc_wall.sim.scenarios import GRID_DISTANCES, GRID_SPEEDS, QUICK_SUITE, SUITE, grid_name, grid_names, make_scenario
 
 QUICK_GRID = ((0.5, 1.0), (0.5, 2.0), (1.0, 1.0), (1.5, 2.0))
 _TRACE_POINTS = 1500
@@ -50,7 +50,7 @@ def mpc_status() -> tuple[bool, str]:
 def run_result(log, scenario, wall: float | None = None) -> dict:
     """A finished RunLog -> {"metrics": sim.metrics.summarise (+ wall_time [s] and realtime_factor when the
     episode's wall-clock time `wall` is given), "trace": the path and error, thinned to <= _TRACE_POINTS}."""
-    from sim.metrics import summarise
+    from mpc_wall.sim.metrics import summarise
 
     m = summarise(log, scenario)
     if wall is not None:
@@ -67,7 +67,7 @@ def run_result(log, scenario, wall: float | None = None) -> dict:
 def run_scenario(scenario, controller: str, seed: int = 0, name: str | None = None) -> dict:
     """Run one scenario (a Scenario) -> {"metrics": ..., "trace": ...}; a failing run gives error metrics
     (named `name`, default scenario.name) and no trace."""
-    from sim.env import SimConfig, run_episode
+    from mpc_wall.sim.env import SimConfig, run_episode
 
     w0 = time.perf_counter()
     try:
@@ -146,7 +146,7 @@ _SUITE_COLUMNS = (
 
 
 def write_markdown(path: Path, results: list[dict], controllers: Sequence[str], notes: list[str]) -> None:
-    from sim.metrics import GRADER_ALPHA, POST_WINDOW, SETTLE_TOL
+    from mpc_wall.sim.metrics import GRADER_ALPHA, POST_WINDOW, SETTLE_TOL
 
     lines = ["# MPC vs PD wall following: offline comparison", ""]
     lines += [f"- {n}" for n in notes]

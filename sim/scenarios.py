@@ -48,9 +48,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from models import VehicleParams
-from sim.lidar import LIDAR_PRESETS, LidarConfig
-from sim.world import MovingBox, Scene, SegmentWorld
+from mpc_wall.models import VehicleParams
+from mpc_wall.sim.lidar import LIDAR_PRESETS, LidarConfig
+from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
 GRID_DISTANCES = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5)
 GRID_SPEEDS = (0.5, 1.0, 1.5, 2.0)
@@ -228,7 +228,7 @@ def stata(velocity: float = 1.5, desired_distance: float = 1.0, duration: float 
     at the corridor's end into the north corridor, finish 6 m up it (about 42 m). Beyond the finish
     the corridor opens into a junction with a free-standing box where "the right wall" is no longer
     a corridor wall (see the README)."""
-    from sim.occupancy import builtin_map
+    from mpc_wall.sim.occupancy import builtin_map
 
     grid = builtin_map("stata_basement")
     rows, _ = grid.shape

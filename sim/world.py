@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from models.validation import require_number
+from mpc_wall.models.validation import require_number
 
 STATIC_BOX_LIFETIME = 1e9  # [s] of simulated time a MovingBox.static stands
 
@@ -176,7 +176,7 @@ class Scene:
     movers: tuple[MovingBox, ...] = field(default_factory=tuple)
 
     def __post_init__(self) -> None:
-        from sim.occupancy import OccupancyMap
+        from mpc_wall.sim.occupancy import OccupancyMap
 
         if not isinstance(self.static, (SegmentWorld, OccupancyMap)):
             raise ValueError("Scene.static must be a SegmentWorld or an OccupancyMap")

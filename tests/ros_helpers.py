@@ -78,8 +78,9 @@ def colcon_install(prefix: Path, build: Path) -> subprocess.CompletedProcess:
 class RosInstall:
     """An install prefix with the package, and the environment that sees it first."""
 
-    def __init__(self, prefix: Path) -> None:
+    def __init__(self, prefix: Path, log: str = "") -> None:
         self.prefix = prefix
+        self.log = log  # what the install printed (stdout + stderr)
         self.site = site_packages(prefix)
         self.env = dict(os.environ)
         self.env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix), str(VENV_PREFIX)])
@@ -109,7 +110,7 @@ def ros_install(tmp_path_factory) -> RosInstall:
     base = tmp_path_factory.mktemp("colcon")
     result = colcon_install(base / "install", base / "build")
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return RosInstall(base / "install")
+    return RosInstall(base / "install", result.stdout + result.stderr)
 
 
 # -- node processes -----------------------------------------------------------------
@@ -294,10 +295,10 @@ NOT_IN_PARAMS_YAML = {"use_sim_time", "start_type_description_service", "start_x
 
 
 def node_classes() -> list[type]:
-    from nodes.drive_mux import DriveMuxNode
-    from nodes.safety_controller import SafetyControllerNode
-    from nodes.sim_bridge import SimBridgeNode
-    from nodes.wall_follower import WallFollowerNode
+    from mpc_wall.nodes.drive_mux import DriveMuxNode
+    from mpc_wall.nodes.safety_controller import SafetyControllerNode
+    from mpc_wall.nodes.sim_bridge import SimBridgeNode
+    from mpc_wall.nodes.wall_follower import WallFollowerNode
 
     return [WallFollowerNode, SafetyControllerNode, DriveMuxNode, SimBridgeNode]
 

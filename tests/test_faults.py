@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.env import SimConfig, run_episode
-from sim.faults import (
+from mpc_wall.sim.env import SimConfig, run_episode
+from mpc_wall.sim.faults import (
     CAMPAIGN_FAULTS,
     SOLVER_FAILURE_KINDS,
     FaultConfig,
@@ -17,8 +17,8 @@ from sim.faults import (
     totals,
     unsafe_commands,
 )
-from sim.lidar import Lidar
-from sim.scenarios import make_scenario
+from mpc_wall.sim.lidar import Lidar
+from mpc_wall.sim.scenarios import make_scenario
 
 
 # -- validation -----------------------------------------------------------------------
@@ -101,7 +101,7 @@ def test_scan_loss_withholds_scans_from_the_follower_and_the_safety_check():
     seen = []
 
     from mpc_wall import WallFollower
-    from sim.env import follower_config
+    from mpc_wall.sim.env import follower_config
 
     class Spy(WallFollower):
         def step(self, ranges, *a, **kw):
@@ -216,7 +216,7 @@ def _row(controller: str, end_reason: str, dropouts: int, lost: int, solver: int
 
 
 def test_totals_table_counts_faults_injected_and_finished_runs(tmp_path):
-    from sim.faults import write_faults_report
+    from mpc_wall.sim.faults import write_faults_report
 
     rows = [_row("pd", "finished", 10, 3, 0, 100), _row("pd", "timeout", 1, 0, 0, 50),
             _row("pd", "finished", 0, 0, 0, 0),

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from models import VehicleParams
 from mpc_wall import DriveCommand, FollowerConfig, FrontTurnConfig, PDGains, SeekConfig, WallFollower
+from mpc_wall.models import VehicleParams
 from tests.scans import beam_angles, corner_scan, ray_to_line, wall_scan
 
 MAX_STEER = VehicleParams().max_steering_angle

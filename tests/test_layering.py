@@ -1,5 +1,9 @@
 """Hygiene: dependencies point one way (models <- safety <- mpc_wall <- nodes; sim uses all but nodes),
-and only nodes/ imports rclpy or ROS message packages."""
+only nodes/ imports rclpy or ROS message packages, and nothing imports the folders by their bare names.
+
+The folders install under the project's namespace (models/ is `mpc_wall.models`, ...): an import is
+mapped back to its layer by the folder it names (`mpc_wall.models.x` -> models, `mpc_wall.follower` ->
+mpc_wall)."""
 
 import ast
 import pathlib
@@ -19,15 +23,35 @@ ROS_MODULES = {"rclpy", "ackermann_msgs", "sensor_msgs", "std_msgs", "geometry_m
                "ament_index_python", "rosbags"}
 
 
-def imported_top_levels(path: pathlib.Path) -> set[str]:
+SUBPACKAGES = {"models", "safety", "sim", "nodes"}  # folders installed as mpc_wall.<name>
+
+
+def imported_modules(path: pathlib.Path) -> set[str]:
     tree = ast.parse(path.read_text(), filename=str(path))
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"{path}: relative import (write the absolute mpc_wall.* name)"
+            if node.module == "mpc_wall":  # from mpc_wall import models / WallFollower
+                names.update(f"mpc_wall.{alias.name}" for alias in node.names)
+            elif node.module:
+                names.add(node.module)
     return names
+
+
+def layer(module: str) -> str:
+    """The design layer (folder) a module name belongs to; else its top-level name."""
+    parts = module.split(".")
+    if parts[0] == "mpc_wall":
+        return parts[1] if len(parts) > 1 and parts[1] in SUBPACKAGES else "mpc_wall"
+    return parts[0]
+
+
+def imported_top_levels(path: pathlib.Path) -> set[str]:
+    """Layers for first-party imports, top-level names for the rest."""
+    return {layer(module) for module in imported_modules(path)}
 
 
 @pytest.mark.parametrize("package", sorted(ALLOWED))
@@ -37,6 +61,22 @@ def test_dependencies_point_one_way(package):
         used = imported_top_levels(path) & first_party
         bad = used - ALLOWED[package]
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_no_bare_folder_imports():
+    # `import models` would work from the repo root only by accident and never once installed
+    for path in sorted(p for folder in list(ALLOWED) + ["tests", "benchmarks", "launch"]
+                       for p in (ROOT / folder).rglob("*.py")):
+        bare = {m for m in imported_modules(path) if m.split(".")[0] in SUBPACKAGES}
+        assert not bare, f"{path.relative_to(ROOT)} imports {sorted(bare)} (use mpc_wall.<name>)"
+
+
+def test_layer_mapping():
+    assert layer("mpc_wall.models.params") == "models"
+    assert layer("mpc_wall.sim") == "sim"
+    assert layer("mpc_wall.follower") == "mpc_wall"
+    assert layer("mpc_wall") == "mpc_wall"
+    assert layer("numpy.linalg") == "numpy"
 
 
 @pytest.mark.parametrize("package", ["models", "safety", "mpc_wall"])

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from models import VehicleParams, arc_step, f1tenth, mit_racecar, preset, rk4_step, turning_radius
+from mpc_wall.models import VehicleParams, arc_step, f1tenth, mit_racecar, preset, rk4_step, turning_radius
 
 
 def test_presets_match_published_values():

@@ -27,7 +27,7 @@ from mpc_wall.mpc import (
 )
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.nmpc_reference import NMPCReference
-from safety.stopping import StoppingDistance
+from mpc_wall.safety.stopping import StoppingDistance
 
 #: every MPC built in a test gets a generous wall-clock cap (max_iter still bounds each solve): a cold solve on a
 #: loaded CI machine must not hit the car's 10 ms limit. Only tests about the time limit itself may lower it.
@@ -275,8 +275,8 @@ def test_law_returns_commands_for_no_wall():
 # (h) behaviours fixed after the first closed-loop comparison (sim/ scenarios and analytic worlds)
 def _sim_run(name: str, max_time: float | None = None, **follower_overrides):
     """The MPC closed loop on a simulator scenario, with the generous solver cap."""
-    from sim.env import SimConfig, follower_config, run_episode
-    from sim.scenarios import make_scenario
+    from mpc_wall.sim.env import SimConfig, follower_config, run_episode
+    from mpc_wall.sim.scenarios import make_scenario
 
     sc = make_scenario(name)
     cfg = SimConfig(seed=sc.seed)
@@ -305,7 +305,7 @@ def _doorway_world():
 
 def test_doorway_gap_is_not_a_wall_end_but_a_real_end_is():
     from benchmarks.scenarios import scan_segments
-    from models.lidar import parse_scan
+    from mpc_wall.models.lidar import parse_scan
     from mpc_wall.mpc import find_wall_end
     from mpc_wall.perception import PerceptionConfig, fit_side_wall
 
@@ -390,7 +390,7 @@ def test_outside_corner_plan_turns_90_degrees_not_back():
 # (i) a person in the lane is waited for; a car stuck in a corner turns out of it
 def test_front_face_tells_a_person_from_a_wall():
     from benchmarks.scenarios import scan_segments
-    from models.lidar import parse_scan
+    from mpc_wall.models.lidar import parse_scan
     from mpc_wall.mpc import front_face
     from mpc_wall.perception import PerceptionConfig, detect_front_wall
 
@@ -454,7 +454,7 @@ def test_wall_lost_without_end_is_followed_around_its_last_seen_point():
     # A wall end the occlusion-edge test misses (a noisy map): when the wall is lost, its farthest seen point
     # is the end, followed around for lost_wall_time (stata's west corner: the seek law made a 3 m detour).
     from benchmarks.scenarios import scan_segments
-    from models.lidar import parse_scan
+    from mpc_wall.models.lidar import parse_scan
     from mpc_wall.mpc import wall_tip
     from mpc_wall.perception import PerceptionConfig, fit_side_wall
 

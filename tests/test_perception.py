@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from models.lidar import ScanError, parse_scan
+from mpc_wall.models.lidar import ScanError, parse_scan
 from mpc_wall.perception import (
     PerceptionConfig,
     detect_front_wall,

@@ -7,11 +7,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from models import VehicleParams
-from models.lidar import MIN_RANGE
 from mpc_wall import FollowerConfig, WallFollower
+from mpc_wall.models import VehicleParams
+from mpc_wall.models.lidar import MIN_RANGE
 from mpc_wall.mpc_config import MPCConfig
-from safety import SafetyConfig, check_scan
+from mpc_wall.safety import SafetyConfig, check_scan
 
 CAR = VehicleParams()
 NASTY = [math.nan, math.inf, -math.inf, -1.0, 0.0, 5e-324, 1e-310, 1e30, -1e30, 0.02, 0.5, 1.0, 3.0, 29.9, 31.0]

@@ -12,8 +12,8 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import Bool
 
-from models.params import mit_racecar
-from safety import SafetyConfig
+from mpc_wall.models.params import mit_racecar
+from mpc_wall.safety import SafetyConfig
 from tests.ros_helpers import no_traceback
 
 pytestmark = pytest.mark.ros

@@ -7,8 +7,8 @@ import math
 import pytest
 
 from mpc_wall import FollowerConfig
-from nodes.config_params import field_descriptions, flatten, rebuild
-from safety import SafetyConfig
+from mpc_wall.nodes.config_params import field_descriptions, flatten, rebuild
+from mpc_wall.safety import SafetyConfig
 
 
 def test_flatten_names_and_defaults():

@@ -8,7 +8,7 @@ import pytest
 from ackermann_msgs.msg import AckermannDriveStamped
 from std_msgs.msg import String
 
-from nodes.mux_logic import MuxInput, PriorityMux, make_inputs
+from mpc_wall.nodes.mux_logic import MuxInput, PriorityMux, make_inputs
 from tests.ros_helpers import no_traceback
 
 INPUTS = make_inputs(["teleop", "safety", "navigation"], ["/t", "/s", "/n"], [100, 50, 10], [0.2, 0.2, 0.5])

@@ -29,34 +29,37 @@ def test_colcon_layout(ros_install):
     for exe in EXECUTABLES:
         path = prefix / "lib" / PACKAGE / exe
         assert path.is_file() and os.access(path, os.X_OK), path
-    for pkg in ("models", "safety", "mpc_wall", "nodes", "sim"):
-        assert (ros_install.site / pkg / "__init__.py").is_file(), pkg
-    assert (ros_install.site / "sim" / "maps" / "stata_basement.yaml").is_file()  # package data for sim_bridge
+    for pkg in ("models", "safety", "nodes", "sim"):
+        assert (ros_install.site / PACKAGE / pkg / "__init__.py").is_file(), pkg
+        assert not (ros_install.site / pkg).exists(), f"generic top-level name {pkg!r} installed"
+    assert (ros_install.site / PACKAGE / "__init__.py").is_file()
+    assert (ros_install.site / PACKAGE / "sim" / "maps" / "stata_basement.yaml").is_file()  # package data
+
+
+def test_colcon_install_warns_of_nothing_ignored(ros_install):
+    # setup.py and pyproject.toml each say a thing once: no "would be ignored" / overwritten configuration
+    assert "ignored" not in ros_install.log.lower(), ros_install.log[-3000:]
 
 
 def test_ros2_run_resolution_uses_the_install_prefix(ros_install):
     for exe in EXECUTABLES:
         assert ros_install.executable_path(exe) == str(ros_install.prefix / "lib" / PACKAGE / exe)
     # the installed executables import the installed packages, not the source tree
-    out = subprocess.run([sys.executable, "-c", "import nodes, mpc_wall; print(nodes.__file__, mpc_wall.__file__)"],
+    out = subprocess.run([sys.executable, "-c", "import mpc_wall.nodes, mpc_wall.models as m, mpc_wall; "
+                          "print(mpc_wall.nodes.__file__, m.__file__, mpc_wall.__file__)"],
                          env=ros_install.env, capture_output=True, text=True, timeout=60, cwd=ros_install.prefix)
     assert out.returncode == 0, out.stderr
     assert all(path.startswith(str(ros_install.site)) for path in out.stdout.split()), out.stdout
 
 
-def test_console_scripts_agree_between_setup_py_and_pyproject():
+def test_entry_points_have_one_source():
     tree = ast.parse((ROOT / "setup.py").read_text())
-    scripts = next(node.value for node in ast.walk(tree) if isinstance(node, ast.Assign)
-                   and any(getattr(t, "id", None) == "CONSOLE_SCRIPTS" for t in node.targets))
-    from_setup = {}
-    for item in ast.literal_eval(scripts):
-        name, _, target = item.partition("=")
-        from_setup[name.strip()] = target.strip()
+    (call,) = [node for node in ast.walk(tree) if isinstance(node, ast.Call) and getattr(node.func, "id", "") == "setup"]
+    assert {kw.arg for kw in call.keywords} == {"data_files"}  # name, packages, entry points: pyproject only
     with (ROOT / "pyproject.toml").open("rb") as f:
         from_pyproject = tomllib.load(f)["project"]["scripts"]
-    assert from_setup == from_pyproject
     for exe in EXECUTABLES:
-        assert from_setup[exe] == f"nodes.{exe}:main"
+        assert from_pyproject[exe] == f"mpc_wall.nodes.{exe}:main"
 
 
 def test_package_xml():

@@ -10,8 +10,8 @@ from nav_msgs.msg import Odometry
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 
-from models.params import mit_racecar
-from sim.lidar import lidar_preset
+from mpc_wall.models.params import mit_racecar
+from mpc_wall.sim.lidar import lidar_preset
 from tests.ros_helpers import no_traceback
 
 pytestmark = pytest.mark.ros
@@ -72,7 +72,7 @@ def test_command_timeout_can_be_changed_at_runtime(start_node, probe):
     # command_timeout is the bridge's one writable parameter: a command older than it counts as zero speed
     from ackermann_msgs.msg import AckermannDriveStamped
 
-    from nodes.ros_common import COMMAND_QOS
+    from mpc_wall.nodes.ros_common import COMMAND_QOS
 
     odom = probe.subscribe(Odometry, "/odom")
     drive = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd", COMMAND_QOS)

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from models import VehicleParams
-from safety import SafetyConfig, SafetyMonitor, StoppingDistance, check_scan
+from mpc_wall.models import VehicleParams
+from mpc_wall.safety import SafetyConfig, SafetyMonitor, StoppingDistance, check_scan
 from tests.scans import beam_angles, ray_to_line
 
 CAR = VehicleParams()
@@ -303,7 +303,7 @@ def test_a_doorway_just_passed_does_not_set_the_side_bar():
 def test_a_car_that_closed_on_the_wall_itself_is_released_after_the_patience_time():
     # converging on the wall at 0.05 m/s (0.15 -> 0.10 m in the last second): the bar is ~0.105 m, above the
     # 0.10 m it now has; nothing closes in while it stands: released after SIDE_PATIENCE (+ release_time)
-    from safety.monitor import SIDE_PATIENCE
+    from mpc_wall.safety.monitor import SIDE_PATIENCE
 
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     a = beam_angles(1081)[0]
@@ -321,7 +321,7 @@ def test_a_car_that_closed_on_the_wall_itself_is_released_after_the_patience_tim
 def test_side_releases_work_with_range_noise(noise):
     # the real sensor: 1 cm noise on 1081 beams spreads the side clearance (a minimum over many beams) by ~2 cm
     # from scan to scan; the bar and the patience compare medians, so both releases still happen
-    from safety.monitor import SIDE_PATIENCE
+    from mpc_wall.safety.monitor import SIDE_PATIENCE
 
     rng = np.random.default_rng(3)
     cfg = SafetyConfig(release_time=0.2)
@@ -351,7 +351,7 @@ def test_side_releases_work_with_range_noise(noise):
 def test_someone_closing_in_from_the_side_is_waited_for():
     # a person runs up to the car's side and stops it; then they stay below the bar (0.15 m) and creep closer at
     # 1 cm/s: held (they are closing in); standing still: released within SIDE_PATIENCE (+ release_time)
-    from safety.monitor import SIDE_PATIENCE
+    from mpc_wall.safety.monitor import SIDE_PATIENCE
 
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     a = beam_angles(1081)[0]
@@ -420,7 +420,7 @@ def test_the_same_configuration_again_changes_nothing():
 
 def test_a_gap_in_the_scans_is_not_patience():
     # held by a side stop, two scans 0.5 s apart: no scans in between is no evidence that nothing closed in
-    from safety.monitor import SIDE_PATIENCE
+    from mpc_wall.safety.monitor import SIDE_PATIENCE
 
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.0))  # the patience alone decides
     a = beam_angles(1081)[0]

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from sim.cli import main
+from mpc_wall.sim.cli import main
 
 
 def test_compare_writes_report(tmp_path, capsys):
@@ -59,7 +59,7 @@ def test_bad_scenario_and_list(capsys):
 
 
 def test_sim_no_finish_runs_to_the_time_limit(capsys):
-    from sim.scenarios import make_scenario
+    from mpc_wall.sim.scenarios import make_scenario
 
     name = "grid_d1.50_v2.0"  # crosses its finish gate after ~2.5 s of a 13 s limit
     sc = make_scenario(name)

@@ -9,10 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sim.env import SimConfig, grader_distance, run_episode
-from sim.metrics import settling_time, summarise
-from sim.report import compare
-from sim.scenarios import SUITE, Scenario, grid_names, make_scenario
+from mpc_wall.sim.env import SimConfig, grader_distance, run_episode
+from mpc_wall.sim.metrics import settling_time, summarise
+from mpc_wall.sim.report import compare
+from mpc_wall.sim.scenarios import SUITE, Scenario, grid_names, make_scenario
 
 
 @pytest.mark.parametrize("name", list(SUITE) + ["grid_d0.25_v2.0"])

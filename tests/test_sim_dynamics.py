@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from models import VehicleParams
-from sim.collision import Footprint, footprint_corners
-from sim.dynamics import Car, CarState, DynamicsConfig
-from sim.occupancy import OccupancyMap
-from sim.world import MovingBox, Scene, SegmentWorld
+from mpc_wall.models import VehicleParams
+from mpc_wall.sim.collision import Footprint, footprint_corners
+from mpc_wall.sim.dynamics import Car, CarState, DynamicsConfig
+from mpc_wall.sim.occupancy import OccupancyMap
+from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
 IDEAL = VehicleParams(steering_time_constant=0.0, max_steering_rate=1e6, max_accel=1e6, max_decel=1e6)
 NO_DELAY = DynamicsConfig(latency=0.0)

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-import sim.dynamics as dynamics_mod
-import sim.lidar as lidar_mod
-from models import VehicleParams
-from models.bicycle import arc_step_xy, rk4_step
-from sim.collision import Footprint
-from sim.env import (
+import mpc_wall.sim.dynamics as dynamics_mod
+import mpc_wall.sim.lidar as lidar_mod
+from mpc_wall.models import VehicleParams
+from mpc_wall.models.bicycle import arc_step_xy, rk4_step
+from mpc_wall.sim.collision import Footprint
+from mpc_wall.sim.env import (
     SimConfig,
     _crossed,
     _crossed_many,
@@ -22,7 +22,7 @@ from sim.env import (
     true_wall_distance,
     true_wall_distances,
 )
-from sim.lidar import (
+from mpc_wall.sim.lidar import (
     CULL_MIN_SEGMENTS,
     LIDAR_PRESETS,
     Lidar,
@@ -34,9 +34,9 @@ from sim.lidar import (
     cast_segments,
     cast_segments_reference,
 )
-from sim.occupancy import builtin_map
-from sim.scenarios import make_scenario
-from sim.world import MovingBox, Scene, SegmentWorld
+from mpc_wall.sim.occupancy import builtin_map
+from mpc_wall.sim.scenarios import make_scenario
+from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
 
 def _random_world(rng: np.random.Generator, n: int, span: float = 20.0, length: float = 3.0) -> np.ndarray:
@@ -74,7 +74,7 @@ def test_range_cull_never_drops_a_reachable_segment():
         assert sel is not None
         dropped = np.setdiff1d(np.arange(seg.shape[0]), sel)
         if dropped.size:
-            from sim.world import point_segment_distance
+            from mpc_wall.sim.world import point_segment_distance
             assert point_segment_distance(np.array([[ox, oy]]), seg[dropped]).min() > rmax
         phi = np.linspace(-math.pi, math.pi, 720, endpoint=False)
         fast = cast_segments(ox, oy, phi, ss, rmax)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.lidar import (
+from mpc_wall.sim.lidar import (
     LIDAR_PRESETS,
     Lidar,
     LidarConfig,
@@ -17,8 +17,8 @@ from sim.lidar import (
     cast_segments_reference,
     lidar_preset,
 )
-from sim.occupancy import OccupancyMap, builtin_map
-from sim.world import Scene, SegmentWorld
+from mpc_wall.sim.occupancy import OccupancyMap, builtin_map
+from mpc_wall.sim.world import Scene, SegmentWorld
 
 
 def test_corridor_oracle_segments():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from sim.occupancy import builtin_map, load_map, threshold_image
+from mpc_wall.sim.occupancy import builtin_map, load_map, threshold_image
 
 
 def _write_map(tmp_path, pixels: np.ndarray, **meta) -> str:

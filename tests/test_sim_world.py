@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.world import MovingBox, SegmentWorld, point_segment_distance
+from mpc_wall.sim.world import MovingBox, SegmentWorld, point_segment_distance
 
 
 def test_segment_world_refuses_a_2x6_array():
