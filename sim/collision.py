@@ -18,6 +18,12 @@ is the all-segment numpy version (tests compare the two).
 Occupancy grids: the box is sampled on a res/2 lattice (collision = any sample in
 an occupied or unknown cell); the clearance is min over the outline samples of
 D - res/2 (distance transform, accurate to about one cell).
+
+Both run as numba kernels (`_segment_clearance_nb`, `_grid_clearance_nb`,
+@njit(cache=True) via sim.lidar.jit_kernel) with the arithmetic of the numpy / scalar
+Python versions (`Footprint._clearance_numpy`, used without numba, and
+`Footprint._grid_clearance`): the cull's two passes over the segments and the box
+test run in one compiled call, ~1-5 us per step for 8-500 segments instead of 20-130 us.
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ import math
 import numpy as np
 
 from mpc_wall.models import VehicleParams
+from mpc_wall.sim import lidar as _lidar
+from mpc_wall.sim.lidar import jit_kernel
 from mpc_wall.sim.world import Scene, point_segment_distance
 
 
@@ -116,6 +124,127 @@ def _box_segment_distance(x0: float, y0: float, x1: float, y1: float, xb: float,
     return best
 
 
+@jit_kernel
+def _box_segment_distance_nb(x0: float, y0: float, x1: float, y1: float, xb: float, xf: float, hw: float) -> float:
+    """`_box_segment_distance` in numba (the same arithmetic, the two slabs unrolled)."""
+    dx = x1 - x0
+    dy = y1 - y0
+    lo = 0.0
+    hi = 1.0
+    hit = True
+    if abs(dx) < 1e-15:
+        if x0 < xb or x0 > xf:
+            hit = False
+    else:
+        ua = (xb - x0) / dx
+        ub = (xf - x0) / dx
+        if ua > ub:
+            ua, ub = ub, ua
+        lo = max(lo, ua)
+        hi = min(hi, ub)
+    if hit:
+        if abs(dy) < 1e-15:
+            if y0 < -hw or y0 > hw:
+                hit = False
+        else:
+            ua = (-hw - y0) / dy
+            ub = (hw - y0) / dy
+            if ua > ub:
+                ua, ub = ub, ua
+            lo = max(lo, ua)
+            hi = min(hi, ub)
+    if hit and lo <= hi:
+        return 0.0
+    best = min(math.hypot(max(xb - x0, x0 - xf, 0.0), max(abs(y0) - hw, 0.0)),
+               math.hypot(max(xb - x1, x1 - xf, 0.0), max(abs(y1) - hw, 0.0)))
+    ee = dx * dx + dy * dy
+    inv = 1.0 / ee if ee > 0.0 else 1.0
+    for k in range(4):
+        cx = xb if k == 0 or k == 3 else xf
+        cy = -hw if k < 2 else hw
+        qx = cx - x0
+        qy = cy - y0
+        u = min(max((qx * dx + qy * dy) * inv, 0.0), 1.0)
+        best = min(best, math.hypot(qx - u * dx, qy - u * dy))
+    return best
+
+
+@jit_kernel
+def _segment_clearance_nb(x: float, y: float, c: float, s: float, centre_x: float, radius: float, xb: float,
+                          xf: float, hw: float, seg: np.ndarray) -> float:
+    """`Footprint._segment_clearance` in numba: rear-axle pose (x, y), heading (c, s) = (cos, sin theta), body
+    box [xb, xf] x [-hw, hw] with centre (centre_x, 0) and circumradius radius, segments seg (m, 4)."""
+    m = seg.shape[0]
+    if m == 0:
+        return math.inf
+    px = x + c * centre_x
+    py = y + s * centre_x
+    d2min = math.inf
+    for k in range(m):                                  # box centre -> segment distances (squared)
+        ex = seg[k, 2] - seg[k, 0]
+        ey = seg[k, 3] - seg[k, 1]
+        ee = ex * ex + ey * ey
+        inv_ee = 1.0 / ee if ee > 0.0 else 1.0
+        qx = px - seg[k, 0]
+        qy = py - seg[k, 1]
+        u = min(max((qx * ex + qy * ey) * inv_ee, 0.0), 1.0)
+        d2 = (qx - u * ex) ** 2 + (qy - u * ey) ** 2
+        d2min = min(d2min, d2)
+    lim = math.sqrt(d2min) + radius + 1e-9
+    lim2 = lim * lim
+    best = math.inf
+    for k in range(m):
+        ex = seg[k, 2] - seg[k, 0]
+        ey = seg[k, 3] - seg[k, 1]
+        ee = ex * ex + ey * ey
+        inv_ee = 1.0 / ee if ee > 0.0 else 1.0
+        qx = px - seg[k, 0]
+        qy = py - seg[k, 1]
+        u = min(max((qx * ex + qy * ey) * inv_ee, 0.0), 1.0)
+        if (qx - u * ex) ** 2 + (qy - u * ey) ** 2 > lim2:
+            continue
+        dx0 = seg[k, 0] - x
+        dy0 = seg[k, 1] - y
+        dx1 = seg[k, 2] - x
+        dy1 = seg[k, 3] - y
+        d = _box_segment_distance_nb(c * dx0 + s * dy0, -s * dx0 + c * dy0, c * dx1 + s * dy1, -s * dx1 + c * dy1,
+                                     xb, xf, hw)
+        if d < best:
+            best = d
+            if d == 0.0:
+                break
+    return best
+
+
+@jit_kernel
+def _grid_clearance_nb(x: float, y: float, c: float, s: float, area: np.ndarray, edge: np.ndarray,
+                       occupied: np.ndarray, distance: np.ndarray, origin_x: float, origin_y: float, cg: float,
+                       sg: float, res: float) -> float:
+    """`Footprint._grid_clearance` in numba: body samples area (k, 2) / edge (l, 2) at pose (x, y, (c, s)), the
+    map's cells as in OccupancyMap.is_occupied / distance_at (outside the map: occupied, distance 0)."""
+    rows, cols = occupied.shape
+    for k in range(area.shape[0]):
+        ax = x + c * area[k, 0] - s * area[k, 1]
+        ay = y + s * area[k, 0] + c * area[k, 1]
+        dx = ax - origin_x
+        dy = ay - origin_y
+        i = math.floor((cg * dx + sg * dy) / res)
+        j = math.floor((-sg * dx + cg * dy) / res)
+        if i < 0 or i >= cols or j < 0 or j >= rows or occupied[j, i]:
+            return 0.0
+    dmin = math.inf
+    for k in range(edge.shape[0]):
+        ax = x + c * edge[k, 0] - s * edge[k, 1]
+        ay = y + s * edge[k, 0] + c * edge[k, 1]
+        dx = ax - origin_x
+        dy = ay - origin_y
+        i = math.floor((cg * dx + sg * dy) / res)
+        j = math.floor((-sg * dx + cg * dy) / res)
+        d = distance[j, i] if 0 <= i < cols and 0 <= j < rows else 0.0
+        dmin = min(dmin, d)
+    return max(dmin - 0.5 * res, 0.0)
+
+
 class _SegmentTable:
     """Per-world constants of the clearance cull (computed once per segment array)."""
 
@@ -142,6 +271,7 @@ class Footprint:
         self._centre_x = 0.5 * (xb + xf)                   # box centre, body frame (on the x axis)
         self._radius = math.hypot(0.5 * (xf - xb), hw)    # circumradius [m]
         self._static: _SegmentTable | None = None
+        self._static_nb: tuple[np.ndarray, np.ndarray] | None = None
 
     def _segment_clearance(self, pose: np.ndarray, table: _SegmentTable) -> float:
         """Exact min distance [m] of the box to the table's segments (inf if none)."""
@@ -178,11 +308,37 @@ class Footprint:
             gx, gy = np.meshgrid(xs, ys)
             area = np.column_stack([gx.ravel(), gy.ravel()])
             edge = (np.isclose(area[:, 0], xb) | np.isclose(area[:, 0], xf) | np.isclose(np.abs(area[:, 1]), hw))
-            self._grid_cache = (res, area, area[edge])
+            self._grid_cache = (res, np.ascontiguousarray(area), np.ascontiguousarray(area[edge]))
         return self._grid_cache[1], self._grid_cache[2]
 
     def clearance(self, pose: np.ndarray, scene: Scene, t: float) -> float:
         """Distance [m] from the body to the nearest obstacle at time t [s]; 0 when touching."""
+        if not _lidar.USE_NUMBA:
+            return self._clearance_numpy(pose, scene, t)
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+        c, s = math.cos(th), math.sin(th)
+        xb, xf, hw = self.box
+        d_seg = math.inf
+        if not scene.is_grid:
+            segs = scene.static.segments
+            if self._static_nb is None or self._static_nb[0] is not segs:
+                self._static_nb = (segs, np.array(segs, dtype=float).reshape(-1, 4))  # a writable C copy
+            d_seg = _segment_clearance_nb(x, y, c, s, self._centre_x, self._radius, xb, xf, hw, self._static_nb[1])
+        if scene.movers and d_seg > 0.0:
+            movers = scene.mover_segments(t)
+            if movers.shape[0]:
+                d_seg = min(d_seg, _segment_clearance_nb(x, y, c, s, self._centre_x, self._radius, xb, xf, hw,
+                                                         np.array(movers, dtype=float).reshape(-1, 4)))
+        if not scene.is_grid or d_seg == 0.0:
+            return d_seg
+        grid = scene.static
+        area, edge = self._samples(grid.resolution)
+        return min(d_seg, _grid_clearance_nb(x, y, c, s, area, edge, grid.occupied, grid.distance, grid.origin[0],
+                                             grid.origin[1], grid._cos, grid._sin, float(grid.resolution)))
+
+    def _clearance_numpy(self, pose: np.ndarray, scene: Scene, t: float) -> float:
+        """`clearance` in numpy (the path without numba): the centre-distance cull in numpy, the exact test of the
+        few candidates in scalar Python."""
         d_seg = math.inf
         if not scene.is_grid:
             segs = scene.static.segments

@@ -114,19 +114,21 @@ def test_fast_grid_matches_reference_on_basement(seed, rmax):
 
 
 def test_grid_scalar_tail_is_the_vectorised_march(monkeypatch):
-    # the one-beam-at-a-time tail must give bit-identical ranges to marching every beam with numpy
+    # numpy path: the one-beam-at-a-time tail must give bit-identical ranges to marching every beam with numpy,
+    # and the numba kernel (one beam at a time, in batches) the same again
     grid = builtin_map("stata_basement")
     x0, y0 = grid.cell_center(150, grid.shape[0] - 1 - 320)
     phi = np.linspace(-math.pi, math.pi, 500, endpoint=False)
     for rmax in (10.0, 30.0):
-        with_tail = cast_grid(float(x0), float(y0), phi, grid, rmax)
+        with_tail = lidar_mod._cast_grid_numpy(float(x0), float(y0), phi, grid, rmax)
         monkeypatch.setattr(lidar_mod, "_SCALAR_TAIL", 0)
-        numpy_only = cast_grid(float(x0), float(y0), phi, grid, rmax)
+        numpy_only = lidar_mod._cast_grid_numpy(float(x0), float(y0), phi, grid, rmax)
         monkeypatch.setattr(lidar_mod, "_SCALAR_TAIL", 10**9)
-        scalar_only = cast_grid(float(x0), float(y0), phi, grid, rmax)
+        scalar_only = lidar_mod._cast_grid_numpy(float(x0), float(y0), phi, grid, rmax)
         monkeypatch.undo()
         np.testing.assert_array_equal(with_tail, numpy_only)
         np.testing.assert_array_equal(scalar_only, numpy_only)
+        np.testing.assert_array_equal(cast_grid(float(x0), float(y0), phi, grid, rmax), numpy_only)
 
 
 def test_fast_clearance_matches_reference():
