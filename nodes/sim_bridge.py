@@ -18,6 +18,11 @@ plus static boxes `boxes` (flat list cx, cy, length, width, ... [m]). The start 
 the scenario's unless start_x/start_y/start_yaw are given (NaN = the scenario's). A
 command older than command_timeout [s] (wall clock) counts as zero speed, like the
 VESC's own timeout. A collision freezes the car until a reset.
+
+A world that cannot be built (a map YAML that is missing, not YAML, lacks a field or
+has a 2-element origin, a missing image, bad segments or boxes) or a start pose whose
+footprint touches an obstacle at t = 0 ends the node at start-up with one line on
+stderr ("error: invalid configuration: ...") and exit code 1.
 """
 
 from __future__ import annotations
@@ -41,10 +46,11 @@ from std_msgs.msg import Bool, Float32
 from mpc_wall.models.params import preset
 from mpc_wall.nodes.config_params import ParamSpec
 from mpc_wall.nodes.ros_common import COMMAND_QOS, declare_specs, int_to_double_pre_set, main_for
+from mpc_wall.sim.collision import Footprint
 from mpc_wall.sim.dynamics import CarState, DynamicsConfig
 from mpc_wall.sim.env import Observation, SimConfig, Simulator
 from mpc_wall.sim.lidar import lidar_preset
-from mpc_wall.sim.occupancy import builtin_map, load_map
+from mpc_wall.sim.occupancy import MapError, builtin_map, load_map
 from mpc_wall.sim.scenarios import make_scenario
 from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
@@ -105,7 +111,10 @@ def build_world(scenario: str, map_name: str, segments, boxes):
         sc = make_scenario(scenario)
         static, movers, start, lidar = sc.scene.static, sc.scene.movers, sc.start, sc.lidar
     elif map_name:
-        static = load_map(map_name) if map_name.endswith((".yaml", ".yml")) else builtin_map(map_name)
+        try:
+            static = load_map(map_name) if map_name.lower().endswith((".yaml", ".yml")) else builtin_map(map_name)
+        except MapError as exc:  # missing / malformed YAML, 2-element origin, missing image: one line, no traceback
+            raise ValueError(f"parameter map: {exc}") from None
         movers = ()
     else:
         seg = _rows(segments, 4, "segments")
@@ -140,6 +149,10 @@ class SimBridgeNode(Node):
             lidar = dataclasses.replace(lidar, noise_std=float(p["noise_std"]))
         given = (p["start_x"], p["start_y"], p["start_yaw"])
         start = tuple(float(g) if math.isfinite(g) else float(s) for g, s in zip(given, start, strict=True))
+        if Footprint(self.vehicle).clearance(np.asarray(start), scene, 0.0) <= 0.0:
+            raise ValueError(f"start pose ({start[0]:g}, {start[1]:g}, {start[2]:g}) puts the {p['vehicle_preset']}'s "
+                             f"body into an obstacle (a wall, a box, or unknown/outside cells of a map) at t = 0: "
+                             f"set start_x/start_y/start_yaw")
         config = SimConfig(lidar=lidar, dynamics=DynamicsConfig(latency=float(p["latency"])), vehicle=self.vehicle,
                            seed=int(p["seed"]))
         self.sim = Simulator(scene, CarState(*start), config)

@@ -170,6 +170,13 @@ def _crossed(p0: np.ndarray, p1: np.ndarray, gate: np.ndarray) -> bool:
     return 0.0 <= s <= 1.0 and 0.0 <= u <= 1.0
 
 
+def _enters(p0: tuple[float, float], p1: tuple[float, float], area: tuple[float, float, float]) -> bool:
+    """Does the motion p0 -> p1 [m] come within the end area (x, y, radius) [m]? (A step that only grazes the
+    circle counts: a fast car must not skip a small area between two scans.)"""
+    d = point_segment_distance(np.array([[area[0], area[1]]]), np.array([[p0[0], p0[1], p1[0], p1[1]]]))
+    return bool(d[0, 0] <= area[2])
+
+
 def _crossed_many(x: np.ndarray, y: np.ndarray, gate: np.ndarray) -> np.ndarray:
     """`_crossed` for every motion (x[k], y[k]) -> (x[k+1], y[k+1]) at once (the same arithmetic), shape (n-1,)."""
     ax, ay, bx, by = (float(v) for v in gate)
@@ -267,6 +274,9 @@ class RunLog:
 #: solve, and the controller latency is measured and reported.
 SIM_SOLVER_TIME_LIMIT = 1.0
 
+#: [m] run_episode(max_standstill=...): the car counts as standing while it stays this close to one point
+STANDSTILL_RADIUS = 0.05
+
 
 def follower_config(scenario: Scenario, controller: str, vehicle: VehicleParams, **overrides) -> FollowerConfig:
     """The follower a scenario runs: its side, speed and distance; reproducible solver bounds."""
@@ -276,14 +286,77 @@ def follower_config(scenario: Scenario, controller: str, vehicle: VehicleParams,
                           controller=controller, vehicle=vehicle, **overrides)
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """How a run is simulated beyond its scenario (`mpc-wall sim` / `compare`: --vehicle, --plant, --realtime).
+
+    The defaults are the suite's: the MIT racecar, the kinematic plant, the MPC's cap per solve lifted to
+    SIM_SOLVER_TIME_LIMIT (deterministic results).
+
+    Attributes:
+        vehicle: vehicle preset name (models.params.PRESETS: "mit_racecar", "f1tenth"); the simulated car and the
+            follower's model alike.
+        plant: "kinematic" or "single_track" (sim.dynamics.PLANTS).
+        realtime: the MPC keeps its real wall-clock cap per solve (MPCConfig().time_limit [s]) instead of
+            SIM_SOLVER_TIME_LIMIT: what the car does, but results then depend on the machine's load.
+    """
+
+    vehicle: str = "mit_racecar"
+    plant: str = "kinematic"
+    realtime: bool = False
+
+    def __post_init__(self) -> None:
+        from mpc_wall.models.params import PRESETS
+        from mpc_wall.sim.dynamics import PLANTS
+
+        if self.vehicle not in PRESETS:
+            raise ValueError(f"RunSettings.vehicle must be one of {sorted(PRESETS)}, got {self.vehicle!r}")
+        if self.plant not in PLANTS:
+            raise ValueError(f"RunSettings.plant must be one of {PLANTS}, got {self.plant!r}")
+        if not isinstance(self.realtime, bool):
+            raise ValueError(f"RunSettings.realtime must be a bool, got {self.realtime!r}")
+
+    def vehicle_params(self) -> VehicleParams:
+        from mpc_wall.models.params import preset
+
+        return preset(self.vehicle)
+
+    def sim_config(self, seed: int = 0, keep_scans: bool = False) -> SimConfig:
+        """The simulator settings (the scenario's LiDAR) with this vehicle and plant."""
+        return SimConfig(dynamics=DynamicsConfig(plant=self.plant), vehicle=self.vehicle_params(), seed=seed,
+                         keep_scans=keep_scans)
+
+    def follower_config(self, scenario: Scenario, controller: str) -> FollowerConfig:
+        """The follower of `scenario` with this vehicle and the solver cap of `realtime`."""
+        mpc = MPCConfig() if self.realtime else MPCConfig(time_limit=SIM_SOLVER_TIME_LIMIT)
+        return follower_config(scenario, controller, self.vehicle_params(), mpc=mpc)
+
+
+def start_clearance(scenario: Scenario, vehicle: VehicleParams) -> float:
+    """Body -> nearest obstacle at the scenario's start pose and t = 0 [m] (<= 0: the car starts in a wall)."""
+    return Footprint(vehicle).clearance(np.asarray(scenario.start, dtype=float), scenario.scene, 0.0)
+
+
 def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | None = None,
                 follower: WallFollower | None = None, max_time: float | None = None,
-                faults: FaultConfig | None = None) -> RunLog:
+                faults: FaultConfig | None = None, measured_speed: bool = True,
+                max_standstill: float | None = None) -> RunLog:
     """Run one scenario closed loop with the given controller ("pd" or "mpc").
+
+    measured_speed: the follower gets the plant's speed (as the ROS node does from odometry); False runs it
+    without (`speed=None`: what a user of the bare library API gets). The safety check always gets it.
+
+    max_standstill [s] (None = never): end the run early (end_reason "standstill") once the rear axle has stayed
+    within STANDSTILL_RADIUS of one point for that long: a car held or stalled that long will not finish, and
+    simulating it to the time limit only costs time (sim.generalise; choose it longer than any person stands).
 
     faults (sim.faults.FaultConfig; None = none, the nominal loop): corrupted or lost scans go to the follower
     and to the safety check alike (the safety check stays last in the command path), forced solver failures,
     extra scan latency / jitter, a slower steering servo; log.faults counts what was injected.
+
+    The run ends on a collision (cfg.stop_on_collision), at the finish gate, on entering the end area
+    (scenario.finish_area: the rear axle moves from outside the circle to inside it, after min_travel) or at
+    the time limit.
 
     The ground-truth metrics (true wall distance, grader distance, gate times) are computed
     after the loop from the logged poses and noise-free scans, vectorised over the run."""
@@ -292,13 +365,16 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
     if follower is None:
         follower = WallFollower(follower_config(scenario, controller, veh))
     monitor = SafetyMonitor(veh, follower.config.safety)
-    sim = Simulator(scenario.scene, CarState(*scenario.start, speed=0.0), cfg, scenario.lidar)
+    start = CarState(*scenario.start, speed=min(scenario.start_speed, veh.max_speed),
+                     steering=max(-veh.max_steering_angle, min(veh.max_steering_angle, scenario.start_steering)))
+    sim = Simulator(scenario.scene, start, cfg, scenario.lidar)
     lid = sim.lidar_config
     angles = sim.lidar.angles
     angle_min, angle_inc, range_min, range_max = lid.angle_min, lid.angle_increment, lid.range_min, lid.range_max
     log = RunLog(scenario.name, controller, sim.dt, angle_min=angle_min, angle_increment=angle_inc)
     n_gates = scenario.gates.shape[0]
     finish = np.asarray(scenario.finish, dtype=float) if scenario.finish is not None else None
+    area = scenario.finish_area  # (x, y, radius) [m]: finished when the rear axle enters the circle
     t_end = scenario.max_time if max_time is None else max_time
     inj = FaultInjector(faults, lid, veh, follower, sim) if faults is not None else None
     obs = sim.reset()
@@ -313,6 +389,8 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
     path_y = [obs.state.y]
     path_t = [obs.t]
     px, py = obs.state.x, obs.state.y
+    in_area = area is not None and math.hypot(px - area[0], py - area[1]) <= area[2]
+    still_x, still_y, still_t = px, py, obs.t  # where and since when the car has stood (max_standstill)
     end = "timeout"
     perf = time.perf_counter
     for k in range(n_steps):
@@ -326,7 +404,7 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
             hold = False
             w0 = perf()
             cmd = follower.step(ranges, angle_min, angle_inc, t, range_min=range_min, range_max=range_max,
-                                speed=st.speed)
+                                speed=st.speed if measured_speed else None)
             latency = perf() - w0
             verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle)
         drive_speed = 0.0 if verdict.stop else cmd.speed
@@ -369,6 +447,18 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
             log.finished_at = obs.t
             end = "finished"
             break
+        if area is not None:
+            was_in, in_area = in_area, math.hypot(x - area[0], y - area[1]) <= area[2]
+            if not was_in and log.travelled >= scenario.min_travel and _enters((px, py), (x, y), area):
+                log.finished_at = obs.t
+                end = "finished"
+                break
+        if max_standstill is not None:
+            if math.hypot(x - still_x, y - still_y) > STANDSTILL_RADIUS:
+                still_x, still_y, still_t = x, y, obs.t
+            elif obs.t - still_t >= max_standstill:
+                end = "standstill"
+                break
         px, py = x, y
     n = len(log.t)
     log.true_distance = true_wall_distances(scenario, np.array(lxs), np.array(lys), side_ranges[:n], side_angles)

@@ -7,7 +7,8 @@ Summary:
     post-corner error: mean |e| over POST_WINDOW s after each corner gate is crossed [m]
     settling time: time after the gate until |e| stays <= SETTLE_TOL to the next gate / the end [s]
     minimum clearance of the body [m], collision, safety-stop count (rising edges), stopped time [s]
-    completion: finish gate crossed (or time limit survived when the scenario has none), no collision
+    completion: finish gate crossed or end area entered (or time limit survived when the scenario has
+                neither), no collision
     steering rate  (delta_k - delta_{k-1}) / dt of the ACTUAL wheel angle [rad/s]: RMS and max
     lateral jerk   d/dt (v^2 tan(delta) / L) [m/s^3]: RMS
     controller latency: wall-clock time of WallFollower.step [ms]: mean, p95, max; MPC solve time [ms]
@@ -105,7 +106,7 @@ def summarise(log: RunLog, scenario: Scenario, vehicle: VehicleParams | None = N
     out["safety_reasons"] = dict(reasons)
     out["min_clearance"] = _f(log.clearance.min()) if log.clearance.size else None
     out["collision"] = bool(log.collided)
-    if scenario.finish is not None:
+    if scenario.finish is not None or scenario.finish_area is not None:
         completed = log.end_reason == "finished"
     else:
         completed = (log.end_reason == "timeout" and log.travelled >= scenario.min_travel)

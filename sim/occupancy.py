@@ -137,40 +137,76 @@ def threshold_image(pixels: np.ndarray, negate: bool, occupied_thresh: float, fr
     return state
 
 
+class MapError(ValueError):
+    """A map_server map that cannot be loaded; the message is one line naming the file and the field."""
+
+
+def _map_number(path: Path, meta: dict, key: str, default: float | None = None) -> float:
+    value = meta.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MapError(f"{path}: {key} must be a finite number, got {value!r}")
+    return float(value)
+
+
 def load_map(yaml_path: str | Path) -> OccupancyMap:
-    """Load a map_server YAML (+ its image). Raises ValueError on bad fields, naming them."""
+    """Load a map_server YAML (+ its image).
+
+    Every failure raises MapError (a ValueError) with one line naming the file and what is wrong: the YAML
+    missing or unreadable, not YAML, not a mapping, a field missing or malformed (origin must be [x, y, yaw]:
+    three numbers, as nav2_map_server requires), the image missing or not an image."""
     import yaml
-    from PIL import Image
+    from PIL import Image, UnidentifiedImageError
 
     path = Path(yaml_path)
-    with path.open() as f:
-        meta = yaml.safe_load(f)
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapError(f"{path}: cannot read the map YAML ({getattr(exc, 'strerror', None) or exc})") from None
+    try:
+        meta = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise MapError(f"{path}: not valid YAML{where}: {problem}") from None
     if not isinstance(meta, dict):
-        raise ValueError(f"{path}: not a map YAML")
+        raise MapError(f"{path}: not a map YAML (expected a mapping with image, resolution, origin)")
     for key in ("image", "resolution", "origin"):
         if key not in meta:
-            raise ValueError(f"{path}: missing field {key!r}")
-    res = float(meta["resolution"])
-    if not (math.isfinite(res) and res > 0):
-        raise ValueError(f"{path}: resolution must be > 0, got {meta['resolution']!r}")
+            raise MapError(f"{path}: missing field {key!r}")
+    res = _map_number(path, meta, "resolution")
+    if res <= 0:
+        raise MapError(f"{path}: resolution must be > 0, got {meta['resolution']!r}")
     origin = meta["origin"]
-    if not isinstance(origin, (list, tuple)) or len(origin) not in (2, 3):
-        raise ValueError(f"{path}: origin must be [x, y, yaw], got {origin!r}")
-    origin = (float(origin[0]), float(origin[1]), float(origin[2]) if len(origin) == 3 else 0.0)
-    negate = bool(int(meta.get("negate", 0)))
-    occ_t = float(meta.get("occupied_thresh", 0.65))
-    free_t = float(meta.get("free_thresh", 0.196))
+    if (not isinstance(origin, (list, tuple)) or len(origin) != 3
+            or not all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in origin)):
+        raise MapError(f"{path}: origin must be [x, y, yaw] (three numbers [m, m, rad]), got {origin!r}")
+    origin = (float(origin[0]), float(origin[1]), float(origin[2]))
+    negate = meta.get("negate", 0)
+    if negate not in (0, 1) or isinstance(negate, float):
+        raise MapError(f"{path}: negate must be 0 or 1, got {negate!r}")
+    occ_t = _map_number(path, meta, "occupied_thresh", 0.65)
+    free_t = _map_number(path, meta, "free_thresh", 0.196)
     if not 0.0 <= free_t <= occ_t <= 1.0:
-        raise ValueError(f"{path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_t}, {occ_t}")
+        raise MapError(f"{path}: need 0 <= free_thresh <= occupied_thresh <= 1, got {free_t}, {occ_t}")
     mode = str(meta.get("mode", "trinary"))
     if mode not in ("trinary", "scale"):
-        raise ValueError(f"{path}: mode {mode!r} not supported (trinary, scale)")
+        raise MapError(f"{path}: mode {mode!r} not supported (trinary, scale)")
+    if not isinstance(meta["image"], str) or not meta["image"]:
+        raise MapError(f"{path}: image must be a file name, got {meta['image']!r}")
     image_path = Path(meta["image"])
     if not image_path.is_absolute():
         image_path = path.parent / image_path
-    with Image.open(image_path) as im:
-        pixels = np.asarray(im.convert("RGBA") if im.mode in ("P", "LA") else im)
-    state_img = threshold_image(pixels, negate, occ_t, free_t)
+    if not image_path.is_file():
+        raise MapError(f"{path}: image {meta['image']!r} not found (looked for {image_path.absolute()})")
+    try:
+        with Image.open(image_path) as im:
+            pixels = np.asarray(im.convert("RGBA") if im.mode in ("P", "LA") else im)
+    except (OSError, UnidentifiedImageError, ValueError) as exc:
+        raise MapError(f"{path}: cannot read image {image_path}: {exc}") from None
+    if pixels.ndim not in (2, 3) or pixels.size == 0:
+        raise MapError(f"{path}: image {image_path} is not a 2-D picture (shape {pixels.shape})")
+    state_img = threshold_image(pixels, bool(negate), occ_t, free_t)
     state = np.ascontiguousarray(state_img[::-1])  # row 0 = bottom of the map
     return OccupancyMap(occupied=state != 0, resolution=res, origin=origin, state=state, name=str(path))
 

@@ -6,13 +6,19 @@ Topics (ROS 2 Jazzy types, stamps = simulated time from 0 s):
     /odom   nav_msgs/msg/Odometry                  ground-truth rear-axle pose and speed, "map" -> "base_link"
 
 `rosbags` is optional (pip install rosbags); it is imported only here. The bag is
-a directory (metadata.yaml + <name>.mcap) as ros2 bag writes it; Foxglove and
-PlotJuggler open the .mcap file directly.
+the one file asked for, NAME.mcap (rosbag2's MCAP storage: the file carries its own
+schemas and channels). rosbags writes a directory (metadata.yaml + NAME.mcap) as
+`ros2 bag record` does; it is written in a temporary directory next to the target and
+its .mcap file moved to the path asked for. Foxglove, PlotJuggler, `ros2 bag info/play
+NAME.mcap` (rosbag2 opens a single storage file) and rosbags >= 0.11 read it as it is.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -30,19 +36,52 @@ ackermann_msgs/AckermannDrive drive
 """
 
 
-def write_bag(log: RunLog, path: str | Path, range_min: float, range_max: float) -> Path:
-    """Write the run (needs a log made with SimConfig(keep_scans=True)) -> the bag directory."""
+def check_bag_path(path: str | Path) -> Path:
+    """The bag file a run may be recorded to -> Path; ValueError (one line) unless it ends in .mcap, does not
+    exist yet (never overwritten), its directory exists, and rosbags is installed. Cheap: call it before the run."""
+    path = Path(path)
+    if path.suffix != ".mcap":
+        raise ValueError(f"the bag must be a .mcap file, got {str(path)!r}")
+    if path.exists() or path.is_symlink():
+        raise ValueError(f"{path} exists; a recording never overwrites one")
+    parent = path.parent
+    if not parent.is_dir():
+        raise ValueError(f"the directory of {path} does not exist ({parent})")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"cannot write to {parent}")
     try:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-    except ImportError as exc:  # pragma: no cover - depends on the optional extra
-        raise RuntimeError("recording needs the optional 'rosbags' package: pip install rosbags") from exc
+        import rosbags.rosbag2  # noqa: F401
+    except ImportError:
+        raise ValueError("recording needs the optional 'rosbags' package: pip install rosbags") from None
+    return path
+
+
+def write_bag(log: RunLog, path: str | Path, range_min: float, range_max: float) -> Path:
+    """Write the run (needs a log made with SimConfig(keep_scans=True)) to the file `path` (NAME.mcap; see
+    check_bag_path) -> path."""
     if len(log.scans) != len(log.t):
         raise ValueError("the run was not made with SimConfig(keep_scans=True)")
-    path = Path(path)
-    bag_dir = path.with_suffix("") if path.suffix == ".mcap" else path
-    if bag_dir.exists():
-        raise ValueError(f"{bag_dir} exists; rosbag2 will not overwrite it")
+    path = check_bag_path(path)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.stem}.", dir=path.parent))  # same file system: a rename
+    try:
+        bag_dir = tmp / path.stem
+        _write(log, bag_dir, range_min, range_max)
+        files = sorted(bag_dir.glob("*.mcap"))
+        if len(files) != 1:
+            raise RuntimeError(f"rosbags wrote {len(files)} .mcap files, expected one")
+        if path.exists():
+            raise ValueError(f"{path} appeared while recording; a recording never overwrites one")
+        os.replace(files[0], path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return path
+
+
+def _write(log: RunLog, bag_dir: Path, range_min: float, range_max: float) -> None:
+    """The rosbag2 directory bag_dir (metadata.yaml + bag_dir.name.mcap)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     ts = get_typestore(Stores.ROS2_JAZZY)
     types = {}
     types.update(get_types_from_msg(_ACKERMANN_DRIVE, "ackermann_msgs/msg/AckermannDrive"))
@@ -90,4 +129,3 @@ def write_bag(log: RunLog, path: str | Path, range_min: float, range_max: float)
                             pose=PoseWithCov(pose=pose, covariance=np.zeros(36)),
                             twist=TwistWithCov(twist=twist, covariance=np.zeros(36)))
             writer.write(c_odom, ns, ts.serialize_cdr(odom, Odometry.__msgtype__))
-    return bag_dir

@@ -11,6 +11,8 @@ Outputs in the chosen directory:
 
 Runs are independent processes (multiprocessing, one task per scenario x
 controller); each worker builds its scenario by name, so nothing heavy is pickled.
+`compare_world` writes the same outputs for the controllers on one given Scenario
+(one's own map or world file: `mpc-wall compare --map/--world`; the Scenario is pickled).
 """
 
 from __future__ import annotations
@@ -47,12 +49,13 @@ def mpc_status() -> tuple[bool, str]:
     return True, "ok"
 
 
-def run_result(log, scenario, wall: float | None = None) -> dict:
+def run_result(log, scenario, wall: float | None = None, vehicle=None) -> dict:
     """A finished RunLog -> {"metrics": sim.metrics.summarise (+ wall_time [s] and realtime_factor when the
-    episode's wall-clock time `wall` is given), "trace": the path and error, thinned to <= _TRACE_POINTS}."""
+    episode's wall-clock time `wall` is given), "trace": the path and error, thinned to <= _TRACE_POINTS}.
+    vehicle: the run's VehicleParams (lateral jerk uses its wheelbase; None = the MIT racecar)."""
     from mpc_wall.sim.metrics import summarise
 
-    m = summarise(log, scenario)
+    m = summarise(log, scenario, vehicle)
     if wall is not None:
         m["wall_time"] = wall
         m["realtime_factor"] = (m["duration"] or 0.0) / wall if wall > 0 else None
@@ -64,20 +67,31 @@ def run_result(log, scenario, wall: float | None = None) -> dict:
     return {"metrics": m, "trace": trace}
 
 
-def run_scenario(scenario, controller: str, seed: int = 0, name: str | None = None) -> dict:
+def run_scenario(scenario, controller: str, seed: int = 0, name: str | None = None, settings=None) -> dict:
     """Run one scenario (a Scenario) -> {"metrics": ..., "trace": ...}; a failing run gives error metrics
-    (named `name`, default scenario.name) and no trace."""
-    from mpc_wall.sim.env import SimConfig, run_episode
+    (named `name`, default scenario.name) and no trace. settings: a sim.env.RunSettings (vehicle, plant,
+    real-time solver cap); None = the suite's defaults."""
+    from mpc_wall import WallFollower
+    from mpc_wall.sim.env import RunSettings, SimConfig, run_episode
 
+    if settings is not None and not isinstance(settings, RunSettings):
+        raise ValueError(f"run_scenario: settings must be a RunSettings or None, got {settings!r}")
     w0 = time.perf_counter()
+    vehicle = None
     try:
-        log = run_episode(scenario, controller, SimConfig(seed=seed + scenario.seed))
+        if settings is None:
+            log = run_episode(scenario, controller, SimConfig(seed=seed + scenario.seed))
+        else:
+            cfg = settings.sim_config(seed + scenario.seed)
+            vehicle = cfg.vehicle
+            follower = WallFollower(settings.follower_config(scenario, controller))
+            log = run_episode(scenario, controller, cfg, follower=follower)
     except Exception as exc:  # noqa: BLE001 - one broken run must not sink the report
         return {"metrics": {"scenario": name or scenario.name, "controller": controller, "group": scenario.group,
                             "error": f"{type(exc).__name__}: {exc}", "failed": True,
                             "desired_distance": scenario.desired_distance, "velocity": scenario.velocity},
                 "trace": None}
-    return run_result(log, scenario, time.perf_counter() - w0)
+    return run_result(log, scenario, time.perf_counter() - w0, vehicle)
 
 
 def run_task(task: tuple[str, str, int]) -> dict:
@@ -153,9 +167,9 @@ def write_markdown(path: Path, results: list[dict], controllers: Sequence[str], 
     lines += [f"- errors are ground truth (LiDAR to the followed wall from the world geometry); post-corner = mean "
               f"abs error over {POST_WINDOW:g} s after each corner gate; settle = time until abs error stays "
               f"<= {SETTLE_TOL:g} m; grader = MIT RSS score 1/(1+(alpha loss)^2), alpha = {GRADER_ALPHA:g} 1/m", ""]
-    suite = [r["metrics"] for r in results if r["metrics"].get("group") == "suite"]
+    suite = [r["metrics"] for r in results if r["metrics"].get("group") != "grid"]
     if suite:
-        lines += ["## Scenario suite", ""]
+        lines += ["## Scenario suite" if all(m.get("group") == "suite" for m in suite) else "## Runs", ""]
         head = ["scenario", "ctrl"] + [h for _, h in _SUITE_COLUMNS]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for m in suite:
@@ -229,6 +243,10 @@ def _draw_world(ax, scenario, bbox=None) -> None:
     if scenario.finish is not None:
         f = scenario.finish
         ax.plot([f[0], f[2]], [f[1], f[3]], color="g", ls="--", lw=1)
+    if scenario.finish_area is not None:
+        cx, cy, r = scenario.finish_area
+        a = np.linspace(0.0, 2.0 * math.pi, 73)
+        ax.plot(cx + r * np.cos(a), cy + r * np.sin(a), color="g", ls="--", lw=1)
 
 
 _COLORS = {"pd": "tab:blue", "mpc": "tab:red"}
@@ -340,13 +358,88 @@ def _grid_plots(plots: Path, grid: list[dict], plt) -> None:
     plt.close(fig)
 
 
-def compare(out: str | Path, quick: bool = False, jobs: int = 2, scenarios: Sequence[str] | None = None,
-            controllers: Sequence[str] | None = None, grid: bool = True, progress: bool = True,
-            seed: int = 0) -> dict:
-    """Run the comparison and write report.md, results.json and plots/ into out."""
+def _world_task(task: tuple) -> dict:
+    """Worker of compare_world: (Scenario, controller, seed, RunSettings) -> run_scenario's result."""
+    scenario, controller, seed, settings = task
+    return run_scenario(scenario, controller, seed, settings=settings)
+
+
+def compare_world(out: str | Path, scenario, controllers: Sequence[str] | None = None, settings=None,
+                  jobs: int = 2, seed: int = 0, progress: bool = True, notes: Sequence[str] = ()) -> dict:
+    """The controllers (default pd and, if it works, mpc) on one scenario, e.g. one's own map or world file
+    (`mpc-wall compare --map/--world`): out/report.md, results.json and plots/ as `compare` writes them.
+    settings: a sim.env.RunSettings (None = the defaults); notes: extra lines for the report's head."""
+    from mpc_wall.sim.env import RunSettings
+
+    settings = settings if settings is not None else RunSettings()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    notes = []
+    notes = list(notes)
+    if controllers is None:
+        ok, why = mpc_status()
+        controllers = ["pd", "mpc"] if ok else ["pd"]
+        if not ok:
+            notes.append(f"MPC not available ({why}); PD only")
+    tasks = [(scenario, c, seed, settings) for c in controllers]
+    w0 = time.perf_counter()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc="runs", unit="run")
+    results: list[dict] = []
+    if jobs <= 1 or len(tasks) == 1:
+        for task in tasks:
+            results.append(_world_task(task))
+            if bar:
+                bar.update()
+    else:  # never fork (see run_all); the Scenario is pickled to the workers
+        ctx = mp.get_context("spawn" if os.name == "nt" else "forkserver")
+        with ctx.Pool(min(jobs, len(tasks))) as pool:
+            for res in pool.imap(_world_task, tasks):
+                results.append(res)
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    wall = time.perf_counter() - w0
+    notes.append(f"{len(results)} runs ({', '.join(controllers)}) on {scenario.name!r} in {wall:.1f} s on "
+                 f"{min(jobs, len(tasks))} process(es); vehicle {settings.vehicle}, plant {settings.plant}, "
+                 f"{'real-time MPC cap' if settings.realtime else 'MPC cap lifted (deterministic)'}")
+    write_plots(out, results, {scenario.name: scenario})
+    write_markdown(out / "report.md", results, controllers, notes)
+    payload = {"controllers": list(controllers), "quick": False, "seed": seed, "notes": notes,
+               "world": {"name": scenario.name, "description": scenario.description,
+                         "start": list(scenario.start), "end_area": scenario.finish_area,
+                         "time_limit": scenario.max_time, "side": scenario.side, "velocity": scenario.velocity,
+                         "desired_distance": scenario.desired_distance, "vehicle": settings.vehicle,
+                         "plant": settings.plant, "realtime": settings.realtime},
+               "runs": [r["metrics"] for r in results]}
+    (out / "results.json").write_text(json.dumps(payload, indent=1, allow_nan=False))
+    return payload
+
+
+def report_plan(path: str | Path) -> set[tuple[str, str]] | None:
+    """The (scenario, controller) runs of the report in directory `path` (its results.json); None when there
+    is none. Raises ValueError when results.json exists but cannot be read as a report."""
+    f = Path(path) / "results.json"
+    if not f.exists():
+        return None
+    try:
+        runs = json.loads(f.read_text())["runs"]
+        return {(str(m["scenario"]), str(m["controller"])) for m in runs}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{f} is not a report's results.json ({type(exc).__name__}: {exc})") from None
+
+
+def compare(out: str | Path, quick: bool = False, jobs: int = 2, scenarios: Sequence[str] | None = None,
+            controllers: Sequence[str] | None = None, grid: bool = True, progress: bool = True,
+            seed: int = 0, notes: Sequence[str] = ()) -> dict:
+    """Run the comparison and write report.md, results.json and plots/ into out (notes: extra lines for the
+    report's head)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    notes = list(notes)
     if controllers is None:
         ok, why = mpc_status()
         controllers = ["pd", "mpc"] if ok else ["pd"]

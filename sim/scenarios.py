@@ -36,8 +36,8 @@ inside corner for the followed side (right wall, left turn); the mirror image
 
 Corners (and the step's edges) carry a gate: a segment from the corner along the
 bisector into the free space; crossing it starts the "post-corner" window of the
-metrics. A run is complete when the car crosses the finish gate after travelling
-at least min_travel [m] (or, without a finish gate, survives max_time).
+metrics. A run is complete when the car crosses the finish gate (or enters the end area,
+`finish_area`) after travelling at least min_travel [m] (or, with neither, survives max_time).
 """
 
 from __future__ import annotations
@@ -72,12 +72,17 @@ class Scenario:
             obstacle on the followed side (a dense noise-free fan).
         gates: corner gates (n, 4) [m].
         finish: finish gate (x0, y0, x1, y1) [m] or None.
-        min_travel: distance before the finish gate counts [m].
+        finish_area: end area (x, y, radius) [m] or None: the run finishes when the rear axle enters the
+            circle (from outside it: a start inside the area must leave it first), as the MIT RSS tests'
+            end area; with a finish gate too, whichever comes first.
+        min_travel: distance before the finish gate (or the end area) counts [m].
         max_time: time limit [s].
         lidar: sensor configuration.
         expect_stop: the safety stop is expected to fire (obstacle scenario).
         seed: random seed of the sensor noise.
-        group: "suite" or "grid".
+        group: "suite" or "grid" (or a generated world's family, sim.generator).
+        start_speed: initial speed [m/s] (>= 0).
+        start_steering: initial front-wheel angle [rad].
     """
 
     name: str
@@ -96,6 +101,9 @@ class Scenario:
     expect_stop: bool = False
     seed: int = 0
     group: str = "suite"
+    start_speed: float = 0.0
+    start_steering: float = 0.0
+    finish_area: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.side not in (-1, 1):
@@ -106,7 +114,22 @@ class Scenario:
                 raise ValueError(f"Scenario.{name} must be > 0, got {v!r}")
         if len(self.start) != 3:
             raise ValueError("Scenario.start must be (x, y, theta)")
+        for name in ("start_speed", "start_steering"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"Scenario.{name} must be a finite number, got {v!r}")
+        if self.start_speed < 0.0:
+            raise ValueError(f"Scenario.start_speed must be >= 0, got {self.start_speed!r}")
         object.__setattr__(self, "gates", np.asarray(self.gates, dtype=float).reshape(-1, 4))
+        if self.finish_area is not None:
+            area = self.finish_area
+            if (not isinstance(area, (tuple, list)) or len(area) != 3
+                    or not all(not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+                               for v in area)):
+                raise ValueError(f"Scenario.finish_area must be (x, y, radius) [m] or None, got {area!r}")
+            if area[2] <= 0.0:
+                raise ValueError(f"Scenario.finish_area radius must be > 0 [m], got {area[2]!r}")
+            object.__setattr__(self, "finish_area", tuple(float(v) for v in area))
 
 
 def _gate(corner: tuple[float, float], direction: tuple[float, float], length: float) -> list[float]:

@@ -104,6 +104,9 @@ def test_command_timeout_can_be_changed_at_runtime(start_node, probe):
         ({"scenario": "", "segments": [0.0, 0.0, 5.0, 0.0], "boxes": [1.0, 2.0, 0.4]}, "boxes needs a multiple of 4"),
         ({"scenario": "", "segments": [0.0, 0.0, 5.0, 0.0], "boxes": [1.0, 2.0, 0.4, -0.4]}, "MovingBox.size"),
         ({"scenario": "no_such_scenario"}, "no_such_scenario"),
+        ({"scenario": "", "segments": [-5.0, 0.0, 5.0, 0.0], "start_x": 0.0, "start_y": 0.05, "start_yaw": 0.0},
+         "start pose (0, 0.05, 0) puts the mit_racecar's body into an obstacle"),
+        ({"scenario": "stata", "start_x": 0.0, "start_y": -20.0}, "start pose (0, -20,"),  # off the map
     ],
 )
 def test_invalid_world_exits_with_a_message_and_no_traceback(start_node, params, needle):
@@ -112,3 +115,48 @@ def test_invalid_world_exits_with_a_message_and_no_traceback(start_node, params,
     err = node.stderr()
     assert "invalid configuration" in err and needle in err, err
     assert no_traceback(err), err
+
+
+def _map(tmp_path, **meta) -> str:
+    """A 10 x 4 m corridor map (0.05 m/px, walls along the image's top and bottom); meta overrides YAML fields."""
+    from PIL import Image
+
+    px = np.full((80, 200), 254, dtype=np.uint8)
+    px[:5] = 0
+    px[-5:] = 0
+    Image.fromarray(px).save(tmp_path / "corridor.pgm")
+    fields = {"image": "corridor.pgm", "resolution": 0.05, "origin": "[0.0, 0.0, 0.0]"}
+    fields.update(meta)
+    (tmp_path / "corridor.yaml").write_text("".join(f"{k}: {v}\n" for k, v in fields.items()))
+    return str(tmp_path / "corridor.yaml")
+
+
+@pytest.mark.parametrize(
+    ("meta", "needle"),
+    [
+        ({"origin": "[0.0, 0.0]"}, "origin must be [x, y, yaw]"),
+        ({"image": "gone.pgm"}, "image 'gone.pgm' not found"),
+        ({"resolution": "[0.05"}, "not valid YAML"),
+        (None, "cannot read the map YAML"),
+    ],
+)
+def test_bad_map_exits_with_one_line(start_node, tmp_path, meta, needle):
+    path = _map(tmp_path, **meta) if meta is not None else str(tmp_path / "none.yaml")
+    node = start_node("sim_bridge", {"scenario": "", "map": path, "start_x": 1.0, "start_y": 2.0, "start_yaw": 0.0})
+    assert node.proc.wait(30) == 1, node.output()
+    err = node.stderr()
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: invalid configuration: parameter map: "), err
+    assert needle in lines[0], err
+
+
+def test_own_map_yaml_runs(start_node, probe, tmp_path):
+    scans = probe.subscribe(LaserScan, "/scan", qos_profile_sensor_data)
+    node = start_node("sim_bridge", {"scenario": "", "map": _map(tmp_path), "start_x": 1.0, "start_y": 2.0,
+                                     "start_yaw": 0.0})
+    assert probe.spin_until(lambda: len(scans) >= 2, 30.0), node.output()
+    r = np.asarray(scans[-1].ranges, dtype=float)
+    right = int(np.argmin(np.abs(scans[-1].angle_min + scans[-1].angle_increment * np.arange(r.size) + math.pi / 2)))
+    assert r[right] == pytest.approx(1.75, abs=0.06)  # LiDAR at y = 2, the wall's face at y = 0.25 (one cell)
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()

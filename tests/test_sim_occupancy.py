@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mpc_wall.sim.occupancy import builtin_map, load_map, threshold_image
+from mpc_wall.sim.occupancy import MapError, builtin_map, load_map, threshold_image
 
 
 def _write_map(tmp_path, pixels: np.ndarray, **meta) -> str:
@@ -61,10 +61,39 @@ def test_negate_flag(tmp_path):
 @pytest.mark.parametrize(("meta", "match"), [
     ({"resolution": -1}, "resolution"), ({"origin": "[1]"}, "origin"),
     ({"free_thresh": 0.9}, "free_thresh"), ({"mode": "raw"}, "mode"),
+    ({"origin": [1.0, 2.0]}, r"origin must be \[x, y, yaw\]"),  # nav2_map_server needs all three
+    ({"origin": "[1.0, 2.0, .nan]"}, "origin"), ({"origin": "[1.0, 2.0, abc]"}, "origin"),
+    ({"resolution": "abc"}, "resolution must be a finite number"), ({"negate": 2}, "negate"),
+    ({"occupied_thresh": "high"}, "occupied_thresh"), ({"image": "other.pgm"}, "image 'other.pgm' not found"),
+    ({"image": "[1, 2]"}, "image must be a file name"),
 ])
 def test_bad_fields(tmp_path, meta, match):
-    with pytest.raises(ValueError, match=match):
+    with pytest.raises(MapError, match=match) as exc:
         load_map(_write_map(tmp_path, np.full((2, 2), 254), **meta))
+    assert "\n" not in str(exc.value) and str(tmp_path) in str(exc.value)  # one line naming the file
+
+
+def test_unreadable_files_give_one_line(tmp_path):
+    assert issubclass(MapError, ValueError)
+    cases = []
+    with pytest.raises(MapError, match="cannot read the map YAML") as exc:
+        load_map(tmp_path / "none.yaml")
+    cases.append(exc)
+    (tmp_path / "bad.yaml").write_text("image: [m.pgm\nresolution: 0.1\n")
+    with pytest.raises(MapError, match="not valid YAML at line") as exc:
+        load_map(tmp_path / "bad.yaml")
+    cases.append(exc)
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(MapError, match="not a map YAML") as exc:
+        load_map(tmp_path / "list.yaml")
+    cases.append(exc)
+    path = _write_map(tmp_path, np.full((2, 2), 254))
+    (tmp_path / "m.pgm").write_bytes(b"not an image at all")
+    with pytest.raises(MapError, match="cannot read image") as exc:
+        load_map(path)
+    cases.append(exc)
+    for e in cases:
+        assert "\n" not in str(e.value), str(e.value)
 
 
 def test_stata_basement():
