@@ -6,9 +6,12 @@ Per scan:
   2. perceive: the followed side wall and the wall ahead (mpc_wall.perception),
      with the previous scan's wall, moved by the car's motion since, as the prior
      of the side fit (wall tracking past recesses);
-  3. choose the law: the configured controller ("pd" or "mpc") on a valid wall,
+  3. choose the law: the configured controller ("pd", "mpc" or "pp") on a valid wall,
      the seed's front turn for the PD when a point is close ahead, wall seeking
-     ("no_wall") when the followed side has no trustworthy wall.
+     ("no_wall") when the followed side has no trustworthy wall. "pp" is pure pursuit
+     (mpc_wall.pursuit) on the reference path at the desired distance from the wall
+     (mpc_wall.reference), source "pp"; without a valid path it runs the seed's law
+     (seek "no_wall", "front_turn", or its PD on the fitted wall, reported "pp_no_path").
 `step` never raises on scan content, and the command is always finite and within
 the steering limit and 0 <= speed <= configured velocity.
 """
@@ -25,9 +28,11 @@ from mpc_wall.controllers import bounded, clip_steering, seed_law
 from mpc_wall.models.bicycle import arc_step
 from mpc_wall.models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.perception import FrontWall, WallEstimate, detect_front_wall, fit_side_wall
+from mpc_wall.pursuit import pursue
+from mpc_wall.reference import reference_path
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
-           "mpc", "mpc_shifted", "pd_fallback", "stop")
+           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path")
 
 
 @dataclass(frozen=True)
@@ -45,7 +50,8 @@ class DriveCommand:
         solve_time: MPC solve time [s] (0 for other laws).
         iterations: MPC solver iterations.
         slack: largest soft-constraint violation in the MPC plan [m].
-        predicted_path: MPC plan (x, y) in the rear-axle frame [m], shape (N+1, 2), or None.
+        predicted_path: MPC plan (x, y) in the rear-axle frame [m], shape (N+1, 2), or None; for "pp" the
+            reference path it pursues (mpc_wall.reference), in the same frame.
     """
 
     steering_angle: float
@@ -143,6 +149,8 @@ class WallFollower:
         percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v)
         if self._mpc is not None:
             cmd = self._mpc.command(percept)
+        elif cfg.controller == "pp":
+            cmd = self._pp_command(percept)
         else:
             cmd = self._pd_command(percept)
         return self._bounded(cmd)
@@ -172,6 +180,21 @@ class WallFollower:
         delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config)
         error = p.wall.distance - self.config.desired_distance if p.wall.valid else math.nan
         return DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front)
+
+    def _pp_command(self, p: Percept) -> DriveCommand:
+        """Pure pursuit on the reference path; without a valid path the seed's law (seek / front turn / PD)."""
+        cfg = self.config
+        error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
+        path = reference_path(p.scan, cfg.side, cfg.desired_distance, cfg.vehicle, cfg.reference,
+                              stopping=cfg.safety.stopping, velocity=cfg.velocity)
+        if not path.valid:
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg)
+            return DriveCommand(delta, v, "pp_no_path" if source == "pd" else source, p.stamp, error, p.wall,
+                                p.front)
+        pc = pursue(path, p.speed, cfg, p.scan)
+        veh = cfg.vehicle
+        return DriveCommand(pc.steering_angle, pc.speed, "pp", p.stamp, error, p.wall, p.front,
+                            predicted_path=path.xy + np.array([veh.lidar_x, veh.lidar_y]))
 
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
         return DriveCommand(clip_steering(self._last_steering, self.config.vehicle.max_steering_angle),

@@ -118,7 +118,7 @@ def run(sim_time: float = 20.0, controller: str = "pd", grid_map: bool = True,
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="mpc-wall bench-sim", description=__doc__.splitlines()[0])
     ap.add_argument("--time", type=float, default=20.0, help="simulated seconds per case [s]")
-    ap.add_argument("--controller", default="pd", choices=("pd", "mpc"))
+    ap.add_argument("--controller", default="pd", choices=("pd", "mpc", "pp"))
     ap.add_argument("--no-map", action="store_true", help="skip the occupancy-map cases")
     ap.add_argument("--no-jitter", action="store_true", help=f"skip the {JITTER_SEGMENTS}-segment corridor cases")
     args = ap.parse_args(argv)

@@ -340,8 +340,11 @@ def _given_world_options(args: argparse.Namespace) -> list[str]:
 
 
 # -- commands ---------------------------------------------------------------------------------------------------
+#: compare's controllers unless --controllers says otherwise (pp: --controllers pd,mpc,pp)
+DEFAULT_COMPARE = ("pd", "mpc")
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from mpc_wall.config import CONTROLLERS
     from mpc_wall.sim.report import compare, compare_world, mpc_status, plan
 
     own = bool(args.map or args.world)
@@ -354,7 +357,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         raise ValueError(f"{', '.join(_given_world_options(args))}: only with --map/--world (the suite's "
                          f"scenarios keep their settings)")
     if own:
-        scenario, settings = _one_world(args, args.controllers or CONTROLLERS)
+        scenario, settings = _one_world(args, args.controllers or DEFAULT_COMPARE)
         out = Path(args.out or f"report/world_{scenario.name}")
         names = [scenario.name]
     else:
@@ -364,7 +367,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     controllers = args.controllers
     if controllers is None:  # decided before the plan check: a PD-only machine's report is a PD-only plan
         ok, why = mpc_status()
-        controllers = CONTROLLERS if ok else ("pd",)
+        controllers = DEFAULT_COMPARE if ok else ("pd",)
         if not ok:
             notes.append(f"MPC not available ({why}); PD only")
     _check_out(out, {(n, c) for n in names for c in controllers}, args.force)
@@ -487,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_compare)
     s = sub.add_parser("sim", help="run one scenario, map or world file")
     s.add_argument("--scenario", default=None, type=_scenario_name, help="a name from `mpc-wall list`")
-    s.add_argument("--controller", default="pd", choices=("pd", "mpc"))
+    s.add_argument("--controller", default="pd", choices=("pd", "mpc", "pp"))
     s.add_argument("--plot", default="", metavar="FILE.png",
                    help="write the path plot here (PNG; the error plot goes next to it as FILE_error.png)")
     s.add_argument("--record", default="", metavar="FILE.mcap",

@@ -1,0 +1,332 @@
+"""The reference path at the desired distance from the followed wall (mpc_wall.reference), on analytic scans."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mpc_wall.config import FollowerConfig, ReferenceConfig
+from mpc_wall.models import VehicleParams
+from mpc_wall.models.lidar import parse_scan
+from mpc_wall.reference import REASONS, ReferencePath, invalid_path, reference_path, stop_speed
+from mpc_wall.safety import StoppingDistance
+from tests.scans import beam_angles, corner_scan, ray_to_line, wall_scan
+
+VEH = VehicleParams()
+CFG = ReferenceConfig()
+TOL = CFG.clearance_tolerance
+
+
+def ray_to_segments(angles, segments):
+    """Range [m] along each beam from the origin to the nearest of the segments (x0, y0, x1, y1) (inf: none)."""
+    c, s = np.cos(angles), np.sin(angles)
+    r = np.full(angles.shape, np.inf)
+    for x0, y0, x1, y1 in segments:
+        ex, ey = x1 - x0, y1 - y0
+        den = c * ey - s * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (x0 * ey - y0 * ex) / den
+            u = (x0 * s - y0 * c) / den
+        hit = (np.abs(den) > 1e-12) & (t > 0.0) & (u >= 0.0) & (u <= 1.0)
+        r = np.where(hit & (t < r), t, r)
+    return r
+
+
+def mirrored(segments, side):
+    """Segments drawn for a wall on the right (side -1), mirrored to the left for side +1."""
+    return list(segments) if side < 0 else [(x0, -y0, x1, -y1) for x0, y0, x1, y1 in segments]
+
+
+def path_of(ranges, a0, inc, side, d=1.0, velocity=None, cfg=CFG, **kw):
+    scan = parse_scan(ranges, a0, inc, range_max=30.0, **kw)
+    return reference_path(scan, side, d, VEH, cfg, velocity=velocity)
+
+
+def seg_distance(p, a, b):
+    """Distance [m] of points p (n, 2) to the segment a-b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return np.hypot(*(p - (a + t[:, None] * ab)).T)
+
+
+# -- straight wall ----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize("side", [-1, 1])
+@pytest.mark.parametrize("increment_sign", [1, -1])
+@pytest.mark.parametrize(("wall", "d"), [(1.0, 1.0), (1.6, 0.7), (0.5, 0.3)])
+def test_straight_wall_gives_the_parallel_line_at_d(n, side, increment_sign, wall, d):
+    angles, a0, inc = beam_angles(n)
+    r = wall_scan(angles, wall, 0.0, side)
+    if increment_sign < 0:  # a clockwise scanner: the same beams listed the other way round
+        r, a0, inc = r[::-1], a0 + inc * (n - 1), -inc
+    p = path_of(r, a0, inc, side, d)
+    assert p.valid and p.reason == "ok"
+    # the line y = side (wall - d), parallel to the wall, from beside the car forwards
+    assert np.max(np.abs(p.xy[:, 1] - side * (wall - d))) < 0.01
+    assert p.xy[0, 0] == pytest.approx(-VEH.lidar_x, abs=0.2)
+    assert p.xy[-1, 0] > 4.0
+    assert np.all(np.diff(p.xy[:, 0]) > 0.0)
+    assert np.max(np.abs(p.kappa)) < 0.02
+    assert p.s[0] == 0.0 and p.s[-1] == pytest.approx(p.xy[-1, 0] - p.xy[0, 0], rel=1e-3)
+    # nothing in the way and the end at the sensor's range limit: no stop, the configured cap
+    assert p.stop_s == math.inf
+    assert np.allclose(p.v_max, VEH.max_speed, rtol=0.0, atol=1e-9)
+
+
+def test_oblique_wall_path_stays_at_d():
+    angles, a0, inc = beam_angles(1081)
+    wall_angle = math.radians(15.0)
+    p = path_of(wall_scan(angles, 1.2, wall_angle, -1), a0, inc, -1, 1.0)
+    assert p.valid
+    # distance to the wall line n . q = c (n from the LiDAR to the wall)
+    nx, ny = math.sin(wall_angle), -math.cos(wall_angle)
+    dist = 1.2 - (p.xy @ np.array([nx, ny]))
+    assert np.max(np.abs(dist - 1.0)) < 0.01
+
+
+def test_noisy_and_dropout_ridden_scan():
+    rng = np.random.default_rng(7)
+    for n, noise in ((100, 0.02), (1081, 0.02), (1081, 0.01)):
+        angles, a0, inc = beam_angles(n)
+        r = wall_scan(angles, 1.0, 0.0, -1) + rng.normal(0.0, noise, n)
+        r[rng.random(n) < 0.08] = np.nan
+        r[rng.random(n) < 0.04] = np.inf
+        p = path_of(r, a0, inc, -1, 1.0)
+        assert p.valid
+        assert np.max(np.abs(p.xy[:, 1])) < 0.06  # within ~3 sigma of the noise after smoothing
+        assert p.xy[-1, 0] > 3.0
+        assert np.all(np.isfinite(p.v_max)) and np.all(p.v_max > 0.0)
+
+
+# -- corners, doorways, walls ending ---------------------------------------------------------------------------
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize("side", [-1, 1])
+def test_inside_corner_path_bends_away_before_the_wall_ahead(n, side):
+    angles, a0, inc = beam_angles(n)
+    front = 5.0
+    p = path_of(corner_scan(angles, 1.0, front, side), a0, inc, side, 1.0)
+    assert p.valid
+    # offsets within d of the wall ahead are dropped: the path never comes closer to it than d - tol
+    assert np.max(p.xy[:, 0]) <= front - 1.0 + TOL
+    # ... it turns away from the followed wall (towards -side) and goes on along the wall ahead
+    assert -side * p.xy[-1, 1] > 1.5
+    assert np.abs(p.xy[-1, 0] - (front - 1.0)) < 0.05
+    # the bend starts before the corner of the offsets (4, 0) and the path keeps >= d - tol from the side wall
+    bend = np.flatnonzero(np.abs(p.xy[:, 1]) > 0.05)[0]
+    assert p.xy[bend, 0] < front - 1.0 - 0.5
+    assert np.min(1.0 + side * -p.xy[:, 1]) >= 1.0 - TOL
+    # the corner is rounded to a radius the car can drive (curvature <= 1 / R_min, a little slack)
+    assert np.max(np.abs(p.kappa)) <= 1.05 / VEH.min_turning_radius
+    assert np.sign(p.kappa[np.argmax(np.abs(p.kappa))]) == -side
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize("side", [-1, 1])
+def test_outside_corner_path_rounds_the_wall_end(n, side):
+    angles, a0, inc = beam_angles(n)
+    end = np.array([2.5, side * 1.0])
+    # the followed wall ends at x = 2.5 and turns away; the far wall of the new corridor 3 m on
+    segs = mirrored([(-10.0, -1.0, 2.5, -1.0), (2.5, -1.0, 2.5, -10.0), (-10.0, 2.0, 5.5, 2.0), (5.5, 2.0, 5.5, -10.0)],
+                    side)
+    r = ray_to_segments(angles, segs)
+    p = path_of(r, a0, inc, side, 1.0)
+    assert p.valid
+    # the wall's end as the beams see it: its last return before the corner
+    scan = parse_scan(r, a0, inc)
+    pts = np.column_stack((scan.x, scan.y))
+    on_wall = (np.abs(pts[:, 1] - end[1]) < 0.01) & (pts[:, 0] <= end[0] + 0.01)
+    last = pts[on_wall][np.argmax(pts[on_wall, 0])]
+    assert np.linalg.norm(last - end) < 0.4
+    beyond = p.xy[:, 0] > last[0] + 0.2
+    assert beyond.any()  # it goes round the end ...
+    # ... at the desired distance from it, turning towards the followed side
+    clearance = np.min(np.hypot(p.xy[beyond, None, 0] - pts[:, 0], p.xy[beyond, None, 1] - pts[:, 1]), axis=1)
+    assert np.all(np.abs(clearance - 1.0) <= TOL + 0.01)
+    assert np.all(np.abs(np.hypot(*(p.xy[beyond] - last).T) - 1.0) <= TOL + 0.01)
+    assert side * (p.xy[-1, 1] - p.xy[0, 1]) > 0.5
+    assert np.sign(np.mean(p.kappa[beyond])) == side
+    # it ends on the hidden side of the wall end, near: where the car cannot see on, a stop point
+    assert p.stop_s == pytest.approx(p.s[-1])
+    assert p.v_max[-1] == 0.0
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize(("gap", "d"), [(0.9, 1.0), (0.9, 0.3), (2.0, 1.0)])
+def test_doorway_the_path_goes_on(n, gap, d):
+    angles, a0, inc = beam_angles(n)
+    x0 = 2.0
+    room = [(-10.0, -1.0, x0, -1.0), (x0 + gap, -1.0, 20.0, -1.0), (x0, -1.0, x0, -4.0),
+            (x0 + gap, -1.0, x0 + gap, -4.0), (x0 - 1.0, -4.0, x0 + gap + 2.0, -4.0), (-10.0, 2.5, 20.0, 2.5)]
+    p = path_of(ray_to_segments(angles, room), a0, inc, -1, d)
+    assert p.valid
+    line = -1.0 + d
+    # past the doorway along the wall, not into the room
+    assert p.xy[-1, 0] > x0 + gap + 1.0
+    assert np.abs(p.xy[-1, 1] - line) < 0.02
+    # a dip no deeper than the gap allows: the eroded free space of two jambs gap apart (and no more
+    # than 5 cm where the gap is bridged)
+    dip = line - np.min(p.xy[:, 1])
+    allowed = d - math.sqrt(max(d * d - (gap / 2.0) ** 2, 0.0)) if gap < 2.0 * d else 0.0
+    assert dip <= allowed + 0.05
+
+
+def test_circle_wall_curvature_is_one_over_radius_minus_d():
+    radius, d = 3.0, 1.0
+    angles, a0, inc = beam_angles(1081)
+    # a circular wall round (0, radius - 1): the LiDAR 1 m inside it, the wall on the right, bending left
+    th = np.linspace(-math.pi, math.pi, 721)
+    cx, cy = 0.0, radius - 1.0
+    segs = [(cx + radius * math.cos(a), cy + radius * math.sin(a), cx + radius * math.cos(b), cy + radius * math.sin(b))
+            for a, b in zip(th[:-1], th[1:], strict=True)]
+    p = path_of(ray_to_segments(angles, segs), a0, inc, -1, d)
+    assert p.valid and p.length > 2.0
+    mid = (p.s > 0.5) & (p.s < p.s[-1] - 0.5)
+    assert np.median(p.kappa[mid]) == pytest.approx(1.0 / (radius - d), rel=0.05)
+    assert np.all(np.abs(np.hypot(p.xy[:, 0] - cx, p.xy[:, 1] - cy) - (radius - d)) < 0.03)
+
+
+# -- speed profile ---------------------------------------------------------------------------------------------
+def test_speed_drops_before_a_sharp_bend_not_in_it():
+    angles, a0, inc = beam_angles(1081)
+    p = path_of(corner_scan(angles, 1.0, 5.0, -1), a0, inc, -1, 1.0, velocity=4.0)
+    i_bend = int(np.argmax(np.abs(p.kappa)))
+    v_bend = math.sqrt(CFG.lateral_accel / abs(p.kappa[i_bend]))
+    assert p.v_max[i_bend] <= v_bend + 1e-9
+    assert p.v_max[0] == pytest.approx(4.0)
+    # decelerating towards the bend at most at cfg.decel: v^2 falls by <= 2 a ds per step
+    before = slice(0, i_bend + 1)
+    dv2 = np.diff(p.v_max[before] ** 2)
+    assert np.all(dv2 >= -2.0 * CFG.decel * np.diff(p.s[before]) - 1e-9)
+    assert np.all(np.diff(p.v_max[before]) <= 1e-12)  # non-increasing into the bend
+    assert p.v_max[i_bend] < 0.6 * p.v_max[0]
+
+
+def test_speed_drops_to_stop_before_the_path_is_blocked():
+    # a dead end 3 m wide: the path turns along the wall ahead and ends d before the far wall
+    angles, a0, inc = beam_angles(1081)
+    r = np.minimum(corner_scan(angles, 1.0, 4.0, -1), ray_to_line(angles, 0.0, 1.0, 2.0))
+    p = path_of(r, a0, inc, -1, 1.0, velocity=4.0)
+    assert p.valid
+    assert math.isfinite(p.stop_s) and p.stop_s == pytest.approx(p.s[-1])
+    assert p.xy[-1, 1] <= 2.0 - 1.0 + TOL  # the far wall cuts the path at d
+    stopping = StoppingDistance()
+    bumper = VEH.front_overhang
+    expected = stop_speed(stopping, p.stop_s - p.s - bumper)
+    assert np.all(p.v_max <= expected + 1e-9)
+    assert p.v_max[-1] == 0.0 and p.v_max[0] < 4.0
+    # at each point the car can still stop with its bumper before the stop point
+    for s, v in zip(p.s, p.v_max, strict=True):
+        if v > 0.0:
+            assert s + bumper + stopping.distance(v) <= p.stop_s + 1e-6
+
+
+def test_speed_drops_before_an_obstacle_beside_the_wall():
+    # a box in the lane, 0.8 m from the followed wall (less than 2 d): the path turns round its free side and
+    # ends behind it, where the car cannot see: a stop point, the profile falls to 0 before it
+    angles, a0, inc = beam_angles(1081)
+    box = [(3.0, -0.2, 3.4, -0.2), (3.0, 0.2, 3.4, 0.2), (3.0, -0.2, 3.0, 0.2), (3.4, -0.2, 3.4, 0.2)]
+    r = ray_to_segments(angles, [(-10.0, -1.0, 20.0, -1.0), (-10.0, 3.0, 20.0, 3.0), *box])
+    p = path_of(r, a0, inc, -1, 1.0, velocity=3.0)
+    assert p.valid
+    assert np.max(p.xy[:, 0]) < 3.4  # not past the box
+    assert np.min(np.hypot(p.xy[:, 0] - 3.0, p.xy[:, 1] - 0.2)) >= 1.0 - TOL - 0.01
+    assert math.isfinite(p.stop_s) and p.v_max[-1] == 0.0
+    assert p.v_max[0] == pytest.approx(3.0)
+    bound = stop_speed(StoppingDistance(), p.stop_s - p.s - VEH.front_overhang)
+    assert np.all(p.v_max <= bound + 1e-9)
+    assert np.max(p.v_max[p.s > p.stop_s - 1.0]) < 1.5
+
+
+def test_path_ending_where_the_car_stands_is_no_path():
+    # a wall across the lane 1 m ahead of the rear axle with d = 1: the offsets stop at the car
+    angles, a0, inc = beam_angles(1081)
+    r = np.minimum(wall_scan(angles, 1.0, 0.0, -1), ray_to_line(angles, 1.0, 0.0, 0.75))
+    r = np.minimum(r, ray_to_line(angles, 0.0, 1.0, 0.9))
+    p = path_of(r, a0, inc, -1, 1.0)
+    assert not p.valid and p.reason in ("too_short", "no_offset")
+
+
+def test_stop_speed_inverts_the_stopping_distance():
+    for model in (StoppingDistance(), StoppingDistance(model="seed"), StoppingDistance(d0=0.0, reaction_time=0.0)):
+        for v in (0.0, 0.3, 1.0, 2.5, 4.0):
+            dist = model.distance(v)
+            assert float(stop_speed(model, np.array([dist]))[0]) == pytest.approx(v, abs=1e-9) or (
+                model.model == "seed" and v * model.time_gain < model.min_distance)
+        assert float(stop_speed(model, np.array([-1.0]))[0]) == 0.0
+
+
+# -- no wall -------------------------------------------------------------------------------------------------------
+def test_no_returns_one_return_wrong_side_give_invalid_paths():
+    angles, a0, inc = beam_angles(1081)
+    assert path_of(np.full(1081, np.nan), a0, inc, -1).reason == "no_returns"
+    one = np.full(1081, np.inf)
+    one[200] = 1.0
+    p = path_of(one, a0, inc, -1)
+    assert not p.valid and p.reason == "no_wall"
+    # a wall on the left only, the right one followed (its part ahead on the left is no followed wall)
+    p = path_of(wall_scan(angles, 1.0, 0.0, 1), a0, inc, -1)
+    assert not p.valid and p.reason in ("no_wall", "no_offset")
+    for q in (p, path_of(one, a0, inc, -1)):
+        assert q.xy.shape == (0, 2) and q.s.shape == q.kappa.shape == q.v_max.shape == (0,)
+
+
+def test_never_raises_on_scan_content():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(3, 1200))
+        angles, a0, inc = beam_angles(n, fov=float(rng.uniform(0.5, 2.0 * math.pi)))
+        r = rng.choice([rng.uniform(0.01, 12.0, n), np.full(n, 2.0), rng.uniform(0.0, 0.5, n)])
+        r = np.where(rng.random(n) < rng.uniform(0.0, 0.5), rng.choice([np.nan, np.inf, -1.0, 0.0]), r)
+        side = int(rng.choice([-1, 1]))
+        d = float(rng.uniform(0.1, 2.0))
+        p = path_of(r, a0, inc, side, d, velocity=float(rng.uniform(0.0, 4.0)))
+        assert p.reason in REASONS
+        if p.valid:
+            assert np.all(np.isfinite(p.xy)) and np.all(np.isfinite(p.kappa))
+            assert np.all((p.v_max >= 0.0) & (p.v_max <= VEH.max_speed))
+            assert np.all(np.diff(p.s) >= 0.0)
+
+
+# -- the dataclasses --------------------------------------------------------------------------------------------
+def test_reference_path_validates_its_fields():
+    e = np.zeros(0)
+    assert invalid_path("no_wall").valid is False
+    with pytest.raises(ValueError, match="ReferencePath.xy"):
+        ReferencePath(np.zeros((3, 3)), np.zeros(3), np.zeros(3), np.zeros(3), True, "ok")
+    with pytest.raises(ValueError, match="ReferencePath.kappa"):
+        ReferencePath(np.zeros((3, 2)), np.zeros(3), np.zeros(2), np.zeros(3), True, "ok")
+    with pytest.raises(ValueError, match="ReferencePath.reason"):
+        ReferencePath(np.zeros((0, 2)), e, e, e, False, "because")
+    with pytest.raises(ValueError, match="ReferencePath.xy"):
+        ReferencePath(np.zeros((1, 2)), np.zeros(1), np.zeros(1), np.zeros(1), True, "ok")
+    with pytest.raises(ValueError, match="ReferencePath.stop_s"):
+        ReferencePath(np.zeros((0, 2)), e, e, e, False, "no_wall", stop_s=math.nan)
+
+
+@pytest.mark.parametrize(("field", "value"), [
+    ("max_range", 0.0), ("point_spacing", -0.1), ("sector_max", 4.0), ("ahead_angle", 1.6), ("lateral_accel", 0.0),
+    ("normal_points", 0), ("normal_points", 1.5), ("curvature_passes", -1), ("max_length", 0.2), ("decel", math.nan),
+    ("max_incidence", 1.6), ("fan_angle", 4.0), ("bridge_gap", -1.0),
+])
+def test_reference_config_names_the_bad_field(field, value):
+    with pytest.raises(ValueError, match=f"ReferenceConfig.{field}"):
+        ReferenceConfig(**{field: value})
+
+
+def test_follower_config_has_reference_and_pursuit():
+    cfg = FollowerConfig(controller="pp")
+    assert isinstance(cfg.reference, ReferenceConfig)
+    with pytest.raises(ValueError, match="FollowerConfig.reference"):
+        FollowerConfig(reference=object())
+    with pytest.raises(ValueError, match="FollowerConfig.pursuit"):
+        FollowerConfig(pursuit=ReferenceConfig())
+
+
+def test_rejects_bad_arguments():
+    angles, a0, inc = beam_angles(100)
+    scan = parse_scan(wall_scan(angles, 1.0, 0.0, -1), a0, inc)
+    with pytest.raises(ValueError, match="side"):
+        reference_path(scan, 0, 1.0, VEH, CFG)
+    with pytest.raises(ValueError, match="desired_distance"):
+        reference_path(scan, -1, 0.0, VEH, CFG)
