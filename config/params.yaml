@@ -12,11 +12,13 @@ wall_follower:
     drive_frame_id: "base_link"  # frame_id of the drive commands (read-only)
     vehicle_preset: "mit_racecar"  # vehicle geometry and limits: mit_racecar or f1tenth (read-only)
     scan_timeout: 0.15  # no scan for this long -> zero speed [s] (6 scans at 40 Hz; 0.6 m at 4 m/s)
+    odom_topic: "/odom"  # nav_msgs/Odometry input: the measured speed (MIT car: /vesc/odom) (read-only)
+    odom_timeout: 0.2  # odometry older than this is not used: the follower gets no speed [s]
     marker_length: 3.0  # length of the drawn wall lines [m]
     side: -1  # followed side, +1 left / -1 right.
     velocity: 1.0  # commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
     desired_distance: 1.0  # LiDAR-to-wall distance to hold [m] (> 0).
-    controller: "mpc"  # "mpc" (default, mpc_wall.mpc) or "pd" (the seed).
+    controller: "mpc"  # "mpc" (default, mpc_wall.mpc), "pd" (the seed) or "pp" (pure pursuit on the reference path).
     pd:
       kp: 2.0  # proportional gain [rad/m] (2.0 in the report).
       kd: 1.0  # derivative gain [rad s/m] (1.0 in the report).
@@ -99,6 +101,31 @@ wall_follower:
       obstacle_wait: 5.0  # after standing this long behind an obstacle it counts as a wall (a static object: the car turns o...
       blocked_speed: 0.25  # below this measured speed the car may be stuck in a corner: with a wall ahead (not an obstacle) t...
       stall_time: 0.5  # the car also counts as stuck when it has stood still for this long although a speed > 0 was comma...
+    reference:
+      sector_max: 2.356194490192345  # the followed side's points are taken from the heading up to this angle towards the side (> pi/2 l...
+      ahead_angle: 0.7853981633974483  # ... and also from the heading up to this angle towards the other side: the wall ahead at an insid...
+      max_range: 6.0  # points farther from the LiDAR than this are not offset [m].
+      reliable_range: 4.0  # a path end nearer to the LiDAR than this is a stop point (the car cannot see on); beyond it the e...
+      point_spacing: 0.25  # the scan outline is resampled at most this far apart before offsetting (closer when d is small: h...
+      normal_points: 2  # the local normal of a point is taken from the outline points this many samples either side (withi...
+      jump_distance: 0.3  # consecutive returns farther apart than this, on a line within 90 deg - max_incidence of the beam ...
+      max_incidence: 1.4835298641951802  # a chord between consecutive returns more oblique to the surface normal than this (seen from the L...
+      clearance_tolerance: 0.05  # an offset point closer than desired_distance - this to any return is dropped [m].
+      bridge_gap: 4.0  # a gap in the followed wall up to this wide, with the wall going on beyond it (a doorway, a side o...
+      fan_angle: 1.5707963267948966  # around a visible wall end the offset turns by this angle about the end (arc of radius d) [rad].
+      link_distance: 0.3  # offset points this close continue the path across dropped points or from one surface to another [m].
+      spacing: 0.1  # the path is resampled at this spacing [m].
+      smoothing: 0.15  # Gaussian smoothing of the path (noise) [m].
+      curvature_passes: 2  # passes of a wider smoothing where the path bends more sharply than 1 / R_min [-].
+      min_length: 0.3  # a shorter path is not valid [m].
+      max_length: 8.0  # the path is cut at this length [m].
+      lateral_accel: 3.0  # the speed profile keeps v^2 |kappa| <= this [m/s^2].
+      decel: 2.0  # the speed profile slows down at most this hard towards a slower stretch [m/s^2].
+      body_margin: 0.05  # a path point closer to a return than half the body width plus this is an obstacle on the path [m].
+    pursuit:
+      lookahead_gain: 0.5  # k_v, lookahead per measured speed [s].
+      lookahead_min: 0.6  # L_min, shortest lookahead [m].
+      lookahead_max: 2.5  # L_max, longest lookahead [m].
 
 safety_controller:
   ros__parameters:

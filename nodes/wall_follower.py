@@ -2,6 +2,9 @@
 
 Topics:
   in   scan_topic (default /scan)   sensor_msgs/LaserScan, sensor-data QoS
+  in   odom_topic (default /odom)   nav_msgs/Odometry (MIT car: /vesc/odom; F1TENTH gym bridge: /odom): the
+                                    measured forward speed twist.twist.linear.x [m/s] goes to WallFollower.step;
+                                    none newer than odom_timeout [s] -> step gets no speed (the library default)
   out  drive_topic (default /drive) ackermann_msgs/AckermannDriveStamped, reliable depth 5
   out  ~/distance_error             std_msgs/Float32 (measured - desired [m], NaN without a wall)
   out  ~/markers                    visualization_msgs/MarkerArray in the scan's frame
@@ -9,7 +12,7 @@ Topics:
   out  /diagnostics                 diagnostic_msgs/DiagnosticArray (1 Hz: law, solve time, fallback counts)
 
 Parameters (MIT RSS compatible): side (+1 left / -1 right), velocity [m/s],
-desired_distance [m], scan_topic, drive_topic; controller ("mpc" | "pd"); and every
+desired_distance [m], scan_topic, drive_topic; controller ("mpc" | "pd" | "pp"); and every
 scalar field of FollowerConfig as a dotted name (pd.kp, front_turn.c_v, perception.*,
 safety.stopping.*, mpc.*). Changes at runtime are validated by building a new
 FollowerConfig and WallFollower in the parameter callback; a rejected value keeps the
@@ -27,6 +30,7 @@ import numpy as np
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -48,7 +52,7 @@ from mpc_wall.nodes.ros_common import (
     stamp_to_sec,
 )
 
-NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",)}
+NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",), "pp": ("pp", "pp_no_path", "front_turn", "no_wall")}
 DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "invalid_scan", "no_returns", "exception", "stale_scan")
 
 # Ranges for the descriptors of the MIT-compatible parameters (the library validates the rest;
@@ -74,11 +78,24 @@ def node_specs() -> list[ParamSpec]:
         ParamSpec("drive_frame_id", "base_link", "frame_id of the drive commands (read-only)"),
         ParamSpec("vehicle_preset", "mit_racecar", "vehicle geometry and limits: mit_racecar or f1tenth (read-only)"),
         ParamSpec("scan_timeout", 0.15, "no scan for this long -> zero speed [s] (6 scans at 40 Hz; 0.6 m at 4 m/s)"),
+        ParamSpec("odom_topic", "/odom", "nav_msgs/Odometry input: the measured speed (MIT car: /vesc/odom) "
+                  "(read-only)"),
+        ParamSpec("odom_timeout", 0.2, "odometry older than this is not used: the follower gets no speed [s]"),
         ParamSpec("marker_length", 3.0, "length of the drawn wall lines [m]"),
     ]
 
 
-READ_ONLY = ("scan_topic", "drive_topic", "drive_frame_id", "vehicle_preset")
+READ_ONLY = ("scan_topic", "drive_topic", "drive_frame_id", "vehicle_preset", "odom_topic")
+
+
+def odometry_speed(msg: Odometry) -> float | None:
+    """The forward speed [m/s] of an Odometry message (twist.twist.linear.x in the child frame, REP 105), or None
+    when it is not a finite number (a broken driver must not become a speed)."""
+    try:
+        v = float(msg.twist.twist.linear.x)
+    except (AttributeError, TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
 
 
 class WallFollowerNode(Node):
@@ -86,7 +103,8 @@ class WallFollowerNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("wall_follower", **kwargs)
-        own = declare_specs(self, node_specs(), ranges={"scan_timeout": (0.01, 60.0)}, read_only=READ_ONLY)
+        own = declare_specs(self, node_specs(), ranges={"scan_timeout": (0.01, 60.0), "odom_timeout": (0.01, 60.0)},
+                            read_only=READ_ONLY)
         base = base_config(own["vehicle_preset"])
         specs = flatten(base, exclude=("vehicle",))
         self._config_names = {s.name for s in specs}
@@ -94,6 +112,10 @@ class WallFollowerNode(Node):
         self.config = rebuild(base, values)  # ValueError -> main() reports the bad params file
         self.follower = WallFollower(self.config)
         self._scan_timeout = float(own["scan_timeout"])
+        self._odom_timeout = float(own["odom_timeout"])
+        self._odom_speed: float | None = None  # last measured speed [m/s] and when it came (monotonic [s])
+        self._odom_time = -math.inf
+        self._speed_used: float | None = None
         self._marker_length = float(own["marker_length"])
         self._frame_id = own["drive_frame_id"]
         self.add_pre_set_parameters_callback(int_to_double_pre_set(self))
@@ -104,6 +126,7 @@ class WallFollowerNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, "~/markers", 1)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(LaserScan, own["scan_topic"], self._on_scan, qos_profile_sensor_data)
+        self.create_subscription(Odometry, own["odom_topic"], self._on_odom, qos_profile_sensor_data)
         self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -123,10 +146,13 @@ class WallFollowerNode(Node):
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Validate the whole set first, then apply it (a rejected set changes nothing)."""
         updates = {p.name: p.value for p in params if p.name in self._config_names}
-        own = {p.name: p.value for p in params if p.name in ("scan_timeout", "marker_length")}
+        own = {p.name: p.value for p in params if p.name in ("scan_timeout", "marker_length", "odom_timeout")}
         ml = own.get("marker_length", self._marker_length)
         if not (isinstance(ml, float) and math.isfinite(ml) and ml > 0.0):
             return SetParametersResult(successful=False, reason="marker_length must be > 0 [m]")
+        ot = own.get("odom_timeout", self._odom_timeout)
+        if not (isinstance(ot, float) and math.isfinite(ot) and ot > 0.0):
+            return SetParametersResult(successful=False, reason="odom_timeout must be > 0 [s]")
         config, follower = self.config, self.follower
         if updates:
             try:
@@ -137,18 +163,35 @@ class WallFollowerNode(Node):
                 return SetParametersResult(successful=False, reason=str(exc))
         self.config, self.follower = config, follower
         self._scan_timeout = float(own.get("scan_timeout", self._scan_timeout))
+        self._odom_timeout = float(ot)
         self._marker_length = float(ml)
         if updates:
             self.get_logger().info(f"parameters updated: {updates}")
         return SetParametersResult(successful=True)
 
-    # -- scans -----------------------------------------------------------------
+    # -- odometry and scans --------------------------------------------------------
+    def _on_odom(self, msg: Odometry) -> None:
+        v = odometry_speed(msg)
+        if v is None:
+            if self._warn("odom"):
+                self.get_logger().warn("odometry without a finite twist.linear.x: ignored")
+            return
+        self._odom_speed, self._odom_time = v, time.monotonic()
+
+    def measured_speed(self) -> float | None:
+        """The odometry's speed [m/s] if it is fresher than odom_timeout, else None."""
+        if self._odom_speed is None or time.monotonic() - self._odom_time > self._odom_timeout:
+            return None
+        return self._odom_speed
+
     def _on_scan(self, msg: LaserScan) -> None:
         self._last_scan = time.monotonic()
+        speed = self.measured_speed()
+        self._speed_used = speed
         try:
             cmd = self.follower.step(
                 scan_ranges(msg), msg.angle_min, msg.angle_increment, stamp_to_sec(msg.header.stamp),
-                angle_max=msg.angle_max, range_min=msg.range_min, range_max=msg.range_max,
+                angle_max=msg.angle_max, range_min=msg.range_min, range_max=msg.range_max, speed=speed,
             )
         except Exception as exc:  # the library should not raise; never let a scan kill the node
             self._publish_stop("exception", msg.header.stamp)
@@ -229,6 +272,8 @@ class WallFollowerNode(Node):
             "solve_time_median [ms]": f"{np.median(st):.3f}" if st.size else "n/a",
             "solve_time_max [ms]": f"{st.max():.3f}" if st.size else "n/a",
             "fallbacks_total": str(fallbacks),
+            "speed_source": "odometry" if self._speed_used is not None else "none (no fresh odometry)",
+            "measured_speed [m/s]": f"{self._speed_used:.3f}" if self._speed_used is not None else "n/a",
         }
         for source, n in sorted(self._counts.items()):
             values[f"count.{source}"] = str(n)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from ackermann_msgs.msg import AckermannDriveStamped
 from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
@@ -228,3 +229,35 @@ def test_integer_values_for_double_parameters_are_accepted_at_startup(start_node
     assert probe.get_parameters("wall_follower", ["velocity", "desired_distance"]) == {
         "velocity": 2.0, "desired_distance": 1.0}
     assert node.interrupt() == 0
+
+
+def test_odometry_speed_reaches_the_follower_and_stale_or_broken_odometry_does_not(start_node, probe):
+    node = start_node("wall_follower", {"controller": "pd", "odom_timeout": 0.3})
+    feed = ScanFeed(probe)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+    odom = probe.publisher(Odometry, "/odom", qos_profile_sensor_data)
+    assert feed.steady(30.0) is not None, node.output()
+
+    def report(speed: float | None) -> dict | None:
+        """Publish odometry (speed [m/s], NaN, or none) and a scan; the latest diagnostics' values."""
+        if speed is not None:
+            msg = Odometry()
+            msg.twist.twist.linear.x = speed
+            odom.publish(msg)
+        feed.pub.publish(feed.corridor())
+        probe.spin(0.05)
+        return {kv.key: kv.value for kv in diagnostics[-1].status[0].values} if diagnostics else None
+
+    def shows(speed: float | None, source: str, value: str):
+        return lambda: (lambda v: v is not None and v["speed_source"].startswith(source)
+                        and v["measured_speed [m/s]"] == value)(report(speed))
+
+    assert probe.spin_until(shows(0.7, "odometry", "0.700"), 15.0), diagnostics[-1:] and diagnostics[-1].status
+    # odometry stops: after odom_timeout the follower gets no speed (the library default), not the stale value
+    assert probe.spin_until(shows(None, "none", "n/a"), 15.0), node.output()
+    # a broken driver (NaN speed) is ignored with a warning; the node keeps answering scans
+    assert probe.spin_until(shows(math.nan, "none", "n/a"), 15.0), node.output()
+    assert probe.spin_until(lambda: "odometry without a finite" in node.output(), 5.0), node.output()
+    assert feed.steady() is not None and node.alive()
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
