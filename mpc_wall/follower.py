@@ -19,63 +19,18 @@ the steering limit and 0 <= speed <= configured velocity.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
+from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-exported (public API)
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import bounded, clip_steering, seed_law
 from mpc_wall.models.bicycle import arc_step
-from mpc_wall.models.lidar import Scan, ScanError, parse_scan
-from mpc_wall.perception import FrontWall, WallEstimate, detect_front_wall, fit_side_wall
+from mpc_wall.models.lidar import ScanError, parse_scan
+from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
 from mpc_wall.reference import reference_path
-
-SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
-           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path")
-
-
-@dataclass(frozen=True)
-class DriveCommand:
-    """One command for the car.
-
-    Attributes:
-        steering_angle: front wheel angle, positive left [rad].
-        speed: forward speed [m/s].
-        source: which law produced it (see SOURCES).
-        stamp: time stamp of the scan it answers [s].
-        distance_error: measured distance - desired [m] (nan without a wall).
-        wall: the side-wall estimate used (None if the scan was unusable).
-        front: the wall ahead (None if the scan was unusable).
-        solve_time: MPC solve time [s] (0 for other laws).
-        iterations: MPC solver iterations.
-        slack: largest soft-constraint violation in the MPC plan [m].
-        predicted_path: MPC plan (x, y) in the rear-axle frame [m], shape (N+1, 2), or None; for "pp" the
-            reference path it pursues (mpc_wall.reference), in the same frame.
-    """
-
-    steering_angle: float
-    speed: float
-    source: str
-    stamp: float = 0.0
-    distance_error: float = math.nan
-    wall: WallEstimate | None = None
-    front: FrontWall | None = None
-    solve_time: float = 0.0
-    iterations: int = 0
-    slack: float = 0.0
-    predicted_path: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class Percept:
-    """What the controllers see of one scan."""
-
-    scan: Scan
-    wall: WallEstimate
-    front: FrontWall
-    stamp: float
-    speed: float
 
 
 class WallFollower:

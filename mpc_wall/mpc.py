@@ -127,6 +127,7 @@ import osqp
 import scipy.linalg
 import scipy.sparse as sp
 
+from mpc_wall.command import DriveCommand, Percept
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import (
     bounded,
@@ -135,7 +136,6 @@ from mpc_wall.controllers import (
     seed_law,
     seek_command,
 )
-from mpc_wall.follower import DriveCommand, Percept
 from mpc_wall.models.bicycle import arc_step
 from mpc_wall.models.lidar import Scan
 from mpc_wall.mpc_config import MPCConfig

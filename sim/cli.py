@@ -432,7 +432,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 
 
 def _cmd_faults(args: argparse.Namespace) -> int:
-    from mpc_wall.sim.faults import campaign
+    from mpc_wall.sim.campaign import campaign
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -449,7 +449,7 @@ def _cmd_faults(args: argparse.Namespace) -> int:
 
 
 def _cmd_stop_test(args: argparse.Namespace) -> int:
-    from mpc_wall.sim.faults import STOP_TEST_SPEEDS, stop_table, stop_test
+    from mpc_wall.sim.campaign import STOP_TEST_SPEEDS, stop_table, stop_test
 
     speeds = args.speeds or STOP_TEST_SPEEDS
     controllers = args.controllers or ("pd", "mpc")

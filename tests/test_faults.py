@@ -1,4 +1,4 @@
-"""Fault injection in the simulator (sim.faults): validation, each fault kind, the fallback chain, scan loss,
+"""Fault injection in the simulator (sim.faults; the campaign: sim.campaign): validation, each fault kind, the fallback chain, scan loss,
 and a small campaign subset with zero collisions and zero unsafe commands. Deterministic seeds, no wall clock."""
 
 from __future__ import annotations
@@ -8,15 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from mpc_wall.sim.campaign import run_fault_task, totals, unsafe_commands
 from mpc_wall.sim.env import SimConfig, run_episode
-from mpc_wall.sim.faults import (
-    CAMPAIGN_FAULTS,
-    SOLVER_FAILURE_KINDS,
-    FaultConfig,
-    run_fault_task,
-    totals,
-    unsafe_commands,
-)
+from mpc_wall.sim.faults import CAMPAIGN_FAULTS, SOLVER_FAILURE_KINDS, FaultConfig
 from mpc_wall.sim.lidar import Lidar
 from mpc_wall.sim.scenarios import make_scenario
 
@@ -216,7 +210,7 @@ def _row(controller: str, end_reason: str, dropouts: int, lost: int, solver: int
 
 
 def test_totals_table_counts_faults_injected_and_finished_runs(tmp_path):
-    from mpc_wall.sim.faults import write_faults_report
+    from mpc_wall.sim.campaign import write_faults_report
 
     rows = [_row("pd", "finished", 10, 3, 0, 100), _row("pd", "timeout", 1, 0, 0, 50),
             _row("pd", "finished", 0, 0, 0, 0),

@@ -91,3 +91,80 @@ def test_sim_imports_no_ros_runtime():
     for path in sorted((ROOT / "sim").rglob("*.py")):
         ros = imported_top_levels(path) & (ROS_MODULES - {"rosbags"})
         assert not ros, f"{path.relative_to(ROOT)} imports ROS modules {sorted(ros)}"
+
+
+def _module_name(path: pathlib.Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts if parts[0] == "mpc_wall" else ["mpc_wall", *parts])
+
+
+def import_graph() -> dict[str, set[str]]:
+    """First-party module -> the first-party modules it imports anywhere in its body (function-level imports
+    included: a lazy import closes a circle as surely as a top-level one)."""
+    files = {_module_name(p): p for folder in ALLOWED for p in sorted((ROOT / folder).rglob("*.py"))}
+    graph: dict[str, set[str]] = {}
+    for name, path in files.items():
+        targets = set()
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                mods = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                mods = [f"{node.module}.{alias.name}" for alias in node.names] + [node.module]
+            else:
+                continue
+            for mod in mods:
+                if mod in files:
+                    targets.add(mod)
+                    break  # `from pkg import module` counts the module, not also the package
+        graph[name] = targets - {name}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_circles():
+    graph = import_graph()
+    assert "mpc_wall.mpc" in graph and "mpc_wall.follower" in graph["mpc_wall.sim.env"] | {"mpc_wall.follower"}
+    assert cycles(graph) == []
+
+
+def test_cycle_finder_finds_a_circle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert cycles({"a": {"b"}, "b": set()}) == []

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import pytest
 
+from mpc_wall.sim.campaign import STOP_TEST_SPEEDS, stop_run
 from mpc_wall.sim.cli import main
-from mpc_wall.sim.faults import STOP_TEST_SPEEDS, stop_run
 
 CASES = [(c, v) for c in ("pd", "mpc") for v in STOP_TEST_SPEEDS]
 
