@@ -32,6 +32,11 @@ from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
 from mpc_wall.reference import reference_path
 
+#: [s] the scan period assumed by the speed estimate when the stamps do not give one (a 40 Hz LiDAR)
+NOMINAL_SCAN_PERIOD = 0.025
+#: [s] the longest gap the speed estimate integrates over at once (after a longer one it has caught up anyway)
+SPEED_DT_MAX = 0.5
+
 
 class WallFollower:
     """Follow a wall from LiDAR scans (one verb: `step`)."""
@@ -54,12 +59,23 @@ class WallFollower:
         self._last_steering = 0.0
         self._prev_wall: WallEstimate | None = None
         self._prev_stamp = math.nan
+        self._v_est = 0.0          # speed estimate [m/s] when step gets no measured speed (a car starts at rest)
+        self._v_cmd = 0.0          # the last commanded speed [m/s]
+        self._speed_stamp = math.nan
+
+    @property
+    def speed_estimate(self) -> float:
+        """The speed [m/s] the last step used: the measured one when given, else the estimate (see `step`)."""
+        return self._v_est
 
     def reset(self) -> None:
-        """Forget the controller's memory (warm starts, fallback counters)."""
+        """Forget the controller's memory (warm starts, fallback counters, the speed estimate)."""
         self._last_steering = 0.0
         self._prev_wall = None
         self._prev_stamp = math.nan
+        self._v_est = 0.0
+        self._v_cmd = 0.0
+        self._speed_stamp = math.nan
         if self._mpc is not None:
             self._mpc.reset()
 
@@ -84,10 +100,15 @@ class WallFollower:
             stamp: scan time [s].
             angle_max: optional, checked for consistency with the count.
             range_min, range_max: sensor limits [m] (range_max defaults to perception.range_max).
-            speed: measured speed [m/s]; defaults to the configured velocity.
+            speed: measured speed [m/s] (odometry). Without it the follower estimates the speed from its own
+                commands through the actuator limits, never from the configured velocity:
+                v <- v + clip(v_cmd - v, -max_decel dt, max_accel dt), dt = the time since the last scan
+                (NOMINAL_SCAN_PERIOD when the stamps do not tell: missing, equal or backwards; at most SPEED_DT_MAX),
+                starting at rest.
         """
         cfg = self.config
         t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
+        v = self._update_speed(t, speed)
         rmax = cfg.perception.range_max if range_max is None else range_max
         try:
             scan = parse_scan(ranges, angle_min, angle_increment, angle_max=angle_max,
@@ -96,7 +117,6 @@ class WallFollower:
             return self._stopped("invalid_scan", t)
         if scan.n_valid == 0:
             return self._stopped("no_returns", t)
-        v = cfg.velocity if speed is None or not math.isfinite(speed) else min(abs(speed), cfg.vehicle.max_speed)
         wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception, prior=self._wall_prior(t, v))
         self._prev_wall = wall if wall.valid else None
         self._prev_stamp = t
@@ -151,7 +171,25 @@ class WallFollower:
         return DriveCommand(pc.steering_angle, pc.speed, "pp", p.stamp, error, p.wall, p.front,
                             predicted_path=path.xy + np.array([veh.lidar_x, veh.lidar_y]))
 
+    def _update_speed(self, t: float, speed: object) -> float:
+        """The speed [m/s] this scan is planned from: the measured one, else the estimate from the commands."""
+        veh = self.config.vehicle
+        try:
+            measured = float(speed) if speed is not None and not isinstance(speed, bool) else math.nan
+        except (TypeError, ValueError):
+            measured = math.nan
+        if math.isfinite(measured):
+            self._v_est = min(abs(measured), veh.max_speed)
+        else:
+            dt = t - self._speed_stamp if math.isfinite(t) and math.isfinite(self._speed_stamp) else math.nan
+            dt = min(dt, SPEED_DT_MAX) if dt > 0.0 else NOMINAL_SCAN_PERIOD  # no, equal or backward stamps
+            dv = self._v_cmd - self._v_est
+            self._v_est = min(veh.max_speed, max(0.0, self._v_est + max(-veh.max_decel * dt, min(veh.max_accel * dt, dv))))
+        self._speed_stamp = t
+        return self._v_est
+
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
+        self._v_cmd = 0.0
         return DriveCommand(clip_steering(self._last_steering, self.config.vehicle.max_steering_angle),
                             0.0, source, stamp if math.isfinite(stamp) else 0.0)
 
@@ -159,6 +197,7 @@ class WallFollower:
         """Last line of defence: finite, within the steering limit and 0 <= speed <= velocity."""
         delta, speed = bounded(cmd.steering_angle, cmd.speed, self.config)
         self._last_steering = delta
+        self._v_cmd = speed
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)

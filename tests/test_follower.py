@@ -15,9 +15,10 @@ def pd_follower(side, velocity=1.0, desired=1.0, **kw):
 
 
 def step_wall(follower, distance, wall_angle=0.0, n=1081):
+    """One scan of a straight wall, the car driving at its configured velocity (measured speed given)."""
     angles, a0, inc = beam_angles(n)
     r = wall_scan(angles, distance, wall_angle, follower.config.side)
-    return follower.step(r, a0, inc, 0.0)
+    return follower.step(r, a0, inc, 0.0, speed=follower.config.velocity)
 
 
 def test_library_api_as_documented():
@@ -78,8 +79,8 @@ def test_front_turn_triggers_at_the_documented_distance(side):
     angles, a0, inc = beam_angles(1081)
     just_inside = corner_scan(angles, d, trigger - 0.02, side)
     just_outside = corner_scan(angles, d, trigger + 0.02, side)
-    cmd_in = f.step(just_inside, a0, inc, 0.0)
-    cmd_out = f.step(just_outside, a0, inc, 0.0)
+    cmd_in = f.step(just_inside, a0, inc, 0.0, speed=v)
+    cmd_out = f.step(just_outside, a0, inc, 0.0, speed=v)
     assert cmd_in.source == "front_turn"
     assert cmd_in.steering_angle == pytest.approx(-side * MAX_STEER)  # away from the followed wall
     assert cmd_out.source == "pd"
@@ -236,3 +237,57 @@ def test_outside_corner_curves_towards_the_lost_wall_not_away(side):
     cmd = f.step(r, a0, inc, 0.0)
     assert cmd.source == "no_wall"
     assert np.sign(cmd.steering_angle) == side
+
+
+# -- the speed estimate without odometry -------------------------------------------------
+def _corridor_scan(n: int = 100):
+    from tests.scans import beam_angles, wall_scan
+
+    angles, a0, inc = beam_angles(n)
+    return np.minimum(wall_scan(angles, 1.0, 0.0, -1), wall_scan(angles, 1.5, 0.0, 1)), a0, inc
+
+
+@pytest.mark.parametrize("controller", ["pd", "mpc"])
+def test_without_measured_speed_the_estimate_follows_the_commands_through_the_actuator_limits(controller):
+    cfg = FollowerConfig(controller=controller, velocity=2.0, side=-1)
+    f = WallFollower(cfg)
+    r, a0, inc = _corridor_scan()
+    veh = cfg.vehicle
+    prev_v, prev_cmd = 0.0, 0.0
+    for k in range(60):  # 1.5 s at 40 Hz
+        cmd = f.step(r, a0, inc, 10.0 + 0.025 * k)
+        v = f.speed_estimate
+        if k == 0:
+            assert v == 0.0  # a car starts at rest, never at the configured velocity
+        else:
+            assert v - prev_v <= veh.max_accel * 0.025 + 1e-12  # never faster than the drive can accelerate
+            assert v <= max(prev_cmd, prev_v) + 1e-12  # ... nor beyond what was commanded
+        prev_v, prev_cmd = v, cmd.speed
+    assert prev_v == pytest.approx(min(2.0, prev_cmd), abs=0.05)  # caught up with the commands
+    # scans stop being usable: the commands are 0 and, from the scan after the first stop, the estimate brakes at
+    # max_decel (each scan is planned from the speed the previous command leads to)
+    f.step(np.full(100, np.nan), a0, inc, 10.0 + 0.025 * 60)
+    prev_v = f.speed_estimate
+    for k in range(61, 65):
+        f.step(np.full(100, np.nan), a0, inc, 10.0 + 0.025 * k)
+        assert f.speed_estimate == pytest.approx(max(0.0, prev_v - veh.max_decel * 0.025), abs=1e-9)
+        prev_v = f.speed_estimate
+
+
+def test_a_measured_speed_overrides_the_estimate_and_missing_stamps_use_the_nominal_period():
+    f = WallFollower(FollowerConfig(controller="pd", velocity=2.0))
+    r, a0, inc = _corridor_scan()
+    f.step(r, a0, inc, 0.0, speed=1.3)
+    assert f.speed_estimate == pytest.approx(1.3)
+    f.step(r, a0, inc, 0.0, speed=np.float32(0.7))
+    assert f.speed_estimate == pytest.approx(0.7)
+    for bad in (math.nan, "fast", True):
+        before = f.speed_estimate
+        f.step(r, a0, inc, 0.0, speed=bad)  # not a speed: the estimate goes on, from the commands
+        assert abs(f.speed_estimate - before) <= f.config.vehicle.max_accel * 0.025 + 1e-12
+    g = WallFollower(FollowerConfig(controller="pd", velocity=2.0))
+    for _ in range(3):  # the same stamp every scan (a caller that passes none): one nominal period each
+        g.step(r, a0, inc)
+    assert g.speed_estimate > 0.0
+    g.reset()
+    assert g.speed_estimate == 0.0

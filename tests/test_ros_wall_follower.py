@@ -75,6 +75,18 @@ class ScanFeed:
         """A fresh corridor scan, answered."""
         return self.answer(self.corridor(), timeout)
 
+    def cruising(self, speed: float, scans: int = 80) -> AckermannDriveStamped | None:
+        """Corridor scans until the command reaches `speed` [m/s] (the last answer; None if it never does).
+
+        Without odometry the follower estimates its speed from its own commands through the actuator limits,
+        starting at rest: the MPC ramps its command up at the drive's acceleration (1 m/s in ~0.35 s), and after
+        a stop it ramps up again."""
+        for _ in range(scans):
+            answer = self.steady()
+            if answer is None or abs(answer.drive.speed - speed) < 1e-3:
+                return answer
+        return None
+
     def error_after(self, msg: LaserScan) -> float:
         """The distance error published right after the drive that answers msg."""
         self.errors.clear()
@@ -178,15 +190,17 @@ BAD_SCANS = {
 def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, probe, controller):
     node = start_node("wall_follower", {"scan_timeout": 0.5, "controller": controller})
     feed = ScanFeed(probe)
-    ok = feed.steady(30.0)
-    assert ok is not None and ok.drive.speed == pytest.approx(1.0), node.output()
+    assert feed.steady(30.0) is not None, node.output()
+    ok = feed.cruising(1.0)
+    assert ok is not None and ok.drive.speed == pytest.approx(1.0, abs=1e-3), node.output()
     for name, make in BAD_SCANS.items():
         answer = feed.answer(make(feed))
         assert answer is not None, (name, node.output())
         assert answer.drive.speed == 0.0, name
         assert math.isfinite(answer.drive.steering_angle) and abs(answer.drive.steering_angle) <= 0.34, name
         assert node.alive(), node.output()
-        assert feed.steady().drive.speed == pytest.approx(1.0), name  # recovers on the next good scan
+        assert feed.steady().drive.speed > 0.0, name  # drives again on the next good scan
+        assert feed.cruising(1.0) is not None, name  # ... and is back at speed
     assert "unusable scan" in node.output()
 
     # stale: no scan for longer than scan_timeout -> zero speed, repeatedly (a late answer to a repeated good
@@ -199,7 +213,8 @@ def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, p
     # the warning is throttled to one per 2 s per kind (a "no scan yet" at start-up counts): wait past that
     assert probe.spin_until(lambda: "no scan for" in node.output(), 5.0), node.output()
     assert all(d.drive.speed == 0.0 for d in feed.drives[-5:])
-    assert feed.steady().drive.speed == pytest.approx(1.0)  # and drives again when scans return
+    assert feed.steady().drive.speed > 0.0  # and drives again when scans return
+    assert feed.cruising(1.0) is not None
 
     assert node.interrupt() == 0
     assert no_traceback(node.stderr()), node.stderr()
