@@ -19,11 +19,12 @@ from launch import LaunchDescription
 PACKAGE = "mpc_wall"
 ARGUMENTS = {
     "params_file": ("", "parameters file (default: the package's config/params.yaml)"),
-    "controller": ("mpc", "wall_follower law: mpc (PD fallback inside) or pd"),
+    "controller": ("mpc", "wall_follower law: mpc (PD fallback inside), pd or pp"),
     "side": ("-1", "followed side: -1 right, +1 left"),
     "velocity": ("1.0", "commanded speed [m/s]"),
     "desired_distance": ("1.0", "LiDAR-to-wall distance [m]"),
     "scan_topic": ("/scan", "LaserScan topic"),
+    "odom_topic": ("/vesc/odom", "Odometry topic: the measured speed for the follower (the VESC's on the MIT car)"),
     "drive_topic": ("/vesc/high_level/input/nav_0", "wall_follower output (the mux's navigation input)"),
     "command_topic": ("/vesc/low_level/ackermann_cmd", "the command going to the motors (safety speed)"),
     "safety_topic": ("/vesc/low_level/input/safety", "the mux's safety input"),
@@ -40,6 +41,7 @@ def _nodes(context):
         "velocity": float(arg["velocity"]),
         "desired_distance": float(arg["desired_distance"]),
         "scan_topic": arg["scan_topic"],
+        "odom_topic": arg["odom_topic"],
         "drive_topic": arg["drive_topic"],
     }
     safety = {
