@@ -113,6 +113,123 @@ def ros_install(tmp_path_factory) -> RosInstall:
     return RosInstall(base / "install", result.stdout + result.stderr)
 
 
+# -- the car's recipe (README, "ROS 2 nodes"): a venv with system site packages ------------------
+#: what the recipe pip-installs into the venv (numba with its llvmlite); the rest comes from apt and ROS
+PIP_ONLY = ("casadi", "osqp", "numba", "llvmlite")
+
+
+def _pip_only(entry: str) -> bool:
+    """Is a site-packages entry (package, module, dist-info, .libs) one of PIP_ONLY's?"""
+    name = entry.split("-")[0].split(".")[0].lower()
+    return name in PIP_ONLY
+
+
+class CarVenv:
+    """The recipe's layers on this machine, in place of Ubuntu 24.04's:
+
+    * the system interpreter's site-packages (apt's python3-numpy, -scipy, -yaml on the car) = the base
+      interpreter of the project venv (sys.base_prefix), seen by a venv made with --system-site-packages;
+    * /opt/ros/jazzy (rclpy, the message packages; PYTHONPATH, AMENT_PREFIX_PATH and LD_LIBRARY_PATH once
+      setup.bash is sourced) = `ros_layer`: the project venv's site-packages without PIP_ONLY, without .pth files
+      and without the editable mpc_wall, put on PYTHONPATH, with the project venv as the ament prefix;
+    * `python -m venv --system-site-packages` + `pip install casadi osqp numba` = `python` and `site`: a venv of
+      the same base interpreter whose site-packages holds PIP_ONLY (linked from the project venv: the files pip
+      would put there, without a download).
+    """
+
+    def __init__(self, base: Path) -> None:
+        self.prefix = base / "mpc_wall_venv"
+        subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(self.prefix)],
+                       check=True, capture_output=True, timeout=120)
+        (self.prefix / "COLCON_IGNORE").touch()
+        self.python = self.prefix / "bin" / "python"
+        self.site = site_packages(self.prefix)
+        self.ros_layer = base / "opt_ros_jazzy" / "site-packages"
+        self.ros_layer.mkdir(parents=True)
+        project_site = site_packages(VENV_PREFIX)
+        for entry in sorted(project_site.iterdir()):
+            name = entry.name
+            if _pip_only(name):
+                (self.site / name).symlink_to(entry)  # "pip install casadi osqp numba" into the venv
+            elif not (name.endswith(".pth") or name.startswith(("__editable__", "mpc_wall"))):
+                (self.ros_layer / name).symlink_to(entry)
+        libs = [str(VENV_PREFIX / "lib")] + sorted(str(p) for p in project_site.glob("ros_*.libs"))
+        #: the environment `source /opt/ros/jazzy/setup.bash` gives (before the workspace's setup.bash)
+        self.env = dict(os.environ)
+        self.env["PYTHONPATH"] = str(self.ros_layer)
+        self.env["AMENT_PREFIX_PATH"] = str(VENV_PREFIX)
+        self.env["LD_LIBRARY_PATH"] = os.pathsep.join(libs + [p for p in os.environ.get("LD_LIBRARY_PATH", "")
+                                                              .split(os.pathsep) if p and p not in libs])
+        self.env["_ROS_WHEELS_BOOTSTRAP_COMPLETE"] = "1"  # the ROS wheels' re-exec: its work is done above
+        self.env["PYTHONUNBUFFERED"] = "1"
+        self.env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+        self.env.pop("VIRTUAL_ENV", None)
+
+    def run(self, code: str, python: Path | str | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
+        """python -c code with this venv's interpreter (or `python`) in the ROS environment (or `env`)."""
+        return subprocess.run([str(python or self.python), "-c", code], env=env or self.env, capture_output=True,
+                              text=True, timeout=120, cwd=self.prefix)
+
+    def install(self, prefix: Path, build: Path) -> RosInstall:
+        """`python -m colcon build` from this venv: colcon's ament_python task runs setup.py with the interpreter
+        colcon runs in (colcon-core's python build task uses sys.executable), so the executables' shebang is this
+        venv's python. -> the install, its environment = the ROS one + `source install/setup.bash`."""
+        result = colcon_install_with(self.python, prefix, build, self.env)
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+        install = RosInstall(prefix, result.stdout + result.stderr)
+        install.env = dict(self.env)
+        install.env["AMENT_PREFIX_PATH"] = os.pathsep.join([str(prefix), self.env["AMENT_PREFIX_PATH"]])
+        install.env["PYTHONPATH"] = os.pathsep.join([str(install.site), self.env["PYTHONPATH"]])
+        return install
+
+
+def colcon_install_with(python: Path | str, prefix: Path, build: Path, env: dict) -> subprocess.CompletedProcess:
+    """colcon_install run by another interpreter (`python`) in the environment env."""
+    site = site_packages(prefix)
+    site.mkdir(parents=True, exist_ok=True)
+    build.mkdir(parents=True, exist_ok=True)
+    env = dict(env, PYTHONPATH=os.pathsep.join(p for p in (str(site), env.get("PYTHONPATH", "")) if p))
+    cmd = [str(python), "setup.py",
+           "egg_info", "--egg-base", str(build),
+           "build", "--build-base", str(build / "build"),
+           "install", "--prefix", str(prefix), "--record", str(build / "install.log"),
+           "--single-version-externally-managed"]
+    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+
+
+#: colcon-python-setup-py's package identification (its _get_setup_information, 0.2.9): setup.py run up to the
+#: configuration, the Distribution's attributes printed with repr and read back with ast.literal_eval. A value
+#: whose repr is not a literal (for example setuptools' SpecifierSet of pyproject's requires-python) makes
+#: `colcon build` fail with "invalid syntax" before it builds anything.
+COLCON_SETUP_INFORMATION = "; ".join([
+    "import sys",
+    "from distutils.core import run_setup",
+    "dist = run_setup('setup.py', script_args=('--dry-run',), stop_after='config')",
+    "skip_keys = ('cmdclass', 'distclass', 'ext_modules', 'metadata')",
+    "data = {key: value for key, value in dist.__dict__.items() if (not key.startswith('_') and not "
+    "callable(value) and key not in skip_keys and key not in dist.display_option_names)}",
+    "data['metadata'] = {k: v for k, v in dist.metadata.__dict__.items() if k not in ('license_files', "
+    "'provides_extras')}",
+    "sys.stdout.buffer.write(repr(data).encode('utf-8'))",
+])
+
+
+def colcon_setup_information(python: Path | str = sys.executable, env: dict | None = None) -> dict:
+    """What colcon reads from setup.py to identify and build the package (raises what colcon would)."""
+    import ast
+    import re
+
+    out = subprocess.run([str(python), "-c", COLCON_SETUP_INFORMATION], cwd=ROOT, env=env, capture_output=True,
+                         timeout=120, check=True)
+    text = out.stdout.decode("utf-8")
+    try:
+        return ast.literal_eval(text)
+    except (SyntaxError, ValueError):
+        bad = sorted(set(re.findall(r"'(\w+)': (<\w+\(.*?\)>)", text)))
+        raise ValueError(f"colcon build cannot read setup.py's configuration (ast.literal_eval of its repr); "
+                         f"not literals: {bad}") from None
+
+
 # -- node processes -----------------------------------------------------------------
 def nest(flat: dict[str, Any]) -> dict[str, Any]:
     """Dotted parameter names -> the nested YAML form of a params file."""

@@ -29,8 +29,8 @@ def _fails(argv, capsys) -> str:
 def no_work(monkeypatch):
     """Every way a command starts its work raises: a refusal must come before any of them."""
     import mpc_wall.sim.bench as bench
-    import mpc_wall.sim.env as env
     import mpc_wall.sim.campaign as faults
+    import mpc_wall.sim.env as env
     import mpc_wall.sim.report as report
 
     def started(*args, **kwargs):
