@@ -68,6 +68,22 @@ class WallFollower:
         """The speed [m/s] the last step used: the measured one when given, else the estimate (see `step`)."""
         return self._v_est
 
+    def applied(self, speed: float) -> None:
+        """Tell the follower the speed [m/s] the drive was actually given after its command (a safety stop, a mux
+        or teleop may have overridden it). Without odometry the speed estimate follows this, not the follower's own
+        command; a value that is not a finite number >= 0 is ignored."""
+        try:
+            v = float(speed)
+        except (TypeError, ValueError):
+            return
+        if math.isfinite(v) and v >= 0.0 and not isinstance(speed, bool):
+            self._v_cmd = min(v, self.config.vehicle.max_speed)
+
+    def inherit_speed(self, other: WallFollower) -> None:
+        """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves
+        must not believe it is at rest)."""
+        self._v_est, self._v_cmd, self._speed_stamp = other._v_est, other._v_cmd, other._speed_stamp
+
     def reset(self) -> None:
         """Forget the controller's memory (warm starts, fallback counters, the speed estimate)."""
         self._last_steering = 0.0
@@ -100,8 +116,9 @@ class WallFollower:
             stamp: scan time [s].
             angle_max: optional, checked for consistency with the count.
             range_min, range_max: sensor limits [m] (range_max defaults to perception.range_max).
-            speed: measured speed [m/s] (odometry). Without it the follower estimates the speed from its own
-                commands through the actuator limits, never from the configured velocity:
+            speed: measured speed [m/s] (odometry). Without it the follower estimates the speed from the commands
+                (its own, or what `applied` reported went to the drive) through the actuator limits, never from
+                the configured velocity:
                 v <- v + clip(v_cmd - v, -max_decel dt, max_accel dt), dt = the time since the last scan
                 (NOMINAL_SCAN_PERIOD when the stamps do not tell: missing, equal or backwards; at most SPEED_DT_MAX),
                 starting at rest.

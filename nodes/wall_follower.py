@@ -158,6 +158,7 @@ class WallFollowerNode(Node):
             try:
                 config = rebuild(self.config, updates)
                 follower = WallFollower(config)  # built once, here, not in the scan callback
+                follower.inherit_speed(self.follower)  # the car keeps moving: keep the speed estimate
             except (ValueError, ImportError, RuntimeError) as exc:
                 self.get_logger().warn(f"rejected {updates}: {exc}")
                 return SetParametersResult(successful=False, reason=str(exc))
@@ -272,8 +273,9 @@ class WallFollowerNode(Node):
             "solve_time_median [ms]": f"{np.median(st):.3f}" if st.size else "n/a",
             "solve_time_max [ms]": f"{st.max():.3f}" if st.size else "n/a",
             "fallbacks_total": str(fallbacks),
-            "speed_source": "odometry" if self._speed_used is not None else "none (no fresh odometry)",
+            "speed_source": "odometry" if self._speed_used is not None else "estimate (no fresh odometry)",
             "measured_speed [m/s]": f"{self._speed_used:.3f}" if self._speed_used is not None else "n/a",
+            "speed_estimate [m/s]": f"{self.follower.speed_estimate:.3f}",
         }
         for source, n in sorted(self._counts.items()):
             values[f"count.{source}"] = str(n)

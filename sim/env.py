@@ -408,6 +408,9 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
             latency = perf() - w0
             verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle)
         drive_speed = 0.0 if verdict.stop else cmd.speed
+        applied = getattr(follower, "applied", None)  # (test doubles of the follower may not have it)
+        if applied is not None and ranges is not None:
+            applied(drive_speed)  # the drive got the safety-checked speed: the speed estimate must know
         lx, ly = sim.lidar.origin((st.x, st.y, st.theta))
         lxs.append(lx)
         lys.append(ly)

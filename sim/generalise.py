@@ -108,6 +108,32 @@ class RunSpec:
     measured_speed: bool = True
     realtime: bool = False
 
+    def __post_init__(self) -> None:
+        from mpc_wall.config import CONTROLLERS as KNOWN
+        from mpc_wall.models.params import PRESETS
+        from mpc_wall.models.validation import require_number
+        from mpc_wall.sim.generator import FAMILIES
+        from mpc_wall.sim.lidar import LIDAR_PRESETS
+
+        for name, value, allowed in (("family", self.family, FAMILIES), ("plant", self.plant, PLANTS),
+                                     ("controller", self.controller, KNOWN), ("vehicle", self.vehicle, PRESETS),
+                                     ("lidar", self.lidar, LIDAR_PRESETS), ("dropout_value", self.dropout_value,
+                                                                            ("nan", "inf"))):
+            if value not in allowed:
+                raise ValueError(f"RunSpec.{name} must be one of {sorted(allowed)}, got {value!r}")
+        for name in ("world_seed", "draw", "start_seed", "sim_seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"RunSpec.{name} must be an int >= 0, got {v!r}")
+        require_number("RunSpec", "velocity", self.velocity, minimum=0.0, strict=True)
+        require_number("RunSpec", "desired_distance", self.desired_distance, minimum=0.0, strict=True)
+        require_number("RunSpec", "lidar_x", self.lidar_x)
+        require_number("RunSpec", "noise_std", self.noise_std, minimum=0.0)
+        require_number("RunSpec", "dropout_prob", self.dropout_prob, minimum=0.0, maximum=1.0)
+        for name in ("use_map", "measured_speed", "realtime"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"RunSpec.{name} must be a bool, got {getattr(self, name)!r}")
+
     @property
     def key(self) -> str:
         """Names the draw (the same for every controller and mode)."""
@@ -117,20 +143,25 @@ class RunSpec:
 def plan(n_worlds: int, seed: int = 0, plants: Sequence[str] = PLANTS, controllers: Sequence[str] = CONTROLLERS,
          measured_speed: bool = True, realtime: bool = False) -> list[RunSpec]:
     """The suite's runs: n_worlds worlds (families in turn), RUNS_PER_WORLD draws each, x plants x controllers.
-    Deterministic in (n_worlds, seed); a plant's draws do not depend on which other plants run."""
+    Deterministic in (n_worlds, seed); every plant and controller gets the same draws."""
+    from mpc_wall.config import CONTROLLERS as KNOWN
     from mpc_wall.sim.generator import FAMILIES
 
-    if n_worlds < 1:
-        raise ValueError(f"worlds must be >= 1, got {n_worlds}")
+    if isinstance(n_worlds, bool) or not isinstance(n_worlds, int) or n_worlds < 1:
+        raise ValueError(f"worlds must be an int >= 1, got {n_worlds!r}")
+    bad = [p for p in plants if p not in PLANTS] + [c for c in controllers if c not in KNOWN]
+    if bad or not plants or not controllers:
+        raise ValueError(f"plan: unknown or no plants / controllers {bad or (list(plants), list(controllers))}; "
+                         f"plants {PLANTS}, controllers {KNOWN}")
     specs: list[RunSpec] = []
     for w in range(n_worlds):
         family = FAMILIES[w % len(FAMILIES)]
         world_seed = seed * 100_003 + w
-        for plant_index, plant in enumerate(PLANTS):
+        for plant in PLANTS:
             if plant not in plants:
                 continue
             for draw in range(RUNS_PER_WORLD):
-                rng = np.random.default_rng([seed, w, plant_index, draw])
+                rng = np.random.default_rng([seed, w, draw])  # the same draw on both plants: paired by plant too
                 v = float(np.round(rng.uniform(*SPEED_RANGE), 2))
                 d = float(np.round(rng.uniform(*DISTANCE_RANGE), 2))
                 vehicle = VEHICLES[int(rng.integers(len(VEHICLES)))]
@@ -227,7 +258,8 @@ def build_run(spec: RunSpec):
     scenario = make_run(world, desired_distance=d, velocity=spec.velocity, vehicle=vehicle,
                         start_seed=spec.start_seed, use_map=spec.use_map, lidar=lidar)
     scenario = replace(scenario, name=spec.key, seed=spec.sim_seed % 1_000_000)
-    sim_config = SimConfig(lidar=lidar, dynamics=DynamicsConfig(plant=spec.plant), vehicle=vehicle, seed=0)
+    sim_config = SimConfig(lidar=lidar, dynamics=DynamicsConfig(plant=spec.plant), vehicle=vehicle,
+                           seed=spec.sim_seed % 1_000_000)
     mpc = MPCConfig() if spec.realtime else MPCConfig(time_limit=SIM_SOLVER_TIME_LIMIT)
     fcfg = follower_config(scenario, spec.controller, vehicle, mpc=mpc)
     return world, scenario, sim_config, fcfg
@@ -347,9 +379,12 @@ def _mean(values) -> float | None:
 
 
 def summarise(rows: Sequence[dict]) -> dict:
-    """{controller: {runs, finished, collisions, safety_stops, timeouts, loops, mean_abs_error_m, p95_abs_error_m,
-    outcomes, by_family, by_plant}} over rows of one mode. safety_stops counts runs held by a stop (outcome
-    "held"); timeouts every run that ended at its time limit (held, stalled, circling or moving)."""
+    """{controller: {runs, finished, collisions, safety_stops, timeouts, not_finished, loops, mean_abs_error_m,
+    p95_abs_error_m, outcomes, by_family, by_plant}} over rows of one mode. safety_stops counts runs held by a stop
+    (outcome "held"); timeouts the runs that reached their time limit while moving (outcome "timeout"); not_finished
+    every run that did not finish. mean_abs_error_m is the mean of the runs' mean |e| (each run counts once),
+    p95_abs_error_m the 95th percentile of |e| over all their scans (long runs weigh more); both over every run,
+    finished or not: `paired_error` compares controllers on the runs both finished."""
     out: dict = {}
     for controller in dict.fromkeys(r["controller"] for r in rows):
         mine = [r for r in rows if r["controller"] == controller]
@@ -369,7 +404,8 @@ def _block(rows: Sequence[dict]) -> dict:
         "finished": outcomes["finished"],
         "collisions": outcomes["collision"],
         "safety_stops": outcomes["held"],
-        "timeouts": sum(outcomes[k] for k in ("circling", "held", "stalled", "timeout")),
+        "timeouts": outcomes["timeout"],
+        "not_finished": len(rows) - outcomes["finished"],
         "loops": sum(1 for r in rows if r.get("loops")),
         "errors": outcomes["error"],
         "mean_abs_error_m": _mean(r.get("mean_abs_error_m") for r in rows),
@@ -408,35 +444,57 @@ def _fmt(v, digits: int = 3) -> str:
     return str(v)
 
 
-def verdict(summary: dict) -> list[str]:
-    """Plain sentences: which controller wins where and by how much."""
+def paired_error(rows: Sequence[dict], a: str, b: str) -> tuple[int, float | None, float | None]:
+    """(n, mean |e| of a, mean |e| of b) [m] over the draws that both controllers finished (matched by key)."""
+    done = {c: {r["key"]: r for r in rows if r["controller"] == c and r["outcome"] == "finished"
+                and r.get("mean_abs_error_m") is not None} for c in (a, b)}
+    keys = sorted(set(done[a]) & set(done[b]))
+    if not keys:
+        return 0, None, None
+    return (len(keys), float(np.mean([done[a][k]["mean_abs_error_m"] for k in keys])),
+            float(np.mean([done[b][k]["mean_abs_error_m"] for k in keys])))
+
+
+def _pair_verdict(summary: dict, rows: Sequence[dict], a: str, b: str) -> list[str]:
+    lines = []
+    fams = sorted(set(summary[a]["by_family"]) | set(summary[b]["by_family"]))
+    wins: dict[str, list[str]] = {a: [], b: [], "tie": []}
+    for f in fams:
+        fa, fb = summary[a]["by_family"].get(f), summary[b]["by_family"].get(f)
+        if not fa or not fb:
+            continue
+        if fa["finished"] != fb["finished"]:
+            wins[a if fa["finished"] > fb["finished"] else b].append(
+                f"{f} ({fa['finished']} vs {fb['finished']} of {fa['runs']})")
+        else:
+            wins["tie"].append(f)
+    lines.append(f"- {a} vs {b}: more runs finished by **{a}** in: {', '.join(wins[a]) or 'no family'}; by **{b}** "
+                 f"in: {', '.join(wins[b]) or 'no family'}; equal in: {', '.join(wins['tie']) or 'none'}.")
+    n, ea, eb = paired_error(rows, a, b)
+    if n and ea is not None and eb is not None:
+        lo, hi = (a, b) if ea <= eb else (b, a)
+        elo, ehi = min(ea, eb), max(ea, eb)
+        ratio = f", {ehi / elo:.1f}x" if elo > 0 else ""
+        lines.append(f"- {a} vs {b}, mean |error| on the {n} draws both finished: **{lo}** {_fmt(elo)} m vs "
+                     f"{hi} {_fmt(ehi)} m{ratio}.")
+    else:
+        lines.append(f"- {a} vs {b}: no draw finished by both (no paired error).")
+    return lines
+
+
+def verdict(summary: dict, rows: Sequence[dict] = ()) -> list[str]:
+    """Plain sentences: which controller wins where and by how much (errors paired on the draws both finished)."""
     ctrls = list(summary)
     lines = []
     for c in ctrls:
         s = summary[c]
         lines.append(f"- **{c}**: finished {s['finished']}/{s['runs']} ({100.0 * s['finished'] / max(1, s['runs']):.0f} %), "
                      f"{s['collisions']} collisions, {s['loops']} runs with loops, held by a safety stop "
-                     f"{s['safety_stops']}, mean |error| {_fmt(s['mean_abs_error_m'])} m (p95 {_fmt(s['p95_abs_error_m'])} m).")
-    if len(ctrls) >= 2:
-        a, b = ctrls[0], ctrls[1]
-        fams = sorted(set(summary[a]["by_family"]) | set(summary[b]["by_family"]))
-        wins = {a: [], b: [], "tie": []}
-        for f in fams:
-            fa, fb = summary[a]["by_family"].get(f), summary[b]["by_family"].get(f)
-            if not fa or not fb:
-                continue
-            if fa["finished"] != fb["finished"]:
-                wins[a if fa["finished"] > fb["finished"] else b].append(
-                    f"{f} ({fa['finished']} vs {fb['finished']} of {fa['runs']})")
-            else:
-                wins["tie"].append(f)
-        lines.append(f"- More runs finished by **{a}** in: {', '.join(wins[a]) or 'no family'}; by **{b}** in: "
-                     f"{', '.join(wins[b]) or 'no family'}; equal in: {', '.join(wins['tie']) or 'none'}.")
-        ea, eb = summary[a]["mean_abs_error_m"], summary[b]["mean_abs_error_m"]
-        if ea is not None and eb is not None and min(ea, eb) > 0:
-            lo, hi = (a, b) if ea < eb else (b, a)
-            lines.append(f"- Lower mean |error|: **{lo}** ({_fmt(min(ea, eb))} vs {_fmt(max(ea, eb))} m, "
-                         f"{max(ea, eb) / min(ea, eb):.1f}x).")
+                     f"{s['safety_stops']}, mean |error| over all its runs {_fmt(s['mean_abs_error_m'])} m "
+                     f"(p95 {_fmt(s['p95_abs_error_m'])} m).")
+    for i, a in enumerate(ctrls):
+        for b in ctrls[i + 1:]:
+            lines += _pair_verdict(summary, rows, a, b)
     return lines
 
 
@@ -461,10 +519,11 @@ def write_report(out: Path, payload: dict) -> None:
              f"{', '.join(meta['plants'])} x controllers {', '.join(meta['controllers'])}; measured speed "
              f"{'on' if meta['measured_speed'] else 'off'}; {'deterministic and real-time (one core loaded)' if meta['realtime'] else 'deterministic'}. "
              f"Wall time {meta['wall_time_s']:.0f} s with {meta['jobs']} jobs.", "",
-             "## Verdict", "", *verdict(s), ""]
+             "## Verdict", "", *verdict(s, payload.get("_rows", ())), ""]
     if payload.get("realtime_summary"):
         ch = payload["changed_outcomes"]
-        lines += ["## Real-time mode (one core loaded, real solver caps)", "", *verdict(payload["realtime_summary"]),
+        lines += ["## Real-time mode (one core loaded, real solver caps)", "",
+                  *verdict(payload["realtime_summary"], payload.get("_rt_rows", ())),
                   "", f"Outcomes that changed from the deterministic pass: {len(ch)}", ""]
         if ch:
             lines += ["| run | controller | deterministic | real-time |", "|---|---|---|---|"]
@@ -568,7 +627,7 @@ def generalise(out: str | Path, worlds: int = DEFAULT_WORLDS, seed: int = 0, pla
     if plots:
         write_plots(out, [r for c in controllers for r in worst_rows[c]])
     payload["settings"]["wall_time_s"] = time.perf_counter() - w0
-    write_report(out, payload)
+    write_report(out, {**payload, "_rows": rows, "_rt_rows": rt_rows})
     (out / "results.json").write_text(json.dumps(payload, indent=1, default=_json_default))
     return payload
 

@@ -291,3 +291,25 @@ def test_a_measured_speed_overrides_the_estimate_and_missing_stamps_use_the_nomi
     assert g.speed_estimate > 0.0
     g.reset()
     assert g.speed_estimate == 0.0
+
+
+def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
+    cfg = FollowerConfig(controller="pd", velocity=2.0)
+    f = WallFollower(cfg)
+    r, a0, inc = _corridor_scan()
+    for k in range(40):  # ramp up to ~2 m/s from its own commands
+        f.step(r, a0, inc, 0.025 * k)
+    assert f.speed_estimate == pytest.approx(2.0, abs=1e-6)
+    for k in range(40, 80):  # a safety stop holds the drive at 0: the estimate brakes although the law asks for 2
+        f.step(r, a0, inc, 0.025 * k)
+        f.applied(0.0)
+    assert f.speed_estimate == 0.0
+    for bad in (math.nan, -1.0, "x", True):
+        f.applied(bad)  # ignored
+    f.step(r, a0, inc, 0.025 * 80)
+    assert f.speed_estimate == 0.0
+    g = WallFollower(cfg)
+    f.applied(1.0)
+    f.step(r, a0, inc, 0.025 * 81)
+    g.inherit_speed(f)  # a follower rebuilt for new parameters keeps the moving car's speed
+    assert g.speed_estimate == f.speed_estimate > 0.0

@@ -28,7 +28,7 @@ def test_plan_is_deterministic_and_pairs_controllers():
         by_key.setdefault(spec.key, []).append(spec)
     for specs in by_key.values():  # every controller gets the same draw
         assert {s.controller for s in specs} == set(gen.CONTROLLERS)
-        assert len({replace(s, controller="x") for s in specs}) == 1
+        assert len({replace(s, controller="pd") for s in specs}) == 1
     v = [s.velocity for s in a]
     d = [s.desired_distance for s in a]
     assert gen.SPEED_RANGE[0] <= min(v) and max(v) <= gen.SPEED_RANGE[1]
@@ -102,7 +102,8 @@ def test_summary_counts_and_changed_outcomes():
              "loops": False, "mean_abs_error_m": None, "abs_errors": []}]
     s = gen.summarise(rows)
     assert s["mpc"]["runs"] == 2 and s["mpc"]["finished"] == 1 and s["mpc"]["collisions"] == 1
-    assert s["mpc"]["loops"] == 1 and s["pd"]["safety_stops"] == 1 and s["pd"]["timeouts"] == 1
+    assert s["mpc"]["loops"] == 1 and s["pd"]["safety_stops"] == 1 and s["pd"]["timeouts"] == 0
+    assert s["pd"]["not_finished"] == 1
     assert s["mpc"]["mean_abs_error_m"] == pytest.approx(0.2)
     assert s["mpc"]["by_family"]["track"]["finished"] == 1
     rt = [dict(rows[0], outcome="timeout"), dict(rows[2])]
@@ -183,7 +184,9 @@ def test_quick_suite_runs_and_writes_its_report(tmp_path):
         assert set(s) >= {"runs", "finished", "collisions", "safety_stops", "timeouts", "loops", "mean_abs_error_m",
                           "p95_abs_error_m", "by_family"}
         assert s["runs"] == payload["settings"]["runs"] // len(gen.CONTROLLERS)
-        assert s["finished"] + s["collisions"] + s["timeouts"] + s["errors"] == s["runs"]
+        o = s["outcomes"]
+        assert sum(o.values()) == s["runs"] and s["not_finished"] == s["runs"] - s["finished"]
+        assert s["timeouts"] == o.get("timeout", 0) and s["safety_stops"] == o.get("held", 0)
         assert s["errors"] == 0
     assert len(payload["runs"]) == payload["settings"]["runs"]
     assert all(r["outcome"] in gen.OUTCOMES for r in payload["runs"])
@@ -212,3 +215,48 @@ def test_a_standing_car_ends_the_run_early_and_a_moving_one_does_not():
     log = run_episode(scenario, "pd", follower=_constant_follower(0.5), max_time=3.0, max_standstill=2.0)
     assert log.end_reason == "timeout" and log.t[-1] > 2.9
     assert run_episode(scenario, "pd", follower=_constant_follower(0.0), max_time=3.0).end_reason == "timeout"
+
+
+def test_classify_prefers_circling_to_held_and_reads_an_early_standstill():
+    t = np.arange(0, 20, 0.025)
+    held = _log(t, np.zeros_like(t), np.zeros_like(t), np.ones_like(t), "standstill")
+    assert gen.classify(held, None, 7.0) == "circling"
+    assert gen.classify(held, None, 0.0) == "held"
+    still = _log(t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t), "standstill")
+    assert gen.classify(still, None, 0.0) == "stalled"
+
+
+def test_paired_error_uses_only_the_draws_both_finished():
+    rows = [{"key": "a", "controller": "mpc", "outcome": "finished", "mean_abs_error_m": 0.1},
+            {"key": "a", "controller": "pd", "outcome": "finished", "mean_abs_error_m": 0.3},
+            {"key": "b", "controller": "mpc", "outcome": "finished", "mean_abs_error_m": 0.9},
+            {"key": "b", "controller": "pd", "outcome": "held", "mean_abs_error_m": 0.05}]
+    assert gen.paired_error(rows, "mpc", "pd") == (1, pytest.approx(0.1), pytest.approx(0.3))
+    assert gen.paired_error(rows[2:], "mpc", "pd") == (0, None, None)
+
+
+@pytest.mark.parametrize(("field", "value"), [("plant", "boat"), ("controller", "foo"), ("vehicle", "truck"),
+                                              ("lidar", "radar"), ("velocity", 0.0), ("dropout_prob", 2.0),
+                                              ("sim_seed", -1), ("use_map", 1)])
+def test_run_spec_is_validated(field, value):
+    spec = gen.plan(1)[0]
+    with pytest.raises(ValueError, match=field):
+        replace(spec, **{field: value})
+
+
+def test_plan_rejects_unknown_plants_and_controllers():
+    with pytest.raises(ValueError, match="boat"):
+        gen.plan(2, plants=("boat",))
+    with pytest.raises(ValueError, match="foo"):
+        gen.plan(2, controllers=("foo",))
+
+
+def test_a_run_repeats_exactly_and_its_noise_follows_its_seed():
+    spec = next(s for s in gen.plan(3) if s.controller == "pd" and s.family == "track")
+    spec = replace(spec, noise_std=0.02, velocity=1.0)
+    a, b = gen.run_spec(spec), gen.run_spec(spec)
+    drop = ("wall_time", "latency_ms_p99")  # measured wall-clock times: the only non-deterministic numbers
+    assert {k: v for k, v in a.items() if k not in drop} == {k: v for k, v in b.items() if k not in drop}
+    _, scenario, sim_config, _ = gen.build_run(spec)
+    _, _, other, _ = gen.build_run(replace(spec, sim_seed=spec.sim_seed + 1))
+    assert sim_config.seed != other.seed  # the sensor noise is drawn from the run's own seed

@@ -101,6 +101,18 @@ def _module_name(path: pathlib.Path) -> str:
     return ".".join(parts if parts[0] == "mpc_wall" else ["mpc_wall", *parts])
 
 
+def _lazy_exports() -> dict[str, str]:
+    """mpc_wall/__init__.py's _EXPORTS (name -> module), read from its source (importing it is not needed)."""
+    tree = ast.parse((ROOT / "mpc_wall" / "__init__.py").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", "") == "_EXPORTS" for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise AssertionError("mpc_wall/__init__.py has no _EXPORTS")
+
+
+LAZY = _lazy_exports()
+
+
 def import_graph() -> dict[str, set[str]]:
     """First-party module -> the first-party modules it imports anywhere in its body (function-level imports
     included: a lazy import closes a circle as surely as a top-level one)."""
@@ -111,15 +123,14 @@ def import_graph() -> dict[str, set[str]]:
         tree = ast.parse(path.read_text(), filename=str(path))
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):
-                mods = [alias.name for alias in node.names]
+                targets.update(alias.name for alias in node.names if alias.name in files)
             elif isinstance(node, ast.ImportFrom) and node.module:
-                mods = [f"{node.module}.{alias.name}" for alias in node.names] + [node.module]
-            else:
-                continue
-            for mod in mods:
-                if mod in files:
-                    targets.add(mod)
-                    break  # `from pkg import module` counts the module, not also the package
+                subs = [f"{node.module}.{alias.name}" for alias in node.names]
+                if node.module == "mpc_wall":  # its public names load lazily from these modules (PEP 562)
+                    subs = [LAZY.get(alias.name, sub) for alias, sub in zip(node.names, subs, strict=True)]
+                found = [s for s in subs if s in files]
+                # `from pkg import module, module2` counts the modules; `from pkg import name` the package
+                targets.update(found if found else [node.module] if node.module in files else [])
         graph[name] = targets - {name}
     return graph
 
@@ -161,7 +172,8 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_circles():
     graph = import_graph()
-    assert "mpc_wall.mpc" in graph and "mpc_wall.follower" in graph["mpc_wall.sim.env"] | {"mpc_wall.follower"}
+    assert "mpc_wall.follower" in graph["mpc_wall.sim.env"]  # through the lazy `from mpc_wall import WallFollower`
+    assert "mpc_wall.command" in graph["mpc_wall.mpc"]
     assert cycles(graph) == []
 
 

@@ -269,9 +269,9 @@ def test_odometry_speed_reaches_the_follower_and_stale_or_broken_odometry_does_n
 
     assert probe.spin_until(shows(0.7, "odometry", "0.700"), 15.0), diagnostics[-1:] and diagnostics[-1].status
     # odometry stops: after odom_timeout the follower gets no speed (the library default), not the stale value
-    assert probe.spin_until(shows(None, "none", "n/a"), 15.0), node.output()
+    assert probe.spin_until(shows(None, "estimate", "n/a"), 15.0), node.output()
     # a broken driver (NaN speed) is ignored with a warning; the node keeps answering scans
-    assert probe.spin_until(shows(math.nan, "none", "n/a"), 15.0), node.output()
+    assert probe.spin_until(shows(math.nan, "estimate", "n/a"), 15.0), node.output()
     assert probe.spin_until(lambda: "odometry without a finite" in node.output(), 5.0), node.output()
     assert feed.steady() is not None and node.alive()
     assert node.interrupt() == 0
