@@ -512,9 +512,24 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--speeds", type=_speeds, default=None, help="comma-separated speeds [m/s] (default: 0.5,1.0,...,4.0)")
     st.add_argument("--controllers", type=_controllers, default=None, help="comma-separated controllers (default: pd,mpc)")
     st.set_defaults(func=_cmd_stop_test)
-    from mpc_wall.sim.generalise import add_parser as add_generalise
+    from mpc_wall.sim import generalise as gen
 
-    add_generalise(sub)
+    g = sub.add_parser("generalise", help="procedurally generated worlds, random starts, two plants: how the "
+                       "controllers generalise (DIR/generalise.md, results.json, plots/)")
+    g.add_argument("--worlds", type=_positive_int, default=None,
+                   help=f"number of worlds (default {gen.DEFAULT_WORLDS}; --quick: {gen.QUICK_WORLDS}); each is run "
+                   f"{gen.RUNS_PER_WORLD}x per plant and controller")
+    g.add_argument("--seed", type=_seed, default=0, help="seed of the worlds and draws (default 0)")
+    g.add_argument("--plant", choices=(*gen.PLANTS, "both"), default="both", help="vehicle plant (default both)")
+    g.add_argument("--controllers", type=_controllers, default=gen.CONTROLLERS, help="comma-separated (default mpc,pd)")
+    g.add_argument("--realtime", action="store_true",
+                   help="also run with the real solver caps while a child process loads one core; report changes")
+    g.add_argument("--no-speed", action="store_true", help="the follower does not get the measured speed")
+    g.add_argument("--jobs", type=_positive_int, default=jobs, help=f"parallel processes (default {jobs})")
+    g.add_argument("--out", default="report/generalise", help="output directory (default report/generalise)")
+    g.add_argument("--quick", action="store_true", help=f"{gen.QUICK_WORLDS} worlds (the CI run)")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.set_defaults(func=gen.cmd_generalise)
     # listed for --help only: main() hands `bench-sim ...` to sim.bench before parsing
     b = sub.add_parser("bench-sim", help="simulator speed benchmark (--time S: simulated seconds per case)")
     b.add_argument("rest", nargs=argparse.REMAINDER)

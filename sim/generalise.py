@@ -38,7 +38,6 @@ import argparse
 import json
 import math
 import multiprocessing as mp
-import os
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -640,58 +639,7 @@ def _json_default(o):
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-# -- command line -------------------------------------------------------------------------
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
-    return v
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return v
-
-
-def _controllers(text: str) -> tuple[str, ...]:
-    from mpc_wall.config import CONTROLLERS as KNOWN
-
-    names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
-    bad = [n for n in names if n not in KNOWN]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(f"unknown controller(s) {', '.join(bad) or text!r}; choose from "
-                                         f"{', '.join(KNOWN)}")
-    return names
-
-
-def add_parser(sub) -> None:
-    """The `generalise` sub-command of `mpc-wall`."""
-    g = sub.add_parser("generalise", help="procedurally generated worlds, random starts, two plants: how the "
-                       "controllers generalise (DIR/generalise.md, results.json, plots/)")
-    g.add_argument("--worlds", type=_positive_int, default=None,
-                   help=f"number of worlds (default {DEFAULT_WORLDS}; --quick: {QUICK_WORLDS}); each is run "
-                   f"{RUNS_PER_WORLD}x per plant and controller")
-    g.add_argument("--seed", type=_seed, default=0, help="seed of the worlds and draws (default 0)")
-    g.add_argument("--plant", choices=(*PLANTS, "both"), default="both", help="vehicle plant (default both)")
-    g.add_argument("--controllers", type=_controllers, default=CONTROLLERS, help="comma-separated (default mpc,pd)")
-    g.add_argument("--realtime", action="store_true",
-                   help="also run with the real solver caps while a child process loads one core; report changes")
-    g.add_argument("--no-speed", action="store_true", help="the follower does not get the measured speed")
-    g.add_argument("--jobs", type=_positive_int, default=min(2, os.cpu_count() or 1), help="parallel processes")
-    g.add_argument("--out", default="report/generalise", help="output directory (default report/generalise)")
-    g.add_argument("--quick", action="store_true", help=f"{QUICK_WORLDS} worlds (the CI run)")
-    g.add_argument("--no-progress", action="store_true", help="no progress bar")
-    g.set_defaults(func=cmd_generalise)
-
-
+# -- command line (its parser is built in sim.cli with the other sub-commands') ---------------
 def cmd_generalise(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():

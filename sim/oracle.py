@@ -26,7 +26,7 @@ import numpy as np
 from mpc_wall.models import VehicleParams, mit_racecar
 from mpc_wall.safety import SafetyMonitor
 from mpc_wall.sim.dynamics import CarState
-from mpc_wall.sim.env import SimConfig, Simulator
+from mpc_wall.sim.env import SimConfig, Simulator, _crossed
 from mpc_wall.sim.generator import GenWorld, _curvature, _frame, _lane, make_run
 from mpc_wall.sim.lidar import LidarConfig
 
@@ -107,20 +107,6 @@ class PurePursuit:
         k_max = float(self.kappa[i:j].max()) if j > i else 0.0
         v_cmd = self.speed if k_max <= 1e-9 else min(self.speed, max(MIN_SPEED, math.sqrt(LATERAL_ACCEL / k_max)))
         return delta, v_cmd
-
-
-def _crossed(p0: tuple[float, float], p1: tuple[float, float], gate: tuple[float, float, float, float]) -> bool:
-    """Does the motion p0 -> p1 cross the gate segment (x0, y0, x1, y1)?"""
-    ax, ay, bx, by = gate
-    dx, dy = p1[0] - p0[0], p1[1] - p0[1]
-    ex, ey = bx - ax, by - ay
-    den = dx * ey - dy * ex
-    if abs(den) < 1e-15:
-        return False
-    qx, qy = ax - p0[0], ay - p0[1]
-    s = (qx * ey - qy * ex) / den
-    u = (qx * dy - qy * dx) / den
-    return 0.0 <= s <= 1.0 and 0.0 <= u <= 1.0
 
 
 def run_oracle(world: GenWorld, speed: float = 1.0, vehicle: VehicleParams | None = None, use_map: bool = False,
