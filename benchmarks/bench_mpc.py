@@ -1,10 +1,10 @@
 """Solver timing benchmark: `python -m benchmarks.bench_mpc [--quick] [--mpc-set FIELD=VALUE ...]`.
 
-Prints per-step latency of the full WallFollower.step (perception + linearise +
-solve) median / p99 / max [ms], median / max iterations, and the closed-loop cost
-on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the
-default OSQP MPC, the same QP through casadi.conic (osqp, qpoases; daqp is
-skipped, see main), the ipopt NMPC and the PD law; N in {10, 20, 40}; 100 and
+Prints per-step latency of the full WallFollower.step (perception + reference path + linearise +
+solve) median / p99 / max [ms], median / p99 / max iterations, and the closed-loop cost
+on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the corridor MPC (the default,
+OSQP), the previous MPC (mpc_v1) with OSQP and its QP through casadi.conic (osqp, qpoases; daqp is
+skipped, see main), its ipopt NMPC and the PD law; N in {10, 20, 40}; 100 and
 1081 beams. --mpc-set changes MPCConfig fields of every MPC variant (e.g.
 check_termination=5, adaptive_rho=False).
 """
@@ -62,13 +62,13 @@ class CasadiConicBackend:
 
 
 def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: dict | None = None) -> dict:
-    ctrl = "pd" if name == "pd" else "mpc"
+    ctrl = "pd" if name == "pd" else "mpc" if name == "corridor" else "mpc_v1"
     cfg = FollowerConfig(controller=ctrl, velocity=1.0, mpc=MPCConfig(horizon_steps=n_steps, **(mpc_set or {})))
     f = WallFollower(cfg)
-    if name == "ipopt":
+    if name == "v1_ipopt":
         f._mpc = NMPCLaw(cfg)
-    elif name.startswith("conic_"):
-        f._mpc = MPCLaw(cfg, backend=CasadiConicBackend(name[6:]))
+    elif name.startswith("v1_conic_"):
+        f._mpc = MPCLaw(cfg, backend=CasadiConicBackend(name[9:]))
     times: list[float] = []
     step = f.step
 
@@ -83,9 +83,10 @@ def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: d
     run = closed_loop(cfg, sc, n_beams=beams, follower=f)
     t = np.array(times[5:]) * 1e3
     it = np.array([c.iterations for c in run.commands if c.source == "mpc"] or [0])
+    it99 = int(np.percentile(it, 99))
     srcs = {c.source for c in run.commands}
-    return {"name": name, "N": n_steps if ctrl == "mpc" else "-", "beams": beams, "median": np.median(t),
-            "p99": np.percentile(t, 99), "max": t.max(), "it_med": int(np.median(it)), "it_max": int(it.max()),
+    return {"name": name, "N": n_steps if ctrl != "pd" else "-", "beams": beams, "median": np.median(t),
+            "p99": np.percentile(t, 99), "max": t.max(), "it_med": int(np.median(it)), "it_p99": it99, "it_max": int(it.max()),
             "cost": run.cost(cfg, 0.025), "mean_e": float(np.mean(np.abs(run.error))), "sources": ",".join(sorted(srcs))}
 
 
@@ -109,29 +110,32 @@ def main() -> None:
     except (TypeError, ValueError) as exc:
         ap.error(f"--mpc-set: {exc}")
     duration = 9.0  # the whole corner: a shorter run ends on the straight, where every variant's cost is 0
-    variants = ["osqp", "conic_osqp", "conic_qpoases"]
+    # corridor: the corridor MPC (controller "mpc", OSQP); v1_*: the previous wall-line MPC (controller "mpc_v1")
+    # with OSQP, the same QP through casadi.conic, and its ipopt NMPC reference
+    variants = ["corridor", "v1_osqp", "v1_conic_osqp", "v1_conic_qpoases"]
     # DAQP is a dual active-set method that factors the Hessian and needs it positive definite;
     # the MPC's Hessian is only semidefinite (positions x, y, the initial state and the speed
     # without modulation carry no quadratic cost), so every solve fails. Not run.
-    print("conic_daqp: skipped (DAQP needs a positive definite Hessian; the MPC QP's is semidefinite)")
-    variants.append("ipopt")
+    print("v1_conic_daqp: skipped (DAQP needs a positive definite Hessian; the MPC QP's is semidefinite)")
+    variants.append("v1_ipopt")
     rows = []
     for beams in (100, 1081):
         rows.append(run_variant("pd", 20, beams, duration))
         for n in (10, 20, 40):
             for v in variants:
-                if args.quick and v != "osqp" and n != 20:
+                if args.quick and v not in ("corridor", "v1_osqp") and n != 20:
                     continue
                 rows.append(run_variant(v, n, beams, duration, mpc_set))
     head = f"{'variant':15s} {'N':>3s} {'beams':>5s} {'med ms':>7s} {'p99 ms':>7s} {'max ms':>7s} " \
-           f"{'it med':>6s} {'it max':>6s} {'cost':>9s} {'mean|e|':>8s}  sources"
+           f"{'it med':>6s} {'it p99':>6s} {'it max':>6s} {'cost':>9s} {'mean|e|':>8s}  sources"
     print(head)
     print("-" * len(head))
     for r in rows:
         itm = "-" if r["it_max"] < 0 else str(r["it_med"])
         itx = "-" if r["it_max"] < 0 else str(r["it_max"])
+        itp = "-" if r["it_max"] < 0 else str(r["it_p99"])
         print(f"{r['name']:15s} {str(r['N']):>3s} {r['beams']:5d} {r['median']:7.3f} {r['p99']:7.3f} {r['max']:7.2f} "
-              f"{itm:>6s} {itx:>6s} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
+              f"{itm:>6s} {itp:>6s} {itx:>6s} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ wall_follower:
     side: -1  # followed side, +1 left / -1 right.
     velocity: 1.0  # commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
     desired_distance: 1.0  # LiDAR-to-wall distance to hold [m] (> 0).
-    controller: "mpc"  # "mpc" (default, mpc_wall.mpc), "pd" (the seed) or "pp" (pure pursuit on the reference path).
+    controller: "mpc"  # "mpc" (default: the corridor MPC, mpc_wall.corridor_mpc), "mpc_v1" (the previous wall-line MPC, m...
     pd:
       kp: 2.0  # proportional gain [rad/m] (2.0 in the report).
       kd: 1.0  # derivative gain [rad s/m] (1.0 in the report).
@@ -63,6 +63,7 @@ wall_follower:
       release_margin: 0.1  # extra clearance needed to release a stop [m].
       release_time: 0.2  # the clearance must hold this long before release [s].
       range_max: 30.0  # beams beyond this are ignored [m].
+      min_object_width: 0.02  # the narrowest object the car must stop for [m]; a return counts only when it has the beams such a...
     mpc:
       horizon_steps: 20  # N, number of steps (>= 2). Ignored when time_steps is given.
       horizon_time: 2.0  # T = sum of the steps [s]. 2.0 s covers, at 4 m/s, the seed stopping distance (2.0 m) plus a 90 de...
@@ -126,6 +127,15 @@ wall_follower:
       lookahead_gain: 0.5  # k_v, lookahead per measured speed [s].
       lookahead_min: 0.6  # L_min, shortest lookahead [m].
       lookahead_max: 2.5  # L_max, longest lookahead [m].
+    corridor:
+      halfplanes: 4  # M, half-planes per stage separating the body from the scan points [-] (>= 1).
+      reach: 1.0  # scan points farther than this from the body at a stage's guess pose give no half-plane [m] (> 0).
+      margin: 0.02  # clearance kept beyond the safety monitor's side distance [m] (>= 0).
+      arc_margin: 0.02  # the front zone's free length kept beyond the stopping distance, on top of the monitor's release m...
+      w_progress: 0.0  # reward per metre of path travelled by the horizon's end [1/m] (>= 0); 0 = speed tracking only.
+      guess: "pursuit"  # the linearisation trajectory: "pursuit" (the pure-pursuit rollout on this scan's path, every scan...
+      w_heading: 3.0  # w_heading
+      w_steering_rate: 0.5  # w_steering_rate
 
 safety_controller:
   ros__parameters:
@@ -149,6 +159,7 @@ safety_controller:
       release_margin: 0.1  # extra clearance needed to release a stop [m].
       release_time: 0.2  # the clearance must hold this long before release [s].
       range_max: 30.0  # beams beyond this are ignored [m].
+      min_object_width: 0.02  # the narrowest object the car must stop for [m]; a return counts only when it has the beams such a...
 
 drive_mux:
   ros__parameters:
@@ -167,7 +178,8 @@ sim_bridge:
     drive_topic: "/vesc/low_level/ackermann_cmd"  # AckermannDriveStamped command input (read-only)
     initialpose_topic: "/initialpose"  # PoseWithCovarianceStamped reset input (read-only)
     laser_frame_id: "laser"  # frame of the scans (read-only)
-    odom_frame_id: "odom"  # frame of the odometry pose = the world frame (read-only)
+    map_frame_id: "map"  # the world frame; map -> odom is the identity (REP 105) (read-only)
+    odom_frame_id: "odom"  # frame of the odometry pose (REP 105) (read-only)
     base_frame_id: "base_link"  # child frame of the odometry (rear axle) (read-only)
     vehicle_preset: "mit_racecar"  # vehicle: mit_racecar or f1tenth (read-only)
     scenario: "loop_right"  # world and start from sim.scenarios; empty = map / segments (read-only)
@@ -180,4 +192,4 @@ sim_bridge:
     latency: 0.02  # command -> actuator delay [s] (read-only)
     command_timeout: 0.5  # a command older than this counts as zero speed [s] (wall clock)
     seed: 0  # random seed of the measurement noise (read-only)
-    publish_tf: true  # publish odom -> base_link on /tf and base_link -> laser on /tf_static (needs tf2_msgs) (read-only)
+    publish_tf: true  # publish odom -> base_link on /tf, map -> odom and base_link -> laser on /tf_static (needs tf2_msg...

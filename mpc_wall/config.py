@@ -11,11 +11,11 @@ from dataclasses import dataclass, field
 
 from mpc_wall.models import VehicleParams
 from mpc_wall.models.validation import require_number
-from mpc_wall.mpc_config import MPCConfig
+from mpc_wall.mpc_config import CorridorConfig, MPCConfig
 from mpc_wall.perception import PerceptionConfig
 from mpc_wall.safety import SafetyConfig
 
-CONTROLLERS = ("pd", "mpc", "pp")
+CONTROLLERS = ("pd", "mpc", "mpc_v1", "pp")
 
 
 @dataclass(frozen=True)
@@ -201,7 +201,9 @@ class FollowerConfig:
         side: followed side, +1 left / -1 right.
         velocity: commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
         desired_distance: LiDAR-to-wall distance to hold [m] (> 0).
-        controller: "mpc" (default, mpc_wall.mpc), "pd" (the seed) or "pp" (pure pursuit on the reference path).
+        controller: "mpc" (default: the corridor MPC, mpc_wall.corridor_mpc), "mpc_v1" (the previous wall-line
+            MPC, mpc_wall.mpc, kept until the corridor MPC beats it everywhere), "pd" (the seed) or "pp" (pure
+            pursuit on the reference path).
         vehicle: vehicle geometry and limits.
         pd: PD gains (also the MPC's fallback law).
         front_turn: the seed's sharp-corner heuristic.
@@ -211,6 +213,7 @@ class FollowerConfig:
         mpc: MPC settings (mpc_wall.mpc_config.MPCConfig); None = the defaults.
         reference: the reference path at the desired distance from the wall (controller "pp").
         pursuit: pure pursuit on that path (controller "pp").
+        corridor: the corridor MPC's own settings (controller "mpc"; it also uses mpc and reference).
     """
 
     side: int = -1
@@ -226,6 +229,7 @@ class FollowerConfig:
     mpc: MPCConfig | None = None
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     pursuit: PursuitConfig = field(default_factory=PursuitConfig)
+    corridor: CorridorConfig = field(default_factory=CorridorConfig)
 
     def __post_init__(self) -> None:
         if isinstance(self.side, bool) or self.side not in (-1, 1):
@@ -243,7 +247,8 @@ class FollowerConfig:
             raise ValueError(f"FollowerConfig.controller must be one of {CONTROLLERS}, got {self.controller!r}")
         for name, kind in (("pd", PDGains), ("front_turn", FrontTurnConfig), ("seek", SeekConfig),
                            ("perception", PerceptionConfig), ("safety", SafetyConfig),
-                           ("reference", ReferenceConfig), ("pursuit", PursuitConfig)):
+                           ("reference", ReferenceConfig), ("pursuit", PursuitConfig),
+                           ("corridor", CorridorConfig)):
             if not isinstance(getattr(self, name), kind):
                 raise ValueError(f"FollowerConfig.{name} must be a {kind.__name__}")
         if self.mpc is None:

@@ -38,6 +38,28 @@ NOMINAL_SCAN_PERIOD = 0.025
 SPEED_DT_MAX = 0.5
 
 
+#: the controllers with a QP law object (built once per configuration)
+_QP_LAWS = ("mpc", "mpc_v1")
+
+
+def _build_law(config: FollowerConfig, backend: object | None):
+    """The QP law of a configuration: "mpc" the corridor MPC (mpc_wall.corridor_mpc), "mpc_v1" the previous one."""
+    if config.controller == "mpc":
+        from mpc_wall.corridor_mpc import CorridorMPC
+
+        return CorridorMPC(config, backend=backend)  # type: ignore[arg-type]
+    from mpc_wall.mpc import MPCLaw
+
+    return MPCLaw(config, backend=backend)  # type: ignore[arg-type]
+
+
+def _law_settings(config: FollowerConfig) -> tuple:
+    """What a QP law's set-up depends on (a change of anything else keeps the law and its warm start)."""
+    return (config.controller, config.side, config.velocity, config.desired_distance, config.vehicle, config.mpc,
+            config.safety, config.reference, config.pd, config.seek, config.front_turn, config.perception,
+            config.corridor)
+
+
 class WallFollower:
     """Follow a wall from LiDAR scans (one verb: `step`)."""
 
@@ -50,12 +72,10 @@ class WallFollower:
             raise ValueError("WallFollower needs a FollowerConfig")
         self.config = config
         self._mpc = None
-        if config.controller == "mpc":
-            from mpc_wall.mpc import MPCLaw  # the MPC is built once, here
-
-            self._mpc = MPCLaw(config, backend=mpc_backend)  # type: ignore[arg-type]
+        if config.controller in _QP_LAWS:
+            self._mpc = _build_law(config, mpc_backend)  # the MPC is built once, here
         elif mpc_backend is not None:
-            raise ValueError("WallFollower: mpc_backend given but controller is not 'mpc'")
+            raise ValueError(f"WallFollower: mpc_backend given but controller is not one of {_QP_LAWS}")
         self._last_steering = 0.0
         self._prev_wall: WallEstimate | None = None
         self._prev_stamp = math.nan
@@ -83,6 +103,28 @@ class WallFollower:
         """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves
         must not believe it is at rest)."""
         self._v_est, self._v_cmd, self._speed_stamp = other._v_est, other._v_cmd, other._speed_stamp
+
+    def reconfigure(self, config: FollowerConfig) -> None:
+        """Take new settings without dropping what the follower tracks: the speed estimate, the previous wall
+        (the prior of the next fit), the last steering and, when the law is unchanged, the law itself with its
+        warm start. A law whose set-up depends on the change (another controller, other MPC, vehicle, safety,
+        velocity or distance settings) is built anew, once, here; it takes over what it can of the old one
+        (`inherit`). Raises ValueError for anything that is not a FollowerConfig (nothing changes then)."""
+        if not isinstance(config, FollowerConfig):
+            raise ValueError("WallFollower.reconfigure needs a FollowerConfig")
+        old = self.config
+        law = self._mpc
+        if law is not None and _law_settings(old) != _law_settings(config):
+            law = _build_law(config, None)
+            inherit = getattr(law, "inherit", None)
+            if inherit is not None and self._mpc is not None:
+                inherit(self._mpc)
+        elif law is None and config.controller in _QP_LAWS:
+            law = _build_law(config, None)
+        if config.controller not in _QP_LAWS:
+            law = None
+        self.config = config
+        self._mpc = law
 
     def reset(self) -> None:
         """Forget the controller's memory (warm starts, fallback counters, the speed estimate)."""

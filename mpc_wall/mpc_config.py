@@ -227,3 +227,39 @@ class MPCConfig:
     def n_steps(self) -> int:
         """N [-]."""
         return len(self.time_steps) if self.time_steps is not None else self.horizon_steps
+
+
+@dataclass(frozen=True)
+class CorridorConfig:
+    """Settings of the corridor MPC (mpc_wall.corridor_mpc; its horizon, weights and solver settings are
+    MPCConfig's).
+
+    Attributes:
+        halfplanes: M, half-planes per stage separating the body from the scan points [-] (>= 1).
+        reach: scan points farther than this from the body at a stage's guess pose give no half-plane [m] (> 0).
+        margin: clearance kept beyond the safety monitor's side distance [m] (>= 0).
+        arc_margin: the front zone's free length kept beyond the stopping distance, on top of the monitor's
+            release margin (so that a plan that moves also releases a stop) [m] (>= 0).
+        w_progress: reward per metre of path travelled by the horizon's end [1/m] (>= 0); 0 = speed tracking only.
+        guess: the linearisation trajectory: "pursuit" (the pure-pursuit rollout on this scan's path, every
+            scan) or "shifted" (the previous plan's inputs shifted, real-time iteration; pursuit without one).
+    """
+
+    halfplanes: int = 4
+    reach: float = 1.0
+    margin: float = 0.02
+    arc_margin: float = 0.02
+    w_progress: float = 0.0
+    guess: str = "pursuit"
+    w_heading: float = 3.0
+    w_steering_rate: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.guess not in ("pursuit", "shifted"):
+            raise ValueError(f"CorridorConfig.guess must be 'pursuit' or 'shifted', got {self.guess!r}")
+        if isinstance(self.halfplanes, bool) or not isinstance(self.halfplanes, int) or self.halfplanes < 1:
+            raise ValueError(f"CorridorConfig.halfplanes must be an int >= 1, got {self.halfplanes!r}")
+        require_number("CorridorConfig", "reach", self.reach, minimum=0.0, strict=True)
+        for name in ("margin", "arc_margin", "w_progress", "w_heading"):
+            require_number("CorridorConfig", name, getattr(self, name), minimum=0.0)
+        require_number("CorridorConfig", "w_steering_rate", self.w_steering_rate, minimum=0.0, strict=True)

@@ -1,8 +1,17 @@
-"""Shared ROS 2 plumbing of the nodes: parameter declaration, message helpers, main()."""
+"""Shared ROS 2 plumbing of the nodes: parameter declaration, message helpers, main().
+
+Executor: every node's main loop spins one executor chosen by the environment variable MPC_WALL_EXECUTOR:
+"events" (default: rclpy.experimental.EventsExecutor, the C++ events executor; the fastest in
+benchmarks/bench_ros.py, see README "ROS latency"), "single" (rclpy's SingleThreadedExecutor, the Python wait-set
+executor) or "multi" (MultiThreadedExecutor, 2 threads; the nodes keep one mutually exclusive callback group, so
+their callbacks still run one at a time). An rclpy without rclpy.experimental.EventsExecutor falls back to
+"single" with a warning; an unknown name ends the node at start-up with one line (exit code 1).
+"""
 
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import threading
@@ -15,7 +24,7 @@ import rclpy
 from ackermann_msgs.msg import AckermannDriveStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -125,6 +134,35 @@ class Throttle:
 #: how often the main loop looks at the stop flag [s] (the longest wait for a Ctrl-C to take effect)
 _STOP_POLL = 0.1
 
+#: the environment variable naming the executor of a node's main loop, its values, and the default
+EXECUTOR_ENV = "MPC_WALL_EXECUTOR"
+EXECUTORS = ("events", "single", "multi")
+DEFAULT_EXECUTOR = "events"
+
+
+def executor_name(name: str | None = None) -> str:
+    """The executor to use: `name`, else $MPC_WALL_EXECUTOR, else DEFAULT_EXECUTOR (ValueError if unknown)."""
+    chosen = (name if name is not None else os.environ.get(EXECUTOR_ENV, "")).strip().lower() or DEFAULT_EXECUTOR
+    if chosen not in EXECUTORS:
+        raise ValueError(f"{EXECUTOR_ENV} must be one of {', '.join(EXECUTORS)}, got {chosen!r}")
+    return chosen
+
+
+def make_executor(name: str | None = None) -> Executor:
+    """A new executor (rclpy initialised): see executor_name; "events" without rclpy's EventsExecutor -> "single"."""
+    chosen = executor_name(name)
+    if chosen == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:  # pragma: no cover - rclpy before Jazzy
+            print(f"warning: {EXECUTOR_ENV}=events: this rclpy has no rclpy.experimental.EventsExecutor; "
+                  "using the SingleThreadedExecutor", file=sys.stderr)
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    if chosen == "multi":
+        return MultiThreadedExecutor(num_threads=2)
+    return SingleThreadedExecutor()
+
 
 def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """The Jazzy main loop: init, spin, clean shutdown on Ctrl-C / SIGTERM (exit 0, no traceback).
@@ -139,8 +177,8 @@ def run(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
     node = None
     executor = None
     try:
-        executor = SingleThreadedExecutor()
         try:
+            executor = make_executor()
             node = node_factory()
         except (ValueError, ImportError, ParameterException) as exc:  # bad params file: say why, no traceback
             print(f"error: invalid configuration: {exc}", file=sys.stderr)

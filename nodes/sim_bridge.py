@@ -5,11 +5,22 @@ second) `Simulator.step(steering, speed)` advances the car with the latest comma
 from drive_topic and scans the scene:
 
   out  scan_topic (/scan)        sensor_msgs/LaserScan, frame laser_frame_id, REP 117 ranges
-  out  odom_topic (/odom)        nav_msgs/Odometry, rear-axle pose in odom_frame_id (= the world frame)
+  out  odom_topic (/odom)        nav_msgs/Odometry, rear-axle pose in odom_frame_id, child base_frame_id
+  out  /tf                       tf2_msgs/TFMessage odom -> base_link every tick (= the odometry's pose)
+  out  /tf_static                tf2_msgs/TFMessage, transient local: map -> odom (identity) and
+                                 base_link -> laser (the vehicle's LiDAR mount lidar_x, lidar_y)
   out  ~/collision               std_msgs/Bool, True once the body touched something (until a reset)
   out  ~/clearance               std_msgs/Float32, body-to-obstacle distance [m]
   in   drive_topic (/vesc/low_level/ackermann_cmd)  ackermann_msgs/AckermannDriveStamped
   in   /initialpose              geometry_msgs/PoseWithCovarianceStamped: reset the car there, at rest
+
+Frames (REP 105; the same as the simulator's recordings, sim/frames.py): map -> odom ->
+base_link -> laser. base_link is the rear axle (the simulator's pose); the simulator's
+odometry is exact, so map -> odom is the identity and the world's coordinates are both
+map's and odom's. /tf and /tf_static need tf2_msgs (apt: ros-jazzy-tf2-msgs); the PyPI
+ROS wheels do not ship it, and without it the node says so once at start-up and publishes
+no TF (scans and odometry are unaffected; `static_transforms` / `odom_transform` still
+give the transforms).
 
 World: `scenario` (a name from sim.scenarios, e.g. "inside_corner", "loop_right",
 "obstacle", "stata") or, when scenario is "", `map` (a map shipped in sim/maps or a
@@ -49,6 +60,7 @@ from mpc_wall.nodes.ros_common import COMMAND_QOS, declare_specs, int_to_double_
 from mpc_wall.sim.collision import Footprint
 from mpc_wall.sim.dynamics import CarState, DynamicsConfig
 from mpc_wall.sim.env import Observation, SimConfig, Simulator
+from mpc_wall.sim.frames import BASE_FRAME, LASER_FRAME, MAP_FRAME, ODOM_FRAME, laser_mount, yaw_quaternion
 from mpc_wall.sim.lidar import lidar_preset
 from mpc_wall.sim.occupancy import MapError, builtin_map, load_map
 from mpc_wall.sim.scenarios import make_scenario
@@ -69,9 +81,10 @@ def bridge_specs() -> list[ParamSpec]:
         ParamSpec("odom_topic", "/odom", "Odometry output topic (read-only)"),
         ParamSpec("drive_topic", "/vesc/low_level/ackermann_cmd", "AckermannDriveStamped command input (read-only)"),
         ParamSpec("initialpose_topic", "/initialpose", "PoseWithCovarianceStamped reset input (read-only)"),
-        ParamSpec("laser_frame_id", "laser", "frame of the scans (read-only)"),
-        ParamSpec("odom_frame_id", "odom", "frame of the odometry pose = the world frame (read-only)"),
-        ParamSpec("base_frame_id", "base_link", "child frame of the odometry (rear axle) (read-only)"),
+        ParamSpec("laser_frame_id", LASER_FRAME, "frame of the scans (read-only)"),
+        ParamSpec("map_frame_id", MAP_FRAME, "the world frame; map -> odom is the identity (REP 105) (read-only)"),
+        ParamSpec("odom_frame_id", ODOM_FRAME, "frame of the odometry pose (REP 105) (read-only)"),
+        ParamSpec("base_frame_id", BASE_FRAME, "child frame of the odometry (rear axle) (read-only)"),
         ParamSpec("vehicle_preset", "mit_racecar", "vehicle: mit_racecar or f1tenth (read-only)"),
         ParamSpec("scenario", "loop_right", "world and start from sim.scenarios; empty = map / segments (read-only)"),
         ParamSpec("map", "", "without a scenario: shipped map name or map YAML path (read-only)"),
@@ -86,8 +99,8 @@ def bridge_specs() -> list[ParamSpec]:
         ParamSpec("latency", 0.02, "command -> actuator delay [s] (read-only)"),
         ParamSpec("command_timeout", 0.5, "a command older than this counts as zero speed [s] (wall clock)"),
         ParamSpec("seed", 0, "random seed of the measurement noise (read-only)"),
-        ParamSpec("publish_tf", True, "publish odom -> base_link on /tf and base_link -> laser on /tf_static "
-                  "(needs tf2_msgs) (read-only)"),
+        ParamSpec("publish_tf", True, "publish odom -> base_link on /tf, map -> odom and base_link -> laser on "
+                  "/tf_static (needs tf2_msgs) (read-only)"),
     ]
 
 
@@ -158,7 +171,7 @@ class SimBridgeNode(Node):
         self.sim = Simulator(scene, CarState(*start), config)
         self.p = p
         self._command_timeout = float(p["command_timeout"])  # MUTABLE: updated by _on_set_parameters
-        self._frames = (p["laser_frame_id"], p["odom_frame_id"], p["base_frame_id"])
+        self._frames = (p["laser_frame_id"], p["odom_frame_id"], p["base_frame_id"], p["map_frame_id"])
         self._command: tuple[float, float] | None = None
         self._command_time = -math.inf
         self.collided = False
@@ -176,10 +189,11 @@ class SimBridgeNode(Node):
             self._tf_pub = self.create_publisher(TFMessage, "/tf", 10)
             static = self.create_publisher(TFMessage, "/tf_static",
                                            QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
-            laser = self._transform(self._frames[2], self._frames[0], self.vehicle.lidar_x, self.vehicle.lidar_y, 0.0,
-                                    self._t0.to_msg())
-            static.publish(TFMessage(transforms=[laser]))
+            static.publish(TFMessage(transforms=self.static_transforms(self._t0.to_msg())))
             self._static_tf_pub = static  # keep it alive for late subscribers
+        elif p["publish_tf"]:
+            self.get_logger().warn("publish_tf: tf2_msgs is not installed (apt: ros-jazzy-tf2-msgs; the PyPI ROS "
+                                   "wheels lack it): no /tf, /tf_static")
         self.create_timer(self.sim.dt / float(p["time_scale"]), self._tick)
         world = p["scenario"] or p["map"] or "segments"
         self.get_logger().info(
@@ -231,9 +245,7 @@ class SimBridgeNode(Node):
         self._scan_pub.publish(self.scan_msg(obs, stamp))
         self._odom_pub.publish(self.odom_msg(obs.state, stamp))
         if self._tf_pub is not None:
-            st = obs.state
-            self._tf_pub.publish(TFMessage(transforms=[self._transform(self._frames[1], self._frames[2], st.x, st.y,
-                                                                       st.theta, stamp)]))
+            self._tf_pub.publish(TFMessage(transforms=[self.odom_transform(obs.state, stamp)]))
         self._collision_pub.publish(Bool(data=self.collided))
         self._clearance_pub.publish(Float32(data=float(min(obs.clearance, 1e9))))
 
@@ -259,8 +271,19 @@ class SimBridgeNode(Node):
         t.header.frame_id = parent
         t.child_frame_id = child
         t.transform.translation.x, t.transform.translation.y = float(x), float(y)
-        t.transform.rotation.z, t.transform.rotation.w = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
+        r = t.transform.rotation
+        r.x, r.y, r.z, r.w = yaw_quaternion(yaw)
         return t
+
+    def static_transforms(self, stamp) -> list[TransformStamped]:
+        """/tf_static: map -> odom (identity: exact odometry) and base_link -> laser (the LiDAR mount [m])."""
+        laser, odom, base, world = self._frames
+        return [self._transform(world, odom, 0.0, 0.0, 0.0, stamp),
+                self._transform(base, laser, *laser_mount(self.vehicle), stamp)]
+
+    def odom_transform(self, state: CarState, stamp) -> TransformStamped:
+        """/tf: odom -> base_link, the rear axle's pose (x, y [m], heading [rad]) = the odometry's."""
+        return self._transform(self._frames[1], self._frames[2], state.x, state.y, state.theta, stamp)
 
     def odom_msg(self, state: CarState, stamp) -> Odometry:
         msg = Odometry()
@@ -269,8 +292,8 @@ class SimBridgeNode(Node):
         msg.child_frame_id = self._frames[2]
         msg.pose.pose.position.x = state.x
         msg.pose.pose.position.y = state.y
-        msg.pose.pose.orientation.z = math.sin(0.5 * state.theta)
-        msg.pose.pose.orientation.w = math.cos(0.5 * state.theta)
+        q = msg.pose.pose.orientation
+        q.x, q.y, q.z, q.w = yaw_quaternion(state.theta)
         msg.twist.twist.linear.x = state.speed
         msg.twist.twist.angular.z = state.speed * math.tan(state.steering) / self.vehicle.wheelbase
         return msg

@@ -14,10 +14,31 @@ Topics:
 Parameters (MIT RSS compatible): side (+1 left / -1 right), velocity [m/s],
 desired_distance [m], scan_topic, drive_topic; controller ("mpc" | "pd" | "pp"); and every
 scalar field of FollowerConfig as a dotted name (pd.kp, front_turn.c_v, perception.*,
-safety.stopping.*, mpc.*). Changes at runtime are validated by building a new
-FollowerConfig and WallFollower in the parameter callback; a rejected value keeps the
-old one (successful=False, reason = the library's message). A drive command answers
-each scan (header.stamp = the scan's stamp); no scan for scan_timeout [s] -> zero speed.
+safety.stopping.*, mpc.*). A drive command answers each scan (header.stamp = the scan's
+stamp); no scan for scan_timeout [s] -> zero speed.
+
+Runtime parameter changes follow the ros2 demos' pattern (validate in the set-parameters
+callback, apply after it):
+  * `_on_set_parameters` only validates: it builds the new FollowerConfig with `rebuild`
+    (ValueError on a bad value) and checks the node's own values. A rejected set changes
+    nothing (successful=False, reason = the library's message) and the old values stay.
+  * The validated configuration is applied in the post-set-parameters callback, which
+    rclpy calls once the values are stored, still inside the same set_parameters request:
+    `self.follower.reconfigure(config)`. It is the same follower, reconfigured: its speed
+    estimate, previous wall (the next fit's prior) and the law's warm start survive; a
+    new law is built only when its set-up depends on the change.
+  * Where the cost of a new law goes: building an MPC (CasADi + OSQP set-up) takes about
+    0.1-0.3 s. It is paid in the post-set callback, i.e. on the parameter request, between
+    two scan callbacks, never inside one: a scan callback only steps the follower. A scan
+    that arrives meanwhile waits in the subscription's queue and is answered right after
+    the build (once late; no scan is dropped or answered by a half-built law), and the
+    caller's `ros2 param set` returns when the new law is in force. Building it at the start
+    of the next scan callback would delay that scan's answer by the same time and hide it
+    from the caller; a background thread cannot build it, as reconfigure mutates the follower
+    that the scan callback uses.
+  * If applying fails after all (the library could not build the law: ImportError /
+    RuntimeError / ValueError), the follower keeps its old configuration, an error is logged
+    and the changed parameters are set back to the values in force (one-shot timer).
 """
 
 from __future__ import annotations
@@ -33,6 +54,7 @@ from geometry_msgs.msg import Point
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
@@ -52,7 +74,8 @@ from mpc_wall.nodes.ros_common import (
     stamp_to_sec,
 )
 
-NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",), "pp": ("pp", "pp_no_path", "front_turn", "no_wall")}
+NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",), "mpc_v1": ("mpc",),
+           "pp": ("pp", "pp_no_path", "front_turn", "no_wall")}
 DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "invalid_scan", "no_returns", "exception", "stale_scan")
 
 # Ranges for the descriptors of the MIT-compatible parameters (the library validates the rest;
@@ -118,8 +141,11 @@ class WallFollowerNode(Node):
         self._speed_used: float | None = None
         self._marker_length = float(own["marker_length"])
         self._frame_id = own["drive_frame_id"]
+        self._pending: tuple[FollowerConfig | None, dict[str, float]] | None = None  # validated, not applied yet
+        self._revert_timer = None
         self.add_pre_set_parameters_callback(int_to_double_pre_set(self))
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
 
         self._drive_pub = self.create_publisher(AckermannDriveStamped, own["drive_topic"], COMMAND_QOS)
         self._error_pub = self.create_publisher(Float32, "~/distance_error", 10)
@@ -143,32 +169,64 @@ class WallFollowerNode(Node):
         )
 
     # -- parameters ------------------------------------------------------------
+    _OWN_MUTABLE = ("scan_timeout", "marker_length", "odom_timeout")
+
     def _on_set_parameters(self, params) -> SetParametersResult:
-        """Validate the whole set first, then apply it (a rejected set changes nothing)."""
+        """Validate the whole set (nothing is applied here; see the module docstring): the new FollowerConfig
+        and the node's own values are kept as pending for `_after_set_parameters`."""
+        self._pending = None
         updates = {p.name: p.value for p in params if p.name in self._config_names}
-        own = {p.name: p.value for p in params if p.name in ("scan_timeout", "marker_length", "odom_timeout")}
-        ml = own.get("marker_length", self._marker_length)
-        if not (isinstance(ml, float) and math.isfinite(ml) and ml > 0.0):
-            return SetParametersResult(successful=False, reason="marker_length must be > 0 [m]")
-        ot = own.get("odom_timeout", self._odom_timeout)
-        if not (isinstance(ot, float) and math.isfinite(ot) and ot > 0.0):
-            return SetParametersResult(successful=False, reason="odom_timeout must be > 0 [s]")
-        config, follower = self.config, self.follower
+        own = {p.name: p.value for p in params if p.name in self._OWN_MUTABLE}
+        for name, unit in (("marker_length", "m"), ("odom_timeout", "s"), ("scan_timeout", "s")):
+            value = own.get(name)
+            if value is not None and not (isinstance(value, float) and math.isfinite(value) and value > 0.0):
+                return SetParametersResult(successful=False, reason=f"{name} must be > 0 [{unit}]")
+        config = None
         if updates:
             try:
                 config = rebuild(self.config, updates)
-                follower = WallFollower(config)  # built once, here, not in the scan callback
-                follower.inherit_speed(self.follower)  # the car keeps moving: keep the speed estimate
-            except (ValueError, ImportError, RuntimeError) as exc:
+            except ValueError as exc:
                 self.get_logger().warn(f"rejected {updates}: {exc}")
                 return SetParametersResult(successful=False, reason=str(exc))
-        self.config, self.follower = config, follower
-        self._scan_timeout = float(own.get("scan_timeout", self._scan_timeout))
-        self._odom_timeout = float(ot)
-        self._marker_length = float(ml)
-        if updates:
-            self.get_logger().info(f"parameters updated: {updates}")
+        self._pending = (config, {k: float(v) for k, v in own.items()})
         return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params) -> None:
+        """Apply what `_on_set_parameters` validated (rclpy calls this after storing the values)."""
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        config, own = pending
+        self._scan_timeout = own.get("scan_timeout", self._scan_timeout)
+        self._odom_timeout = own.get("odom_timeout", self._odom_timeout)
+        self._marker_length = own.get("marker_length", self._marker_length)
+        if config is None or config == self.config:
+            return
+        names = [p.name for p in params if p.name in self._config_names]
+        try:
+            self.follower.reconfigure(config)  # the same follower: speed estimate, wall and warm start kept
+        except (ValueError, ImportError, RuntimeError) as exc:
+            self.get_logger().error(f"could not apply {names}: {type(exc).__name__}: {exc}; keeping the "
+                                    f"configuration in force and setting the parameters back")
+            self._revert_later(names)
+            return
+        self.config = config
+        self.get_logger().info(f"parameters updated: {', '.join(names)}")
+
+    def _revert_later(self, names: list[str]) -> None:
+        """Set `names` back to the values of the configuration in force, from a one-shot timer (not from
+        inside a parameter callback)."""
+        current = {s.name: s.default for s in flatten(self.config, exclude=("vehicle",)) if s.name in names}
+
+        def revert() -> None:
+            if self._revert_timer is not None:
+                self.destroy_timer(self._revert_timer)
+                self._revert_timer = None
+            self.set_parameters([Parameter(k, value=v) for k, v in current.items()])
+
+        if self._revert_timer is not None:
+            self.destroy_timer(self._revert_timer)
+        self._revert_timer = self.create_timer(0.0, revert)
 
     # -- odometry and scans --------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:

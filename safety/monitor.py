@@ -1,7 +1,7 @@
-"""Safety check: scan + beam angles + speed + footprint -> stop or not.
+r"""Safety check: scan + beam angles + speed + footprint -> stop or not.
 
 Geometry (rear-axle frame, x forward, y left; body from x = -rear_overhang to
-x = front_overhang, |y| <= width / 2):
+x = front_overhang, |y| <= width / 2: safety.footprint.Footprint, the MPC's body too):
 
 * Front zone: the band swept by the front bumper (half-width w_z = width/2 + lateral_margin)
   along the path the car is on. Driving straight it is the rectangle x > front_overhang,
@@ -14,16 +14,106 @@ x = front_overhang, |y| <= width / 2):
   stopping distance (safety.stopping). The wheels need ~0.1-0.2 s to reach a new
   steering command (rate limit + servo lag), so with both the actual angle and the
   commanded one the zone is the union of the bands for angles between the two.
-* Side zones: beside the body, front_overhang >= x >= -rear_overhang.
-  Clearance c_s = min (|y| - width/2) [m]. Stop when c_s < side_distance
-  (a fixed, smaller margin: someone walking towards the car).
+* Side zones, one per side: beside the body, front_overhang >= x >= -rear_overhang.
+  Clearances c_l, c_r = min (|y| - width/2) over the points on that side [m]. Stop when
+  either < side_distance (a fixed, smaller margin: someone walking towards the car).
 * A point inside the footprint is a contact: stop.
 * REP 117 range semantics: +inf = no return (free), -inf = closer than range_min
   (an obstacle at the sensor: stop when the beam points into the front cone),
   NaN = error (ignored, but when more than blind_fraction of the front-cone beams
   are unusable the car is blind ahead and stops).
 
-`check_scan` is a pure function; `SafetyMonitor` adds release hysteresis.
+Objects have a size (SafetyConfig.min_object_width = w, default 0.02 m: a chair leg, a pole)
+-------------------------------------------------------------------------------------------
+Only obstacle points enter the zones above. A return at range r is an obstacle point when it is
+*supported* or *persistent*:
+
+* Support. An object whose silhouette seen from the LiDAR is at least w wide subtends, at range r,
+
+      alpha(r) = 2 atan(w / (2 r))   [rad].
+
+  The beams are a grid of spacing Delta [rad] (the median |angle step| of the scan); any interval of
+  length alpha contains at least
+
+      n(r) = max(1, floor(alpha(r) / Delta))
+
+  grid angles, and a generic placement contains floor or floor + 1: n(r) is the tight lower bound.
+  So every real object of width >= w at range r returns on >= n(r) consecutive beams (exact rays; a
+  real beam's divergence only adds edge returns). Consecutive returns belong to one object when their
+  ranges differ by at most LINK_TOL + r Delta_k tan(LINK_INCIDENCE) (Delta_k: the angle between the two
+  beams): LINK_TOL = 0.05 m is 3.5 sigma of the difference of two ranges with the Hokuyo's 1 cm noise (with
+  2 cm, as the generalisation suite draws at worst, an object's chain breaks more often and its pieces count
+  by persistence, a scan later), the second term the range step along a surface seen at up to
+  LINK_INCIDENCE = 85 deg from its normal (a surface seen more obliquely breaks into single returns, which
+  count while they continue the surface's obstacle points of the previous scan, see persistence). A spike more than LINK_TOL in front of the surface behind it
+  is not linked to it. Up to BRIDGE_BEAMS = 2 consecutive unusable beams (NaN, inf, <= 0, beyond range_max:
+  dropouts) between two such returns are bridged, and counted: the support of a return is the number of
+  beams from the first to the last beam of its chain. A return is supported when its support >= n(r).
+  Hokuyo UST-10LX (Delta = 0.25 deg = 4.36 mrad), w = 2 cm: n = 9 at 0.5 m, 4 at 1 m, 2 at 2 m and 1
+  beyond w / (2 Delta) = 2.29 m; the MIT simulator's 100 beams over 4.71 rad (Delta = 47.6 mrad): 1 beyond
+  0.21 m. So a single-beam spike ahead within 2.29 m of a Hokuyo does not stop the car, a 2 cm pole
+  anywhere does (it covers n(r) beams), and where one beam is all a 2 cm object must cover (beyond 2.29 m,
+  or on the MIT simulator's LiDAR) one beam counts. An object narrower than r Delta can fall between two
+  beams: no rule on returns can see it; w is a property of the world the car drives in, not of the sensor.
+* Persistence. A return that is not supported still counts when the previous scan (not older than the
+  gap limit below) had an obstacle point (supported or persistent itself) within rho = PERSIST_RADIUS + PERSIST_ODOMETRY |ds| of it after the car's
+  motion ds = v dt along the arc of its wheels' angle is taken out (dead reckoning; PERSIST_RADIUS = 0.05 m
+  is the range noise, as LINK_TOL, and 25 % of the distance driven covers the dead reckoning's error: a
+  5 Hz LiDAR at 4 m/s, ds = 0.8 m, gets rho = 0.25 m). rho is small against the side zone on purpose: a
+  spike within rho of a surface counts, and costs at most rho of clearance. Persistence continues an obstacle
+  whose chain of returns broke on this scan (a dropout, noise); two unsupported returns in a row do not make
+  one: short spikes crowd near the sensor (uniform in range along each beam), and two of them in consecutive
+  scans within rho of each other near the car happen every few seconds at the campaign's 0.5 %. A noise spike is a return in free space in front of the surface on its beam: the
+  previous scan had nothing there. With no previous scan (the first one, after a gap, or `check_scan`
+  called without `previous`) every return counts (in doubt, stop): `check_scan(..., previous=None)`
+  is the check without any size rule.
+
+The release (SafetyMonitor), an explicit state machine
+------------------------------------------------------
+States: CLEAR (driving), STOPPED_FRONT (held; the front zone is among the causes), STOPPED_SIDE (held by
+side zones only), RELEASING (every cause's release condition met, the release timer running). Causes are
+"front", "left", "right": a front or contact stop adds "front", a side clearance below side_distance on a
+side (or a contact on it) adds that side, also behind a front stop. Every scan:
+
+    any state  --stop verdict-->             STOPPED_FRONT / STOPPED_SIDE (causes added, timer cleared)
+    STOPPED_*  --all causes released-->      RELEASING (timer started at this scan)
+    RELEASING  --a cause not released-->     STOPPED_* (timer cleared)
+    RELEASING  --released for release_time and RELEASE_SCANS scans-->  CLEAR
+    any state  --gap in the scans-->         the timer and the memories restart (no scans are no evidence)
+
+Release conditions:
+
+* front: clearance along the commanded arc >= d(v_rel) + release_margin. While the car still moves
+  (|v| > REST_SPEED) v_rel = the speed at the stop (the car may still be carried towards the obstacle at
+  up to that speed). Once it is at rest, v_rel = the speed it will now be driven at: the command's speed
+  (`command_speed`, clipped to [0, max_speed]) when the caller gives it, else the speed at the stop.
+  Why this cannot creep into an obstacle: released at rest, the car accelerates from 0 and every scan
+  checks c_f >= d(v) at its actual speed v, which by the stopping model's construction leaves it standing
+  >= d0 minus the model's error from the obstacle after a stop; to be released again at rest it needs
+  c_f >= d(v_cmd) + release_margin >= d0 + release_margin, which it no longer has after having stopped
+  short of the obstacle from any speed. A command too fast for the clearance is never released; stop-go
+  cycles end, at the latest, at d(0) + release_margin from the obstacle.
+* side s: clearance c_s >= bar_s = max(side_distance, min(side_distance + release_margin,
+  median of c_s over the clear scans in the SIDE_MEMORY before the stop - SIDE_NOISE)): one memory per
+  side, so a person on the left is judged against what was on the left. A wall the car drove along keeps
+  its clearance (it was that close before); something closing in from that side does not set the bar (it
+  was farther away a moment before). Or: the object on that side is a wall the car drove close to itself
+  (its returns within WALL_BAND of c_s cover x from the LiDAR (the side behind it is out of a 270 deg
+  field of view) to WALL_AHEAD beyond the bumper with no gap over WALL_GAP: 0.78 m on the MIT car, longer
+  than a person, 0.3-0.5 m in the simulator), and the car has been held SIDE_PATIENCE
+  with c_s not closing in (the median of the last half not below the first half's by more than SIDE_TREND)
+  and the last half's median >= side_distance + SIDE_NOISE (the rule of before, for walls only). Someone
+  standing beside the car closer than bar_s keeps it stopped for as long as they stand there.
+  Medians, not single scans: a side clearance is a minimum over many noisy beams.
+
+Timers named after the scan period T [s]: `scan_time` from the LaserScan when the caller gives it (> 0),
+else the median of the last stamp differences. The release needs release_time [s] and >= RELEASE_SCANS
+clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the memories; the side
+memory spans max(SIDE_MEMORY, MEMORY_PERIODS T), the patience max(SIDE_PATIENCE, PATIENCE_PERIODS T).
+A 40 Hz LiDAR (T = 25 ms): release after 0.2 s (9 scans), gap 0.1 s; a 5 Hz one (T = 0.2 s): release
+after 0.2 s (2 scans), gap 0.8 s, memory 1 s (5 scans), patience 2 s (10 scans).
+
+`check_scan` is a pure function; `SafetyMonitor` adds persistence and the release.
 """
 
 from __future__ import annotations
@@ -37,15 +127,44 @@ import numpy as np
 from mpc_wall.models import VehicleParams
 from mpc_wall.models.lidar import to_rear_axle
 from mpc_wall.models.validation import require_number
+from mpc_wall.safety.footprint import Footprint
 from mpc_wall.safety.stopping import StoppingDistance
 
 CLEAR = "clear"
+# release states (SafetyMonitor.state)
+STATE_CLEAR = "clear"
+STATE_STOPPED_FRONT = "stopped-front"
+STATE_STOPPED_SIDE = "stopped-side"
+STATE_RELEASING = "releasing"
+STATES = (STATE_CLEAR, STATE_STOPPED_FRONT, STATE_STOPPED_SIDE, STATE_RELEASING)
+
+# objects have a size (module docstring)
+LINK_TOL = 0.05  # [m] range difference of two neighbouring returns of one object, noise part
+LINK_INCIDENCE = math.radians(85.0)  # [rad] ... plus the range step of a surface seen up to this far off its normal
+BRIDGE_BEAMS = 2  # unusable beams (dropouts) bridged inside an object's chain of returns
+PERSIST_RADIUS = 0.05  # [m] a return persists when the previous scan had one this close (motion taken out) ...
+PERSIST_ODOMETRY = 0.25  # [-] ... plus this share of the distance driven since
+_PERSIST_CHUNK = 256  # candidate returns per distance block (memory bound)
+
+# release
+REST_SPEED = 0.1  # [m/s] at or below this |speed| the car is at rest (the front release uses the command's speed)
+RELEASE_SCANS = 2  # clear scans needed for a release, at least (besides release_time)
+GAP_PERIODS = 4.0  # a gap between scans longer than this many scan periods restarts the timer and the memories
+DEFAULT_SCAN_PERIOD = 0.025  # [s] until stamps or scan_time tell (40 Hz)
+_PERIOD_HISTORY = 9  # stamp differences kept for the period estimate
 SIDE_NOISE = 0.02  # [m] range-noise allowance of a side clearance compared with one from before (a median)
-SIDE_MEMORY = 1.0  # [s] the clear scans this long before a stop give the side clearance the car had
-SIDE_PATIENCE = 2.0  # [s] held this long with the side clearance not closing in releases a side stop
+SIDE_MEMORY = 1.0  # [s] the clear scans this long before a stop give the side clearance the car had ...
+MEMORY_PERIODS = 5.0  # ... and at least this many scan periods
+SIDE_PATIENCE = 2.0  # [s] held this long with a wall's side clearance not closing in releases a side stop ...
+PATIENCE_PERIODS = 10.0  # ... and at least this many scan periods
 SIDE_TREND = 0.005  # [m] ... "not closing in": the last half's median not below the first half's by more
-SIDE_GAP = 0.25  # [s] a gap between scans longer than this restarts the side memories and the release timer
+SIDE_GAP = GAP_PERIODS * DEFAULT_SCAN_PERIOD  # [s] the gap limit at 40 Hz (kept for callers of before)
+WALL_BAND = 0.10  # [m] returns within this of a side's clearance belong to the object nearest on that side
+WALL_AHEAD = 0.60  # [m] a wall covers the body's side and this far beyond the bumper ...
+WALL_GAP = 0.15  # [m] ... with no gap longer than this between its returns (along x)
+_TIME_EPS = 1e-9  # [s] stamps are sums of float periods: 0.2 s after 0.6 s may be 0.19999999999999996
 _SIDE_MAX = 512  # entries per side memory (40 Hz x SIDE_PATIENCE is 80; a frozen stamp cannot grow it)
+SIDES = ("left", "right")
 
 
 def _stamp(stamp: object) -> float | None:
@@ -57,6 +176,17 @@ def _stamp(stamp: object) -> float | None:
     except (TypeError, ValueError, OverflowError):
         return None
     return t if math.isfinite(t) else None
+
+
+def _optional_speed(value: object) -> float | None:
+    """A finite speed [m/s] as a float, or None (None, NaN, inf, bool, anything non-numeric)."""
+    if value is None or isinstance(value, (bool, str, bytes)):
+        return None
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return v if math.isfinite(v) else None
 
 
 class _SideMemory:
@@ -71,20 +201,21 @@ class _SideMemory:
         self._t.clear()
         self._c.clear()
 
-    def add(self, t: float | None, clearance: float) -> None:
+    def add(self, t: float | None, clearance: float, gap: float = SIDE_GAP, span: float | None = None) -> None:
         """Add a scan (no stamp: not kept; a repeated stamp keeps the smaller clearance; a stamp going backwards
-        or after a gap > SIDE_GAP restarts the memory)."""
+        or after a gap > `gap` [s] restarts the memory); keeps the last `span` [s] (default: self.span)."""
         if t is None:
             return
         ts, cs = self._t, self._c
-        if ts and (t < ts[-1] or t - ts[-1] > SIDE_GAP):
+        if ts and (t < ts[-1] or t - ts[-1] > gap):
             self.clear()
         if ts and t == ts[-1]:
             cs[-1] = min(cs[-1], clearance)
             return
         ts.append(t)
         cs.append(clearance)
-        while ts[0] < t - self.span:
+        keep = self.span if span is None else span
+        while ts[0] < t - keep:
             ts.popleft()
             cs.popleft()
 
@@ -113,6 +244,7 @@ class SafetyConfig:
         release_margin: extra clearance needed to release a stop [m].
         release_time: the clearance must hold this long before release [s].
         range_max: beams beyond this are ignored [m].
+        min_object_width: the narrowest object the car must stop for [m]; a return counts only when it has the beams such an object covers at its range, or persists (0: every return counts).
     """
 
     stopping: StoppingDistance = field(default_factory=StoppingDistance)
@@ -122,17 +254,20 @@ class SafetyConfig:
     release_margin: float = 0.10
     release_time: float = 0.20
     range_max: float = 30.0
+    min_object_width: float = 0.02
 
     def __post_init__(self) -> None:
         if not isinstance(self.stopping, StoppingDistance):
             raise ValueError("SafetyConfig.stopping must be a StoppingDistance")
         for name in ("side_distance", "lateral_margin", "blind_fraction", "release_margin",
-                     "release_time", "range_max"):
+                     "release_time", "range_max", "min_object_width"):
             require_number("SafetyConfig", name, getattr(self, name), minimum=0.0)
         if not 0.0 < self.blind_fraction <= 1.0:
             raise ValueError("SafetyConfig.blind_fraction must be in (0, 1]")
         if self.range_max <= 0.0:
             raise ValueError("SafetyConfig.range_max must be > 0")
+        if self.min_object_width > 1.0:
+            raise ValueError("SafetyConfig.min_object_width must be <= 1.0 m (an object size, not a zone)")
 
 
 @dataclass(frozen=True)
@@ -141,10 +276,12 @@ class SafetyVerdict:
 
     Attributes:
         stop: True when the car must stop now.
-        reason: "clear", "front", "side", "contact", "too_close", "blind" or "invalid_scan".
+        reason: "clear", "front", "side", "contact", "too_close", "blind", "invalid_scan" or "hold".
         front_clearance: free distance ahead of the bumper [m] (inf if nothing seen).
-        side_clearance: lateral clearance of the body [m] (inf if nothing seen).
+        side_clearance: lateral clearance of the body [m], the smaller side (inf if nothing seen).
         stopping_distance: d(v) used for the front zone [m].
+        left_clearance: lateral clearance of the body's left side [m] (inf if nothing seen there).
+        right_clearance: ... of its right side [m].
     """
 
     stop: bool
@@ -152,6 +289,8 @@ class SafetyVerdict:
     front_clearance: float
     side_clearance: float
     stopping_distance: float
+    left_clearance: float = math.inf
+    right_clearance: float = math.inf
 
 
 # below this path curvature [1/m] the zone is the straight rectangle
@@ -195,6 +334,134 @@ def front_clearance(x: np.ndarray, y: np.ndarray, curvature: float, bumper: floa
     return float(np.min(ahead[forward]) * math.hypot(bumper, radius))
 
 
+def swept_clearances(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+                     curvature: np.ndarray, bumper: float, zone_w: float) -> np.ndarray:
+    """front_clearance of the points q (P,) (a common frame) for the car at K poses (x, y, theta) on arcs of
+    the given curvatures [1/m], vectorised -> (K,) [m] (inf where nothing is in a zone); equal to K calls
+    of front_clearance on the points moved into each pose's rear-axle frame."""
+    x, y, th, kap = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (x, y, theta, curvature))
+    c, s = np.cos(th), np.sin(th)
+    dx, dy = np.asarray(qx, dtype=float)[None, :] - x, np.asarray(qy, dtype=float)[None, :] - y
+    u, w = c * dx + s * dy, -s * dx + c * dy
+    out = np.full(x.shape[0], math.inf)
+    if u.shape[1] == 0:
+        return out
+    straight = np.abs(kap[:, 0]) < _STRAIGHT_CURVATURE
+    if straight.any():
+        us, ws = u[straight], w[straight]
+        front = (us > bumper) & (np.abs(ws) <= zone_w)
+        out[straight] = np.min(np.where(front, us - bumper, math.inf), axis=1)
+    turn = ~straight
+    if turn.any():
+        k = kap[turn]
+        radius = 1.0 / np.abs(k)
+        wl = np.where(k > 0.0, w[turn], -w[turn])
+        dyc = wl - radius
+        rho = np.hypot(u[turn], dyc)
+        r_in = np.maximum(radius - zone_w, 0.0)
+        r_out = np.hypot(bumper, radius + zone_w)
+        in_band = (rho >= r_in) & (rho <= r_out)
+        ahead = np.mod(np.arctan2(dyc, u[turn]) - np.arctan2(-radius, bumper), 2.0 * math.pi)
+        ok = in_band & (ahead < math.pi)
+        out[turn] = np.min(np.where(ok, ahead, math.inf), axis=1) * np.hypot(bumper, radius[:, 0])
+    return out
+
+
+
+
+def beam_spacing(angles: np.ndarray) -> float:
+    """The angular spacing Delta of a scan's beams [rad]: the median |difference| of consecutive finite angles
+    (inf for fewer than two beams or no positive difference: then one beam is all any object must cover)."""
+    a = np.asarray(angles, dtype=float).ravel()
+    if a.size < 2:
+        return math.inf
+    with np.errstate(invalid="ignore"):
+        d = np.abs(np.diff(a))
+    d = d[np.isfinite(d) & (d > 0.0)]
+    return float(np.median(d)) if d.size else math.inf
+
+
+def required_beams(ranges: np.ndarray, spacing: float, min_width: float) -> np.ndarray:
+    """n(r) = max(1, floor(2 atan(w / (2 r)) / Delta)): the fewest consecutive beams of spacing Delta [rad] that
+    an object at least min_width = w [m] wide at range r [m] returns on (module docstring) -> int array."""
+    r = np.asarray(ranges, dtype=float)
+    if not min_width > 0.0 or not math.isfinite(spacing) or spacing <= 0.0:
+        return np.ones(r.shape, dtype=int)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = 2.0 * np.arctan(min_width / (2.0 * np.maximum(r, 1e-9)))
+    n = np.floor(alpha / spacing * (1.0 - 1e-9))  # (1 - 1e-9): alpha an exact multiple of Delta is not rounded up
+    return np.maximum(1, np.nan_to_num(n, nan=1.0)).astype(int)
+
+
+def beam_support(ranges: np.ndarray, usable: np.ndarray, spacing: float) -> np.ndarray:
+    """Support of every beam [beams]: for a usable return, the number of beams from the first to the last beam
+    of its chain of returns (neighbours whose ranges differ by at most LINK_TOL + r Delta_k tan(LINK_INCIDENCE),
+    up to BRIDGE_BEAMS unusable beams bridged); 0 for an unusable beam. Beams in scan order."""
+    r = np.asarray(ranges, dtype=float).ravel()
+    out = np.zeros(r.size, dtype=int)
+    idx = np.flatnonzero(np.asarray(usable, dtype=bool).ravel())
+    if idx.size == 0:
+        return out
+    if idx.size == 1:
+        out[idx] = 1
+        return out
+    rv = r[idx]
+    step = np.diff(idx)
+    sp = spacing if math.isfinite(spacing) else 0.0
+    tol = LINK_TOL + np.minimum(rv[:-1], rv[1:]) * step * sp * math.tan(LINK_INCIDENCE)
+    link = (step <= BRIDGE_BEAMS + 1) & (np.abs(np.diff(rv)) <= tol)
+    breaks = np.flatnonzero(~link)
+    label = np.concatenate([[0], np.cumsum(~link)])
+    first = idx[np.concatenate([[0], breaks + 1])]
+    last = idx[np.concatenate([breaks, [idx.size - 1]])]
+    out[idx] = (last - first + 1)[label]
+    return out
+
+
+def _near_any(x: np.ndarray, y: np.ndarray, px: np.ndarray, py: np.ndarray, radius: float) -> np.ndarray:
+    """For each point (x, y): is a point (px, py) within radius [m]? (brute force in blocks)"""
+    out = np.zeros(x.size, dtype=bool)
+    if x.size == 0 or px.size == 0:
+        return out
+    # only the previous points near the candidates' bounding box matter
+    box = ((px >= x.min() - radius) & (px <= x.max() + radius) & (py >= y.min() - radius) & (py <= y.max() + radius))
+    px, py = px[box], py[box]
+    if px.size == 0:
+        return out
+    r2 = radius * radius
+    for i in range(0, x.size, _PERSIST_CHUNK):
+        xs, ys = x[i:i + _PERSIST_CHUNK, None], y[i:i + _PERSIST_CHUNK, None]
+        out[i:i + _PERSIST_CHUNK] = np.any((xs - px[None, :]) ** 2 + (ys - py[None, :]) ** 2 <= r2, axis=1)
+    return out
+
+
+def _previous_points(previous: object) -> tuple[np.ndarray, np.ndarray] | None:
+    """`previous` as two equal-length finite float arrays (x, y) [m], or None when it is not usable."""
+    if previous is None:
+        return None
+    try:
+        px, py = (np.asarray(p, dtype=float).ravel() for p in previous)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        return None
+    if px.shape != py.shape:
+        return None
+    ok = np.isfinite(px) & np.isfinite(py)
+    return px[ok], py[ok]
+
+
+@dataclass(frozen=True)
+class _Points:
+    """What check_scan saw, for the monitor: every usable return and which of them are obstacle points,
+    rear-axle frame [m]."""
+
+    x: np.ndarray
+    y: np.ndarray
+    obstacle: np.ndarray
+
+
+_NO_POINTS = _Points(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
+
+
 def check_scan(
     ranges: np.ndarray,
     angles: np.ndarray,
@@ -203,13 +470,30 @@ def check_scan(
     config: SafetyConfig,
     steering: float = 0.0,
     steering_now: float | None = None,
+    previous: tuple[np.ndarray, np.ndarray] | None = None,
+    persist_radius: float = PERSIST_RADIUS,
 ) -> SafetyVerdict:
     """Pure safety check of one scan at speed [m/s]; never raises on scan content.
 
     steering is the commanded angle [rad]; steering_now, if given, the wheels' actual angle [rad]:
-    the front zone then covers every arc between the two.
+    the front zone then covers every arc between the two. previous: the previous scan's returns (x, y) [m] in
+    this scan's rear-axle frame (the car's motion taken out: the monitor passes its obstacle points); a return
+    without the support an object of
+    config.min_object_width needs counts only if one of them lies within persist_radius [m]. None (no history):
+    every return counts (module docstring).
     """
-    v = abs(float(speed)) if math.isfinite(float(speed)) else vehicle.max_speed
+    return _check(ranges, angles, speed, vehicle, config, steering, steering_now, previous, persist_radius)[0]
+
+
+def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previous, persist_radius
+           ) -> tuple[SafetyVerdict, _Points]:
+    """check_scan, and the points it used."""
+    try:
+        v = abs(float(speed))
+    except (TypeError, ValueError, OverflowError):
+        v = math.nan
+    if not math.isfinite(v):
+        v = vehicle.max_speed
     delta = _steering(steering, vehicle)
     deltas = (delta,)
     if steering_now is not None:
@@ -222,9 +506,9 @@ def check_scan(
         r = np.asarray(ranges, dtype=float).ravel()
         a = np.asarray(angles, dtype=float).ravel()
     except (TypeError, ValueError):
-        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop)
+        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop, 0.0, 0.0), _NO_POINTS
     if r.shape != a.shape or r.size == 0 or not np.all(np.isfinite(a)):
-        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop)
+        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop, 0.0, 0.0), _NO_POINTS
 
     half_w = 0.5 * vehicle.width
     bumper = vehicle.front_overhang
@@ -235,79 +519,111 @@ def check_scan(
     with np.errstate(invalid="ignore"):
         if cone.any():
             if np.any(cone & (r == -np.inf)):
-                return SafetyVerdict(True, "too_close", 0.0, math.inf, d_stop)
+                return SafetyVerdict(True, "too_close", 0.0, math.inf, d_stop), _NO_POINTS
             # unusable: NaN, 0 or negative (+inf > 0 is a valid "no return"; -inf was handled above)
             n_unusable = np.count_nonzero(cone & ~(r > 0.0))
             if n_unusable > config.blind_fraction * np.count_nonzero(cone):
-                return SafetyVerdict(True, "blind", 0.0, math.inf, d_stop)
+                return SafetyVerdict(True, "blind", 0.0, math.inf, d_stop), _NO_POINTS
         ok = (r > 0.0) & (r <= config.range_max)  # drops NaN, +-inf, <= 0 (range_max is finite)
+    # objects have a size: support on this scan, else persistence since the previous one
+    spacing = beam_spacing(a)
+    support = beam_support(r, ok, spacing)[ok]
     r = r[ok]
     a = a[ok]
     x, y = to_rear_axle(r * np.cos(a), r * np.sin(a), vehicle.lidar_x, vehicle.lidar_y)
-    ay = np.abs(y)
+    obstacle = support >= required_beams(r, spacing, config.min_object_width)
+    prev = _previous_points(previous)
+    if prev is None:
+        obstacle[:] = True  # no history: in doubt, every return counts
+    elif not obstacle.all():
+        cand = ~obstacle
+        try:
+            rad = max(float(persist_radius), 0.0)
+        except (TypeError, ValueError):
+            rad = PERSIST_RADIUS
+        obstacle[cand] = _near_any(x[cand], y[cand], prev[0], prev[1], rad if math.isfinite(rad) else 1e9)
+    points = _Points(x, y, obstacle)
+    xo, yo = x[obstacle], y[obstacle]
 
-    along_body = (x >= -vehicle.rear_overhang) & (x <= bumper)
-    inside = along_body & (ay <= half_w)
+    body = Footprint.of(vehicle)
+    along_body = body.alongside(xo)
+    inside = body.contains(xo, yo)
     if inside.any():
-        return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop)
-    xf, yf = x[~along_body], y[~along_body]
+        yi = yo[inside]
+        left = 0.0 if np.any(yi >= 0.0) else math.inf
+        right = 0.0 if np.any(yi < 0.0) else math.inf
+        return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop, left, right), points
+    xf, yf = xo[~along_body], yo[~along_body]
     front_clear = min(front_clearance(xf, yf, math.tan(d) / vehicle.wheelbase, bumper, zone_w) for d in deltas)
-    side = along_body & (ay > half_w)
-    side_clear = float(np.min(ay[side]) - half_w) if side.any() else math.inf
+    on_left = along_body & (yo > half_w)
+    on_right = along_body & (yo < -half_w)
+    left_clear = float(np.min(yo[on_left]) - half_w) if on_left.any() else math.inf
+    right_clear = float(np.min(-yo[on_right]) - half_w) if on_right.any() else math.inf
+    side_clear = min(left_clear, right_clear)
 
     if front_clear < d_stop:
-        return SafetyVerdict(True, "front", front_clear, side_clear, d_stop)
+        return SafetyVerdict(True, "front", front_clear, side_clear, d_stop, left_clear, right_clear), points
     if side_clear < config.side_distance:
-        return SafetyVerdict(True, "side", front_clear, side_clear, d_stop)
-    return SafetyVerdict(False, CLEAR, front_clear, side_clear, d_stop)
+        return SafetyVerdict(True, "side", front_clear, side_clear, d_stop, left_clear, right_clear), points
+    return SafetyVerdict(False, CLEAR, front_clear, side_clear, d_stop, left_clear, right_clear), points
+
+
+def _arc_motion(ds: float, curvature: float) -> tuple[float, float, float]:
+    """Rear-axle displacement (dx, dy [m], dpsi [rad]) after driving ds [m] on an arc of curvature [1/m]."""
+    dpsi = ds * curvature
+    if abs(dpsi) < 1e-9:
+        return ds, 0.0, dpsi
+    return math.sin(dpsi) / curvature, (1.0 - math.cos(dpsi)) / curvature, dpsi
 
 
 class SafetyMonitor:
-    """`check_scan` with release hysteresis (one verb: `check`).
+    """`check_scan` with persistence and the release state machine (one verb: `check`; see the module
+    docstring for the rules, the states and the timers).
 
-    Once stopped, the stop holds until the scan is clear and, for each zone that
-    caused the stop while it was held, clear with a margin, continuously for
-    release_time [s]:
-
-    * front (any reason but "side"): clearance >= the stopping distance at the speed
-      the car had when it stopped + release_margin;
-    * side ("side", "contact", or a side clearance < side_distance behind a front stop):
-      clearance >= side_distance + release_margin, or, if the car was driving closer
-      than that before the stop (a wall followed at d = 0.25 m puts the body 0.10 m from
-      it), >= the median side clearance of the clear scans in the SIDE_MEMORY before the
-      stop less SIDE_NOISE (never below side_distance): a wall beside the car keeps its
-      clearance; something closing in from the side does not set the bar (it was farther
-      away a moment before); or, whatever came before, once the car has been held for
-      SIDE_PATIENCE with the side clearance not closing in (the median of the last half
-      not below the first half's by more than SIDE_TREND) and its last half's median
-      >= side_distance + SIDE_NOISE: the car itself may have come closer (a converging
-      wall, a doorway just passed), or someone stands beside it.
-
-    Medians, not single scans: a side clearance is the minimum over many noisy beams
-    (1 cm range noise spreads it by ~2 cm from scan to scan). This keeps a car from
-    creeping into an obstacle in stop-go cycles. A zone that did not cause the stop
-    needs no margin. A stopped car cannot gain side clearance by itself: with a fixed
-    side margin, one spurious return beside it (a noise spike) would hold a car that
-    follows a wall closely for good.
+    `state` is one of STATES; `stopped` is state != "clear"; `causes` the zones that caused the held stop
+    ("front", "left", "right"); `scan_period` the scan period T [s] the timers use.
     """
 
     def __init__(self, vehicle: VehicleParams, config: SafetyConfig | None = None) -> None:
         self.vehicle = vehicle
         self.config = config if config is not None else SafetyConfig()
-        self._stopped = False
+        if not isinstance(self.config, SafetyConfig):
+            raise ValueError(f"SafetyMonitor needs a SafetyConfig, got {type(self.config).__name__}")
+        self._state = STATE_CLEAR
+        self._causes: set[str] = set()
         self._stop_speed = 0.0
         self._clear_since: float | None = None
-        self._front_stop = False  # the front zone caused the held stop (its release needs the margin)
-        self._side_stop = False  # ... the side zone
-        self._before = _SideMemory(SIDE_MEMORY)  # clear scans before a stop
-        self._held = _SideMemory(SIDE_PATIENCE + 0.05)  # clear scans while held by a side stop
+        self._clear_scans = 0
+        self._last_clear: float | None = None
+        self._before = {s: _SideMemory(SIDE_MEMORY) for s in SIDES}  # clear scans before a stop, per side
+        self._held = {s: _SideMemory(SIDE_PATIENCE + 0.05) for s in SIDES}  # clear scans held by a side stop
         self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
         self._command = 0.0  # last commanded steering [rad]
         self._last_stamp: float | None = None
+        self._dts: deque[float] = deque(maxlen=_PERIOD_HISTORY)  # stamp differences [s]
+        self._scan_time: float | None = None  # the last scan_time the caller gave [s]
+        self._prev: tuple[np.ndarray, np.ndarray, float, float, float] | None = None  # x, y, t, speed, wheels
 
     @property
     def stopped(self) -> bool:
-        return self._stopped
+        return self._state != STATE_CLEAR
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @property
+    def causes(self) -> frozenset[str]:
+        return frozenset(self._causes)
+
+    @property
+    def scan_period(self) -> float:
+        """T [s]: the scan_time last given, else the median of the recent stamp differences, else 25 ms."""
+        if self._scan_time is not None:
+            return self._scan_time
+        if self._dts:
+            return float(np.median(np.fromiter(self._dts, float)))
+        return DEFAULT_SCAN_PERIOD
 
     def configure(self, config: SafetyConfig) -> None:
         """Use `config` from the next check on, keeping the latched state: a held stop stays held until the
@@ -318,17 +634,29 @@ class SafetyMonitor:
         if config == self.config:
             return
         self.config = config
-        self._clear_since = None
-        self._held.clear()
+        self._hold()
+        for m in self._held.values():
+            m.clear()
 
     def reset(self) -> None:
-        """Release the stop (the steering estimate is kept: the wheels do not move on a reset)."""
-        self._stopped = False
+        """Release the stop (the steering estimate and the previous scan are kept: the world does not change on
+        a reset)."""
+        self._state = STATE_CLEAR
+        self._causes.clear()
         self._stop_speed = 0.0
         self._clear_since = None
-        self._front_stop = self._side_stop = False
-        self._before.clear()
-        self._held.clear()
+        self._clear_scans = 0
+        self._last_clear = None
+        for m in (*self._before.values(), *self._held.values()):
+            m.clear()
+
+    def _hold(self) -> None:
+        """Back from releasing to the stopped state of the causes (the release timer cleared)."""
+        if self._state != STATE_CLEAR:
+            self._state = STATE_STOPPED_FRONT if "front" in self._causes else STATE_STOPPED_SIDE
+        self._clear_since = None
+        self._clear_scans = 0
+        self._last_clear = None
 
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit
@@ -342,59 +670,156 @@ class SafetyMonitor:
         self._command = _steering(steering, self.vehicle)
         return self._wheels
 
-    def _side_released(self, side: float) -> tuple[bool, float]:
-        """Held by a side stop, this clear scan's side clearance [m] -> (side clear enough, the bar [m])."""
+    def _period_and_gap(self, t: float | None, scan_time: object) -> bool:
+        """Update the scan period from scan_time / the stamps; True when the time since the last scan is a gap
+        (> GAP_PERIODS T)."""
+        st = _optional_speed(scan_time)  # (a finite float or None)
+        self._scan_time = st if st is not None and 0.0 < st <= 10.0 else None
+        if t is None or self._last_stamp is None or not t > self._last_stamp:
+            return False
+        dt = t - self._last_stamp
+        if self._scan_time is not None:
+            period = self._scan_time
+        elif self._dts:
+            period = float(np.median(np.fromiter(self._dts, float)))
+        else:
+            period = DEFAULT_SCAN_PERIOD  # the first difference: nothing to compare it with (in doubt, a gap)
+        gap = dt > GAP_PERIODS * period
+        if not gap or not self._dts:  # (a slow LiDAR without scan_time: its first difference teaches T)
+            self._dts.append(dt)
+        return gap
+
+    def _moved_previous(self, t: float | None, speed: float, wheels: float, gap: bool
+                        ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
+        """The previous scan's returns in this scan's rear-axle frame and the persistence radius [m];
+        (None, 0) when there is no usable previous scan."""
+        prev = self._prev
+        if prev is None or gap or t is None or not t >= prev[2]:
+            return None, 0.0
+        px, py, t0, v0, w0 = prev
+        v = abs(speed) if math.isfinite(speed) else self.vehicle.max_speed
+        ds = 0.5 * (v0 + v) * (t - t0)
+        kappa = math.tan(0.5 * (w0 + wheels)) / self.vehicle.wheelbase
+        dx, dy, dpsi = _arc_motion(ds, kappa)
+        c, s = math.cos(dpsi), math.sin(dpsi)
+        qx, qy = px - dx, py - dy
+        return (c * qx + s * qy, -s * qx + c * qy), PERSIST_RADIUS + PERSIST_ODOMETRY * ds
+
+    def _wall_like(self, side: str, clearance: float, points: _Points) -> bool:
+        """Is the nearest object on `side` a wall along the car (module docstring: WALL_*)?"""
+        if not math.isfinite(clearance):
+            return False
+        veh = self.vehicle
+        half_w = 0.5 * veh.width
+        sign = 1.0 if side == "left" else -1.0
+        x, y = points.x[points.obstacle], points.y[points.obstacle]
+        lateral = sign * y - half_w
+        x0, x1 = min(veh.lidar_x, veh.front_overhang), veh.front_overhang + WALL_AHEAD
+        sel = (lateral > 0.0) & (lateral <= clearance + WALL_BAND) & (x >= x0) & (x <= x1)
+        if not sel.any():
+            return False
+        xs = np.sort(x[sel])
+        return float(np.max(np.diff(np.concatenate([[x0], xs, [x1]])))) <= WALL_GAP
+
+    def _side_released(self, side: str, clearance: float, points: _Points) -> tuple[bool, float]:
+        """Held by a stop on `side`, this clear scan's clearance there [m] -> (clear enough, the bar [m])."""
         cfg = self.config
-        bar = max(cfg.side_distance, min(cfg.side_distance + cfg.release_margin, self._before.median() - SIDE_NOISE))
-        if side >= bar:
+        bar = max(cfg.side_distance,
+                  min(cfg.side_distance + cfg.release_margin, self._before[side].median() - SIDE_NOISE))
+        if clearance >= bar:
             return True, bar
-        held = self._held
-        if held.duration() >= SIDE_PATIENCE:
+        held = self._held[side]
+        if held.duration() >= max(SIDE_PATIENCE, PATIENCE_PERIODS * self.scan_period) - _TIME_EPS \
+                and self._wall_like(side, clearance, points):
             older, newer = held.halves()
             if newer >= older - SIDE_TREND and newer >= cfg.side_distance + SIDE_NOISE:
                 return True, bar
         return False, bar
 
     def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float,
-              steering: float = 0.0) -> SafetyVerdict:
-        """Check one scan at speed [m/s], time stamp [s] and commanded steering [rad]; returns the latched
-        verdict. The front zone covers the arcs between the wheels' estimated angle and the command."""
+              steering: float = 0.0, command_speed: float | None = None,
+              scan_time: float | None = None) -> SafetyVerdict:
+        """Check one scan at speed [m/s] (measured), time stamp [s] and commanded steering [rad]; returns the
+        latched verdict. The front zone covers the arcs between the wheels' estimated angle and the command.
+
+        command_speed [m/s] (optional): the speed the autonomy commands (not the safety-overridden one): once
+        the car is at rest a front stop releases against d(command_speed) instead of d(speed at the stop).
+        None: the speed at the stop (the rule before it existed). scan_time [s] (optional): the LaserScan's
+        scan_time; None or <= 0: the period is estimated from the stamps. Never raises on scan content."""
         t = _stamp(stamp)
-        if t is not None and self._last_stamp is not None and t - self._last_stamp > SIDE_GAP:
-            self._clear_since = None  # no scans in between: no evidence that it stayed clear
+        gap = self._period_and_gap(t, scan_time)
+        wheels_before = self._wheels
         wheels = self._track_wheels(t if t is not None else math.nan, steering)
+        try:
+            v_now = float(speed)
+        except (TypeError, ValueError, OverflowError):
+            v_now = math.nan
+        previous, radius = self._moved_previous(t, v_now, 0.5 * (wheels_before + wheels), gap)
         cfg = self.config
-        verdict = check_scan(ranges, angles, speed, self.vehicle, cfg, steering, steering_now=wheels)
+        verdict, points = _check(ranges, angles, speed, self.vehicle, cfg, steering, wheels, previous, radius)
+        # this scan's obstacle points are the next one's history (none after a scan that was not analysed: in doubt)
+        self._prev = None if points is _NO_POINTS or t is None else (
+            points.x[points.obstacle], points.y[points.obstacle], t,
+            abs(v_now) if math.isfinite(v_now) else self.vehicle.max_speed, wheels)
+        period = self.scan_period
+        gap_s = GAP_PERIODS * period
+        if gap:
+            self._hold()  # no scans in between: no evidence that it stayed clear
+            for m in (*self._before.values(), *self._held.values()):
+                m.clear()
+        sides = {"left": verdict.left_clearance, "right": verdict.right_clearance}
         if verdict.stop:
-            if not self._stopped:
-                self._stop_speed = abs(float(speed)) if math.isfinite(float(speed)) else self.vehicle.max_speed
-            self._stopped = True
-            self._front_stop |= verdict.reason != "side"
+            if self._state == STATE_CLEAR:
+                self._stop_speed = abs(v_now) if math.isfinite(v_now) else self.vehicle.max_speed
+            if verdict.reason != "side":
+                self._causes.add("front")
             # check_scan names the front first: a side intrusion behind a front stop counts too
-            self._side_stop |= verdict.reason in ("side", "contact") or (
-                verdict.reason == "front" and verdict.side_clearance < cfg.side_distance)
-            self._clear_since = None
-            self._held.clear()  # an intrusion restarts the patience
+            self._causes.update(s for s, c in sides.items() if c < cfg.side_distance)
+            if not self._causes:
+                self._causes.add("front")  # (cannot happen: a "side" verdict has a side below side_distance)
+            self._state = STATE_STOPPED_FRONT  # (corrected by _hold)
+            self._hold()
+            for m in self._held.values():
+                m.clear()  # an intrusion restarts the patience
             return verdict
-        if not self._stopped:
-            self._before.add(t, verdict.side_clearance)
+        if self._state == STATE_CLEAR:
+            span = max(SIDE_MEMORY, MEMORY_PERIODS * period)
+            for s, c in sides.items():
+                self._before[s].add(t, c, gap_s, span)
             return verdict
-        need_front = cfg.stopping.distance(self._stop_speed) + cfg.release_margin if self._front_stop else 0.0
-        side_ok, bar = True, 0.0
-        if self._side_stop:
-            self._held.add(t, verdict.side_clearance)
-            side_ok, bar = self._side_released(verdict.side_clearance)
-        if verdict.front_clearance >= need_front and side_ok and t is not None:
-            if self._clear_since is None or t < self._clear_since:
+        release = True
+        if "front" in self._causes:
+            v_rel = self._stop_speed
+            cmd = _optional_speed(command_speed)
+            if cmd is not None and math.isfinite(v_now) and abs(v_now) <= REST_SPEED:
+                v_rel = min(max(cmd, 0.0), self.vehicle.max_speed)
+            release = verdict.front_clearance >= cfg.stopping.distance(v_rel) + cfg.release_margin
+        bars: dict[str, float] = {}
+        patience_span = max(SIDE_PATIENCE, PATIENCE_PERIODS * period) + period
+        for s in SIDES:
+            if s in self._causes:
+                self._held[s].add(t, sides[s], gap_s, patience_span)
+                ok, bars[s] = self._side_released(s, sides[s], points)
+                release = release and ok
+        if release and t is not None:
+            if self._state != STATE_RELEASING or self._clear_since is None or t < self._clear_since:
+                self._state = STATE_RELEASING
                 self._clear_since = t
-            if t - self._clear_since >= cfg.release_time:
+                self._clear_scans = 0
+                self._last_clear = None
+            if self._last_clear is None or t > self._last_clear:
+                self._clear_scans += 1
+                self._last_clear = t
+            if t - self._clear_since >= cfg.release_time - _TIME_EPS and self._clear_scans >= RELEASE_SCANS:
                 self.reset()
                 # the first clear scan after the stop, never below the bar it met (else stop-go cycles would lower
                 # the bar by SIDE_NOISE each time)
-                side = verdict.side_clearance
-                self._before.add(t, max(side, bar + SIDE_NOISE) if side >= bar else side)
+                for s, c in sides.items():
+                    bar = bars.get(s)
+                    self._before[s].add(t, max(c, bar + SIDE_NOISE) if bar is not None and c >= bar else c,
+                                        gap_s, max(SIDE_MEMORY, MEMORY_PERIODS * period))
                 return verdict
         else:
-            self._clear_since = None
+            self._hold()
         return SafetyVerdict(True, "hold", verdict.front_clearance, verdict.side_clearance,
-                             verdict.stopping_distance)
+                             verdict.stopping_distance, verdict.left_clearance, verdict.right_clearance)

@@ -49,8 +49,73 @@ def fault_seed(name: str, controller: str, seed: int) -> int:
     return (zlib.crc32(name.encode()) + 7919 * seed) % (2 ** 31)
 
 
+# ============================================================================ time limit and failure modes
+#: a run is simulated up to nominal x (1 + this) so that the allowance below fits; judged at its own limit
+LIMIT_HEADROOM = 0.6
+LOST_SOURCES = ("scan_lost", "stale_scan")
+TIMEOUT_MODES = ("held", "lost_wall", "circling", "stalled", "slowed")
+CIRCLE_WINDOW = 10.0  # [s] the heading turning > 2 pi within this long is circling (the loops take > 15 s per turn)
+
+
+def loss_windows(log) -> list[tuple[float, float]]:
+    """The scan-loss windows of a RunLog: (start [s], length [s]) of each run of lost scans."""
+    lost = np.isin(np.asarray(log.source, dtype=object).astype(str), LOST_SOURCES)
+    if not lost.any():
+        return []
+    edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(float(log.t[a]), float((b - a) * log.dt)) for a, b in zip(starts, ends, strict=True)]
+
+
+def time_limit(nominal: float, windows: Sequence[tuple[float, float]], velocity: float,
+               vehicle: VehicleParams | None = None) -> float:
+    """A run's time limit [s]: the scenario's nominal limit plus the downtime its scan losses force.
+
+    A scan loss of length T_w [s] (no scan reaches the follower or the safety check) keeps the car from
+    travelling for at most T_w (it is stopped after the scan timeout), plus the time lost braking from the
+    scenario's speed v and regaining it at the drive's limits: v / max_decel + v / max_accel (an upper bound:
+    braking and accelerating each cost half that against driving on at v). Each window that starts before the
+    limit (the limit grows with it) adds T_w + v / max_decel + v / max_accel; nothing else is added."""
+    veh = vehicle or VehicleParams()
+    per = velocity / veh.max_decel + velocity / veh.max_accel
+    limit = float(nominal)
+    for start, length in sorted(windows):
+        if start < limit:
+            limit += length + per
+    return limit
+
+
+def timeout_mode(log, limit: float) -> str:
+    """Why a run that reached its limit did not finish, from its last TAIL_WINDOW s before the limit (first that
+    applies): "held" (a safety stop for >= HELD_SHARE of it), "lost_wall" (the follower without a wall, "no_wall",
+    for >= HELD_SHARE of it), "circling" (the heading turned > 2 pi within the last CIRCLE_WINDOW s), "stalled"
+    (moved < STALL_DISTANCE), else "slowed" (moving, but slowed by stops and faults)."""
+    from mpc_wall.sim.generalise import HELD_SHARE, STALL_DISTANCE, TAIL_WINDOW
+
+    t = log.t
+    tail = (t >= limit - TAIL_WINDOW) & (t < limit)
+    if not tail.any():
+        return "slowed"
+    if float(np.mean(log.safety_stop[tail])) >= HELD_SHARE:
+        return "held"
+    src = np.asarray(log.source, dtype=object)[tail].astype(str)
+    if float(np.mean(src == "no_wall")) >= HELD_SHARE:
+        return "lost_wall"
+    win = (t >= limit - CIRCLE_WINDOW) & (t < limit)
+    heading = np.unwrap(log.theta[win])
+    if heading.size and float(np.max(heading) - np.min(heading)) > 2.0 * math.pi:
+        return "circling"
+    if float(np.sum(np.hypot(np.diff(log.x[tail]), np.diff(log.y[tail])))) < STALL_DISTANCE:
+        return "stalled"
+    return "slowed"
+
+
 def run_fault_task(task: tuple) -> dict:
-    """Worker: one (scenario, controller, seed[, FaultConfig]) with faults -> a JSON-ready row."""
+    """Worker: one (scenario, controller, seed[, FaultConfig]) with faults -> a JSON-ready row.
+
+    The run is simulated up to nominal (1 + LIMIT_HEADROOM) and judged at its time limit (`time_limit`: nominal +
+    the downtime its scan losses force); every figure of the row is over the scans before that limit, except the
+    fault counts and `collision` (over the whole simulated time: a collision after the limit still counts). A run that did not finish by it gets its failure mode (`timeout_mode`)."""
     from mpc_wall.sim.env import SimConfig, run_episode
     from mpc_wall.sim.scenarios import make_scenario
 
@@ -61,23 +126,54 @@ def run_fault_task(task: tuple) -> dict:
     row = {"scenario": name, "controller": controller, "group": scenario.group, "seed": seed,
            "fault_seed": faults.seed}
     w0 = time.perf_counter()
+    nominal = float(scenario.max_time)
     try:
-        log = run_episode(scenario, controller, SimConfig(seed=seed + scenario.seed), faults=faults)
+        log = run_episode(scenario, controller, SimConfig(seed=seed + scenario.seed), faults=faults,
+                          max_time=nominal * (1.0 + LIMIT_HEADROOM))
     except Exception as exc:  # noqa: BLE001 - a crash is a finding, not a lost campaign
         row.update(error=f"{type(exc).__name__}: {exc}", collision=None, unsafe_commands=None)
         return row
-    src, cnt = np.unique(np.asarray(log.source, dtype=object).astype(str), return_counts=True)
-    clear = log.clearance[np.isfinite(log.clearance)]
+    windows = loss_windows(log)
+    limit = min(time_limit(nominal, windows, scenario.velocity), nominal * (1.0 + LIMIT_HEADROOM))
+    keep = log.t < limit
+    end = log.end_reason
+    if end == "finished" and log.finished_at is not None and log.finished_at > limit:
+        end = "timeout"
+    elif end != "finished" and end != "collision":
+        end = "timeout"
+    src, cnt = np.unique(np.asarray(log.source, dtype=object)[keep].astype(str), return_counts=True)
+    cl = log.clearance[keep]
+    clear = cl[np.isfinite(cl)]
+    stops = log.safety_stop[keep].astype(int)
+    xs, ys = log.x[keep], log.y[keep]
+    sub = replace_log(log, keep)
     row.update(
-        scans=int(log.t.size), duration=float(log.t[-1] + log.dt) if log.t.size else 0.0,
-        end_reason=log.end_reason, collision=bool(log.collided),
+        scans=int(np.count_nonzero(keep)), duration=float(min(limit, log.t[-1] + log.dt)) if log.t.size else 0.0,
+        time_limit=limit, nominal_time_limit=nominal, scan_loss_windows=len(windows),
+        end_reason=end, collision=bool(log.collided),
+        timeout_mode=timeout_mode(log, limit) if end == "timeout" else None,
         min_clearance=float(clear.min()) if clear.size else None,
-        unsafe_commands=unsafe_commands(log, scenario.velocity),
+        unsafe_commands=unsafe_commands(sub, scenario.velocity),
         sources={str(s): int(c) for s, c in zip(src, cnt, strict=True)},
-        safety_stops=int(np.count_nonzero(np.diff(np.concatenate([[0], log.safety_stop.astype(int)])) == 1)),
-        safety_stop_scans=int(np.count_nonzero(log.safety_stop)),
-        faults=log.faults, travelled=float(log.travelled), wall_time=time.perf_counter() - w0)
+        safety_stops=int(np.count_nonzero(np.diff(np.concatenate([[0], stops])) == 1)),
+        safety_stop_scans=int(np.count_nonzero(stops)),
+        faults=log.faults, travelled=float(np.sum(np.hypot(np.diff(xs), np.diff(ys)))) if xs.size > 1 else 0.0,
+        wall_time=time.perf_counter() - w0)
     return row
+
+
+class _Rows:
+    """The command columns of a RunLog restricted to some rows (what unsafe_commands reads)."""
+
+    def __init__(self, log, keep: np.ndarray) -> None:
+        self.cmd_steering = np.asarray(log.cmd_steering)[keep]
+        self.cmd_speed = np.asarray(log.cmd_speed)[keep]
+        self.drive_speed = np.asarray(log.drive_speed)[keep]
+
+
+def replace_log(log, keep: np.ndarray) -> _Rows:
+    """The rows `keep` of a RunLog's commands (for unsafe_commands)."""
+    return _Rows(log, keep)
 
 
 def run_campaign(names: Sequence[str], controllers: Sequence[str], jobs: int, seed: int = 0,
@@ -126,7 +222,8 @@ def totals(rows: list[dict]) -> dict:
                     "scans": sum(r["scans"] for r in ok), "sources": src, "faults": fl,
                     "safety_stops": sum(r["safety_stops"] for r in ok),
                     "faults_injected": sum(_faults_injected(r["faults"]) for r in ok),
-                    "finished": sum(1 for r in ok if r["end_reason"] == "finished")}
+                    "finished": sum(1 for r in ok if r["end_reason"] == "finished"),
+                    "timeout_modes": {m: sum(1 for r in ok if r.get("timeout_mode") == m) for m in TIMEOUT_MODES}}
     return out
 
 
@@ -148,6 +245,16 @@ def write_faults_report(out: Path, rows: list[dict], stop_rows: list[dict], meta
     for k, v in tot.items():
         lines.append(f"| {k} | {v['runs']} | {v['scans']} | {v['faults_injected']} | {v['finished']} | "
                      f"{v['collisions']} | {v['unsafe_commands']} | {v['safety_stops']} | {v['errors']} |")
+    lines += ["", "## Runs that did not finish, by failure mode", "",
+              "Each run's time limit is the scenario's plus the downtime its scan losses force: per loss window "
+              "(start before the limit) its length + v / max_decel + v / max_accel (sim.campaign.time_limit). "
+              "Failure mode from the last 5 s before the limit: held (a safety stop >= 50 % of it), lost_wall "
+              "(no_wall >= 50 %), circling (heading turned > 2 pi in the last 10 s), stalled (< 0.3 m moved), "
+              "slowed (moving).", "",
+              "| controller | " + " | ".join(TIMEOUT_MODES) + " |", "|---|" + "---|" * len(TIMEOUT_MODES)]
+    for k, v in tot.items():
+        if k != "all":
+            lines.append(f"| {k} | " + " | ".join(str(v["timeout_modes"][m]) for m in TIMEOUT_MODES) + " |")
     lines += ["", f"Faults injected in total: {n_inj} (beams, scans, commands), by kind:", "",
               "| kind | " + " | ".join(k for k in tot if k != "all") + " | all |", "|---|" + "---|" * len(tot)]
     kinds = sorted({k for v in tot.values() for k in v["faults"]})
@@ -160,15 +267,17 @@ def write_faults_report(out: Path, rows: list[dict], stop_rows: list[dict], meta
             continue
         lines.append(f"| {k} | " + " | ".join(str(v["sources"].get(s, 0)) for s in SOURCE_ORDER) + " |")
     lines += ["", "## Runs", "",
-              "| scenario | ctrl | end | collision | min clear [m] | unsafe | stops | faults | sources |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| scenario | ctrl | end | limit [s] | collision | min clear [m] | unsafe | stops | faults | sources |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['scenario']} | {r['controller']} | ERROR: {r['error']} |||||||")
+            lines.append(f"| {r['scenario']} | {r['controller']} | ERROR: {r['error']} ||||||||")
             continue
         src = ", ".join(f"{s} {c}" for s, c in sorted(r["sources"].items(), key=lambda x: -x[1]))
         mc = "-" if r["min_clearance"] is None else f"{r['min_clearance']:.3f}"
-        lines.append(f"| {r['scenario']} | {r['controller']} | {r['end_reason']} | {'YES' if r['collision'] else 'no'}"
+        end = r["end_reason"] + (f" ({r['timeout_mode']})" if r.get("timeout_mode") else "")
+        lim = f"{r['time_limit']:.1f}" if r.get("time_limit") is not None else "-"
+        lines.append(f"| {r['scenario']} | {r['controller']} | {end} | {lim} | {'YES' if r['collision'] else 'no'}"
                      f" | {mc} | {r['unsafe_commands']} | {r['safety_stops']} | {_faults_injected(r['faults'])} "
                      f"| {src} |")
     if stop_rows:
@@ -208,26 +317,43 @@ _CORRIDOR = 3.0          # wall to wall [m]
 _BOX_DEPTH = 0.3         # along x [m]
 
 
-def _stop_scenario(speed: float, box_x: float | None, t0: float, t_end: float):
-    """A straight corridor (right wall y = 0, left wall y = 3), the car at y = 1 heading +x; a box across the
-    whole lane (y 0.05 .. 2.95) whose near face is at x = box_x, present from t0 on (None = no box)."""
+STOP_TEST_OBSTACLES = ("box", "pole")
+POLE_WIDTH = 0.02        # the stop test's pole: 2 x 2 cm (SafetyConfig.min_object_width) [m]
+
+
+def _stop_scenario(speed: float, box_x: float | None, t0: float, t_end: float, obstacle: str = "box",
+                   lane_y: float = 1.0):
+    """A straight corridor (right wall y = 0, left wall y = 3), the car at y = 1 heading +x; obstacle "box": a
+    box across the whole lane (y 0.05 .. 2.95), "pole": a POLE_WIDTH square pole at y = lane_y [m] (the car's
+    line), its near face at x = box_x, present from t0 on (None = no obstacle)."""
+    from mpc_wall.sim.lidar import LIDAR_PRESETS
     from mpc_wall.sim.scenarios import Scenario
     from mpc_wall.sim.world import MovingBox, Scene, SegmentWorld
 
+    if obstacle not in STOP_TEST_OBSTACLES:
+        raise ValueError(f"stop test obstacle must be one of {STOP_TEST_OBSTACLES}, got {obstacle!r}")
     walls = SegmentWorld.from_polylines([[(-3.0, 0.0), (60.0, 0.0)], [(-3.0, _CORRIDOR), (60.0, _CORRIDOR)]])
     movers = ()
-    if box_x is not None:
+    if box_x is not None and obstacle == "box":
         cx, cy = box_x + 0.5 * _BOX_DEPTH, 0.5 * _CORRIDOR
         movers = (MovingBox(path=((t0, cx, cy), (t_end + 10.0, cx, cy)), size=(_BOX_DEPTH, _CORRIDOR - 0.1)),)
+    elif box_x is not None:
+        cx = box_x + 0.5 * POLE_WIDTH
+        movers = (MovingBox(path=((t0, cx, lane_y), (t_end + 10.0, cx, lane_y)), size=(POLE_WIDTH, POLE_WIDTH)),)
     right = SegmentWorld.from_polylines([[(-3.0, 0.0), (60.0, 0.0)]])
+    # the pole is seen with the Hokuyo's beams (0.25 deg): the MIT simulator's 100 beams (2.7 deg apart) pass a 2 cm
+    # pole beyond w / Delta = 0.42 m without touching it, no check on returns can stop for it there. Noise-free as
+    # the box test's sensor (with the Hokuyo's 1 cm noise the PD wanders by ~0.04 rad at 4 m/s and the swept zone
+    # meets the side wall before the pole appears: the test would not start at speed)
+    kw = {"lidar": replace(LIDAR_PRESETS["hokuyo_ust10lx"], noise_std=0.0)} if obstacle == "pole" else {}
     return Scenario(f"stop_v{speed:.1f}", "an obstacle appears across the lane at the stopping distance",
-                    Scene(walls, movers), (0.0, 1.0, 0.0), -1, 1.0, speed, right, max_time=t_end)
+                    Scene(walls, movers), (0.0, 1.0, 0.0), -1, 1.0, speed, right, max_time=t_end, **kw)
 
 
-def stop_run(controller: str, speed: float) -> dict:
-    """The box appears at the first scan at or after t0 (the car at `speed` for >= 1 s) with its near face
-    exactly stopping.distance(speed) ahead of the front bumper; the run goes on until the car has stood
-    still for 1 s. Returns the margins."""
+def stop_run(controller: str, speed: float, obstacle: str = "box") -> dict:
+    """The obstacle (a box across the lane, or a 2 cm pole on the car's line) appears at the first scan at or
+    after t0 (the car at `speed` for >= 1 s) with its near face exactly stopping.distance(speed) ahead of the
+    front bumper; the run goes on until the car has stood still for 1 s. Returns the margins."""
     from mpc_wall.sim.collision import Footprint
     from mpc_wall.sim.env import SimConfig, follower_config, run_episode
     from mpc_wall.sim.world import Scene, SegmentWorld
@@ -236,7 +362,7 @@ def stop_run(controller: str, speed: float) -> dict:
     t_acc = speed / veh.max_accel
     t0 = round(t_acc + 1.0, 3)
     t_end = t0 + speed / veh.max_decel + 2.0
-    probe = _stop_scenario(speed, None, t0, t_end)
+    probe = _stop_scenario(speed, None, t0, t_end, obstacle)
     fcfg = follower_config(probe, controller, veh)
     stopping = fcfg.safety.stopping
     d_stop = stopping.distance(speed)
@@ -246,7 +372,7 @@ def stop_run(controller: str, speed: float) -> dict:
     bumper_x = float(free.x[k0] + veh.front_overhang * math.cos(free.theta[k0]))
     v0 = float(free.speed[k0])
     box_x = bumper_x + d_stop
-    scen = _stop_scenario(speed, box_x, t_scan - 1e-6, t_end)
+    scen = _stop_scenario(speed, box_x, t_scan - 1e-6, t_end, obstacle, lane_y=float(free.y[k0]))
     log = run_episode(scen, controller, SimConfig(seed=0, stop_on_collision=True))
     assert np.allclose(log.x[:k0 + 1], free.x[:k0 + 1]), "the run before the box must not depend on it"
     fp = Footprint(veh)
@@ -261,7 +387,8 @@ def stop_run(controller: str, speed: float) -> dict:
     # braking at the drive's limit (first-order, as the stopping model)
     dt = log.dt
     need = speed * (dt + 0.02) + speed * speed / (2.0 * veh.max_decel)
-    return {"controller": controller, "speed": speed, "speed_at_t0": v0, "stopping_distance": d_stop,
+    return {"controller": controller, "speed": speed, "obstacle": obstacle, "speed_at_t0": v0,
+            "stopping_distance": d_stop,
             "t0": t_scan, "detect_delay": (float(log.t[k_stop]) - t_scan) if k_stop is not None else None,
             "stop_reason": log.safety_reason[k_stop] if k_stop is not None else None,
             "stopped_after": float(log.t[k_still] - t_scan) if k_still < log.t.size else None,
@@ -271,23 +398,26 @@ def stop_run(controller: str, speed: float) -> dict:
             "stopped": bool(log.speed[-1] <= 1e-6), "sources_after": sorted(set(log.source[k0:]))}
 
 
-def stop_test(speeds: Sequence[float] = STOP_TEST_SPEEDS, controllers: Sequence[str] = ("pd", "mpc")) -> list[dict]:
-    return [stop_run(c, v) for c in controllers for v in speeds]
+def stop_test(speeds: Sequence[float] = STOP_TEST_SPEEDS, controllers: Sequence[str] = ("pd", "mpc"),
+              obstacles: Sequence[str] = STOP_TEST_OBSTACLES) -> list[dict]:
+    return [stop_run(c, v, o) for o in obstacles for c in controllers for v in speeds]
 
 
 def stop_table(rows: list[dict]) -> list[str]:
-    lines = ["Obstacle across the lane appearing exactly d(v) ahead of the front bumper, the car at v, straight "
-             "along a wall; safety check last; d(v) = stopping model of the follower's SafetyConfig. margin = "
-             "final bumper clearance [m]; predicted = d(v) - v (T_scan + 20 ms) - v^2 / (2 max_decel).", "",
+    lines = ["Obstacle (a box across the lane, or a 2 x 2 cm pole on the car's line) appearing exactly d(v) ahead of "
+             "the front bumper, the car at v, straight along a wall; safety check last; d(v) = stopping model of the "
+             "follower's SafetyConfig. margin = final bumper clearance [m]; predicted = d(v) - v (T_scan + 20 ms) - "
+             "v^2 / (2 max_decel).", "",
              "| ctrl | v [m/s] | v at t0 | d(v) [m] | detect [s] | reason | stopped after [s] | final clearance [m] | "
-             "min clearance [m] | predicted [m] | contact |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "min clearance [m] | predicted [m] | contact | obstacle |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         det = "-" if r["detect_delay"] is None else f"{r['detect_delay']:.3f}"
         sa = "-" if r["stopped_after"] is None else f"{r['stopped_after']:.3f}"
         lines.append(f"| {r['controller']} | {r['speed']:.1f} | {r['speed_at_t0']:.3f} | {r['stopping_distance']:.3f} |"
                      f" {det} | {r['stop_reason']} | {sa} | {r['final_clearance']:.3f} | {r['min_clearance']:.3f} | "
-                     f"{r['margin_predicted']:.3f} | {'YES' if r['contact'] else 'no'} |")
+                     f"{r['margin_predicted']:.3f} | {'YES' if r['contact'] else 'no'} | {r.get('obstacle', 'box')} |")
     return lines
 
 
-__all__ = ["campaign", "stop_run", "stop_table", "stop_test", "unsafe_commands"]
+__all__ = ["campaign", "loss_windows", "stop_run", "stop_table", "stop_test", "time_limit", "timeout_mode",
+           "unsafe_commands"]

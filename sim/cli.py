@@ -34,6 +34,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from mpc_wall.config import CONTROLLERS
+
 #: time limit of a run on one's own map or world file without --time-limit [s]
 OWN_WORLD_TIME_LIMIT = 60.0
 #: the plot files `compare` writes into DIR/plots (removed from a report replaced with --force)
@@ -410,7 +412,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         follower = WallFollower(settings.follower_config(scenario, args.controller))
         log = run_episode(scenario, args.controller, cfg, follower=follower)
         lid = scenario.lidar
-        bag = write_bag(log, record, lid.range_min, lid.range_max)
+        bag = write_bag(log, record, lid.range_min, lid.range_max, vehicle=cfg.vehicle)
         print(f"recorded {bag}")
         result = run_result(log, scenario, vehicle=cfg.vehicle)  # no wall_time: the episode also stored every scan
     else:
@@ -490,7 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_compare)
     s = sub.add_parser("sim", help="run one scenario, map or world file")
     s.add_argument("--scenario", default=None, type=_scenario_name, help="a name from `mpc-wall list`")
-    s.add_argument("--controller", default="pd", choices=("pd", "mpc", "pp"))
+    s.add_argument("--controller", default="pd", choices=CONTROLLERS)
     s.add_argument("--plot", default="", metavar="FILE.png",
                    help="write the path plot here (PNG; the error plot goes next to it as FILE_error.png)")
     s.add_argument("--record", default="", metavar="FILE.mcap",

@@ -11,7 +11,8 @@ nodes use, in the mux's priority order:
 
     obs  = sim.step(drive)
     cmd  = WallFollower.step(obs.ranges, angle_min, angle_increment, t, speed=v)   (autonomy)
-    safe = SafetyMonitor.check(obs.ranges, angles, v, t, cmd.steering_angle)       (safety)
+    safe = SafetyMonitor.check(obs.ranges, angles, v, t, cmd.steering_angle,       (safety)
+                               command_speed=cmd.speed, scan_time=T_scan)
     drive = (cmd.steering_angle, 0 if safe.stop else cmd.speed)                    (safety overrides)
 
 Deterministic: all randomness (sensor noise, dropouts) comes from
@@ -406,7 +407,8 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
             cmd = follower.step(ranges, angle_min, angle_inc, t, range_min=range_min, range_max=range_max,
                                 speed=st.speed if measured_speed else None)
             latency = perf() - w0
-            verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle)
+            verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle,
+                                    command_speed=cmd.speed, scan_time=lid.period)
         drive_speed = 0.0 if verdict.stop else cmd.speed
         applied = getattr(follower, "applied", None)  # (test doubles of the follower may not have it)
         if applied is not None and ranges is not None:

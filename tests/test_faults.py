@@ -237,3 +237,60 @@ def test_totals_table_counts_faults_injected_and_finished_runs(tmp_path):
     assert (table["pd"]["runs"], table["mpc"]["runs"], table["mpc"]["errors"]) == ("3", "3", "1")
     assert payload["totals"]["mpc"]["faults_injected"] == mpc_inj and payload["faults_injected"] == pd_inj + mpc_inj
     assert f"Faults injected in total: {pd_inj + mpc_inj} " in "\n".join(md)
+
+
+# ------------------------------------------------------------------ issue 13: the time limit and failure modes
+def test_the_time_limit_adds_only_the_downtime_scan_losses_force():
+    from mpc_wall.models import VehicleParams
+    from mpc_wall.sim.campaign import time_limit
+
+    veh = VehicleParams()
+    per = 2.0 / veh.max_decel + 2.0 / veh.max_accel  # brake from 2 m/s and regain it
+    assert time_limit(30.0, [], 2.0) == 30.0
+    assert time_limit(30.0, [(5.0, 0.5), (12.0, 0.5)], 2.0) == pytest.approx(30.0 + 2 * (0.5 + per))
+    # a window after the limit adds nothing; one the first allowance moved inside the limit does
+    assert time_limit(30.0, [(10.0, 0.5), (40.0, 0.5)], 2.0) == pytest.approx(30.0 + 0.5 + per)
+    assert time_limit(30.0, [(10.0, 0.5), (30.5, 0.5)], 2.0) == pytest.approx(30.0 + 2 * (0.5 + per))
+
+
+def _log(t, x, y=None, theta=None, stop=None, source=None):
+    from types import SimpleNamespace
+
+    n = len(t)
+    return SimpleNamespace(t=np.asarray(t, float), x=np.asarray(x, float),
+                           y=np.zeros(n) if y is None else np.asarray(y, float),
+                           theta=np.zeros(n) if theta is None else np.asarray(theta, float),
+                           safety_stop=np.zeros(n, bool) if stop is None else np.asarray(stop, bool),
+                           source=["pd"] * n if source is None else source, dt=0.025)
+
+
+def test_each_timeout_gets_its_failure_mode():
+    from mpc_wall.sim.campaign import loss_windows, timeout_mode
+
+    t = np.arange(0.0, 20.0, 0.025)
+    n = t.size
+    moving = 0.5 * t
+    assert timeout_mode(_log(t, moving, stop=t > 14.0), 20.0) == "held"
+    assert timeout_mode(_log(t, moving, source=["no_wall" if s > 14.0 else "pd" for s in t]), 20.0) == "lost_wall"
+    r = 0.5
+    circle = _log(t, r * np.sin(t), r * (1 - np.cos(t)), theta=t)  # 1 rad/s: 10 rad in the last 10 s
+    assert timeout_mode(circle, 20.0) == "circling"
+    assert timeout_mode(_log(t, np.minimum(moving, 5.0)), 20.0) == "stalled"
+    assert timeout_mode(_log(t, moving), 20.0) == "slowed"
+    # the mode is judged before the limit, not after it
+    assert timeout_mode(_log(t, moving, stop=t > 14.0), 12.0) == "slowed"
+    src = ["pd"] * n
+    for k in list(range(40, 60)) + list(range(200, 220)):
+        src[k] = "scan_lost" if k % 2 else "stale_scan"
+    assert loss_windows(_log(t, moving, source=src)) == [(pytest.approx(1.0), pytest.approx(0.5)),
+                                                         (pytest.approx(5.0), pytest.approx(0.5))]
+
+
+def test_a_fault_row_names_its_time_limit_and_failure_mode():
+    row = run_fault_task(("grid_d0.25_v2.0", "pd", 0))
+    assert row["time_limit"] >= row["nominal_time_limit"]
+    assert row["duration"] <= row["time_limit"] + 1e-9
+    if row["end_reason"] == "timeout":
+        assert row["timeout_mode"] in ("held", "lost_wall", "circling", "stalled", "slowed")
+    else:
+        assert row["timeout_mode"] is None

@@ -44,7 +44,7 @@ def test_riccati_terminal_reproduces_lqr_gain():
     dt, v, n = 0.05, 1.0, 10
     mcfg = MPCConfig(time_steps=(dt,) * n, speed_modulation=False, terminal="riccati", delay=0.0,
                      eps_abs=1e-10, eps_rel=1e-10, max_iter=20000, time_limit=1.0)
-    cfg = FollowerConfig(controller="mpc", velocity=v, mpc=mcfg)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=v, mpc=mcfg)
     veh = cfg.vehicle
     L, lx, s = veh.wheelbase, veh.lidar_x, cfg.side
     # oracle: exact ZOH discretisation of (e, psi, delta) with input steering rate
@@ -77,7 +77,7 @@ def test_riccati_terminal_reproduces_lqr_gain():
 # (b) the QP (iterated RTI) matches the ipopt NMPC on the same instance
 @pytest.mark.parametrize("with_corner", [False, True])
 def test_qp_matches_ipopt_nmpc(with_corner):
-    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=MPCConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000,
+    cfg = FollowerConfig(controller="mpc_v1", velocity=2.0, mpc=MPCConfig(eps_abs=1e-6, eps_rel=1e-6, max_iter=20000,
                                                                        time_limit=1.0))
     if with_corner:
         wall = WallGeometry(-1, 0.0, 1.0, -1.0, turn_normal_x=1.0, turn_normal_y=0.0, turn_offset=3.5)
@@ -99,7 +99,7 @@ def test_qp_matches_ipopt_nmpc(with_corner):
 # (c) hard limits over closed loops
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_limits_never_exceeded(name):
-    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=2.0, mpc=GENEROUS)
     veh = cfg.vehicle
     run = closed_loop(cfg, SCENARIOS[name](), n_beams=271)
     delta = np.array([c.steering_angle for c in run.commands])
@@ -118,7 +118,7 @@ def test_limits_never_exceeded(name):
 
 
 def test_plan_respects_rate_limit():
-    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=2.0, mpc=GENEROUS)
     law = MPCLaw(cfg)
     plan = law.solve(MPCProblem(np.array([0.0, 0.6, 0.3, 0.0, 2.0]), right_wall(1.0), None, 2.0))
     assert plan is not None, law.last_result
@@ -130,7 +130,7 @@ def test_plan_respects_rate_limit():
 
 # (d) corner instance: the predicted path keeps the clearance to the wall ahead
 def test_predicted_path_keeps_corner_clearance():
-    cfg = FollowerConfig(controller="mpc", velocity=2.0, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=2.0, mpc=GENEROUS)
     veh = cfg.vehicle
     wall = WallGeometry(-1, 0.0, 1.0, -1.0, turn_normal_x=1.0, turn_normal_y=0.0, turn_offset=4.0)
     prob = MPCProblem(np.array([0.0, 0.0, 0.0, 0.0, 2.0]), wall, FrontConstraint(1.0, 0.0, 4.0), 2.0)
@@ -181,7 +181,7 @@ class FailingBackend:
 @pytest.mark.parametrize("raise_error", [False, True])
 def test_injected_failure_walks_fallback_chain(raise_error):
     # a generous time limit: only the injected failures may fail (the wall clock of a loaded CI must not)
-    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=3, time_limit=1.0))
+    cfg = FollowerConfig(controller="mpc_v1", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=3, time_limit=1.0))
     backend = FailingBackend(raise_error)
     follower = WallFollower(cfg)
     follower._mpc = MPCLaw(cfg, backend=backend)
@@ -198,7 +198,7 @@ def test_injected_failure_walks_fallback_chain(raise_error):
 
 
 def test_fail_next_seam_and_recovery():
-    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1, time_limit=1.0))
+    cfg = FollowerConfig(controller="mpc_v1", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1, time_limit=1.0))
     follower = WallFollower(cfg)
 
     def hook(f, t):
@@ -214,7 +214,7 @@ def test_fail_next_seam_and_recovery():
 
 # (f) speed drops before a sharp corner and recovers after it
 def test_speed_drops_before_corner_and_recovers():
-    cfg = FollowerConfig(controller="mpc", velocity=3.5, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=3.5, mpc=GENEROUS)
     run = closed_loop(cfg, inside_corner(), n_beams=271)
     speed = np.array(run.speed)
     pose = np.array(run.pose)
@@ -227,7 +227,7 @@ def test_speed_drops_before_corner_and_recovers():
 
 
 def test_outside_corner_is_followed_around():
-    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=1.0, mpc=GENEROUS)
     run = closed_loop(cfg, SCENARIOS["outside_corner"](), n_beams=1081)
     x, y, th = run.pose[-1]
     assert abs(th + math.pi / 2) < 0.15  # heading down the new wall
@@ -264,7 +264,7 @@ def test_default_horizon_covers_corner_at_top_speed():
 
 
 def test_law_returns_commands_for_no_wall():
-    cfg = FollowerConfig(controller="mpc", mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", mpc=GENEROUS)
     f = WallFollower(cfg)
     cmd = f.step(np.full(271, np.inf), -2.35, 4.7 / 270)
     assert cmd.source in ("no_returns", "no_wall")
@@ -280,8 +280,8 @@ def _sim_run(name: str, max_time: float | None = None, **follower_overrides):
 
     sc = make_scenario(name)
     cfg = SimConfig(seed=sc.seed)
-    follower = WallFollower(follower_config(sc, "mpc", cfg.vehicle, mpc=GENEROUS, **follower_overrides))
-    return run_episode(sc, "mpc", cfg, follower=follower, max_time=max_time)
+    follower = WallFollower(follower_config(sc, "mpc_v1", cfg.vehicle, mpc=GENEROUS, **follower_overrides))
+    return run_episode(sc, "mpc_v1", cfg, follower=follower, max_time=max_time)
 
 
 @pytest.mark.parametrize("velocity", [0.5, 2.0])
@@ -329,7 +329,7 @@ def test_doorway_is_passed_closed_loop():
 
     wall, room = _doorway_world()
     sc = Scenario("doorway", np.vstack([wall, room]), wall, (0.0, 0.0, 0.0), 6.0)
-    cfg = FollowerConfig(controller="mpc", velocity=1.5, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=1.5, mpc=GENEROUS)
     run = closed_loop(cfg, sc, n_beams=1081)
     pose = np.array(run.pose)
     assert pose[-1, 0] > 7.0  # drove past the doorway
@@ -373,7 +373,7 @@ def test_wall_end_is_a_rounded_90_degree_corner_not_a_u_turn():
 
 def test_outside_corner_plan_turns_90_degrees_not_back():
     # at an outside corner the plan follows the new wall down instead of circling the end (a U-turn)
-    cfg = FollowerConfig(controller="mpc", velocity=1.5, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=1.5, mpc=GENEROUS)
     wall = WallGeometry(-1, 0.0, 1.0, -1.0, end_x=0.3, end_y=-1.0)
     prob = MPCProblem(np.array([-1.0, 0.0, 0.0, 0.0, 1.5]), wall, None, 1.5)
     law = MPCLaw(cfg)
@@ -466,7 +466,7 @@ def test_wall_lost_without_end_is_followed_around_its_last_seen_point():
     tip = wall_tip(scan, est, 0.15)
     assert tip is not None and abs(tip[0] - 2.0) < 0.05 and abs(tip[1] + 1.0) < 0.05
     # closed loop in the law: wall seen, then lost -> a remembered wall with an end at the tip
-    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=GENEROUS)
+    cfg = FollowerConfig(controller="mpc_v1", velocity=1.0, mpc=GENEROUS)
     follower = WallFollower(cfg)
     lx = cfg.vehicle.lidar_x
     r, a0, inc = scan_segments((lx, 0.0, 0.0), wall + np.array([lx, 0.0, lx, 0.0]))
@@ -480,7 +480,7 @@ def test_wall_lost_without_end_is_followed_around_its_last_seen_point():
 
 def test_public_backend_seam_injects_failures():
     backend = FailingBackend()
-    follower = WallFollower(FollowerConfig(controller="mpc", mpc=GENEROUS), mpc_backend=backend)
+    follower = WallFollower(FollowerConfig(controller="mpc_v1", mpc=GENEROUS), mpc_backend=backend)
     angles = np.linspace(-2.35, 2.35, 271)
     with np.errstate(divide="ignore"):
         r = np.where(np.sin(angles) < -1e-3, 1.0 / np.abs(np.sin(angles)), np.inf)

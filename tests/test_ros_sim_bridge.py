@@ -160,3 +160,52 @@ def test_own_map_yaml_runs(start_node, probe, tmp_path):
     assert r[right] == pytest.approx(1.75, abs=0.06)  # LiDAR at y = 2, the wall's face at y = 0.25 (one cell)
     assert node.interrupt() == 0
     assert no_traceback(node.stderr()), node.stderr()
+
+
+def test_frames_follow_rep105_and_match_the_recorder(rclpy_session):
+    # in this process (the PyPI wheels have no tf2_msgs, so /tf itself cannot be published here): the transforms
+    # the node publishes on /tf and /tf_static where tf2_msgs exists, against the recorder's convention
+    import dataclasses
+
+    from rclpy.parameter import Parameter
+
+    from mpc_wall.nodes import sim_bridge
+    from mpc_wall.sim import record
+    from mpc_wall.sim.dynamics import CarState
+
+    overrides = {"scenario": "", "segments": [-5.0, 0.0, 5.0, 0.0], "start_x": 0.0, "start_y": 1.0,
+                 "start_yaw": 0.0, "vehicle_preset": "f1tenth"}
+    node = sim_bridge.SimBridgeNode(namespace="inproc_frames",
+                                    parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+    try:
+        frames = {n: node.get_parameter(n).value for n in ("map_frame_id", "odom_frame_id", "base_frame_id",
+                                                            "laser_frame_id")}
+        assert frames == {"map_frame_id": record.MAP_FRAME, "odom_frame_id": record.ODOM_FRAME,
+                          "base_frame_id": record.BASE_FRAME, "laser_frame_id": record.LASER_FRAME}
+        assert tuple(frames.values()) == ("map", "odom", "base_link", "laser")
+        stamp = node.get_clock().now().to_msg()
+        static = {(t.header.frame_id, t.child_frame_id): t.transform for t in node.static_transforms(stamp)}
+        assert set(static) == {("map", "odom"), ("base_link", "laser")}
+        ident = static[("map", "odom")]
+        assert (ident.translation.x, ident.translation.y, ident.rotation.z, ident.rotation.w) == (0.0, 0.0, 0.0, 1.0)
+        laser = static[("base_link", "laser")]
+        f1 = node.vehicle
+        assert f1.lidar_x == 0.27  # the f1tenth preset's mount, not the MIT car's 0.275
+        assert (laser.translation.x, laser.translation.y) == record.laser_mount(f1)[:2] == (0.27, 0.0)
+        # a non-zero lateral mount goes into the transform too
+        node.vehicle = dataclasses.replace(f1, lidar_y=-0.04)
+        laser = {t.child_frame_id: t for t in node.static_transforms(stamp)}["laser"].transform
+        assert (laser.translation.x, laser.translation.y) == (0.27, -0.04)
+        node.vehicle = f1
+        # odom -> base_link = the odometry message's pose, same frames
+        state = CarState(1.5, -0.25, 2.5, 0.8, 0.1, 3.0)
+        tf = node.odom_transform(state, stamp)
+        odom = node.odom_msg(state, stamp)
+        assert (tf.header.frame_id, tf.child_frame_id) == (odom.header.frame_id, odom.child_frame_id) == (
+            "odom", "base_link")
+        assert (tf.transform.translation.x, tf.transform.translation.y) == (1.5, -0.25)
+        assert tf.transform.rotation == odom.pose.pose.orientation
+        assert 2.0 * math.atan2(tf.transform.rotation.z, tf.transform.rotation.w) == pytest.approx(2.5)
+        assert (odom.pose.pose.position.x, odom.pose.pose.position.y) == (1.5, -0.25)
+    finally:
+        node.destroy_node()

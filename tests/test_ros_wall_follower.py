@@ -14,7 +14,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Float32
 from visualization_msgs.msg import Marker, MarkerArray
 
-from tests.ros_helpers import no_traceback
+from tests.ros_helpers import no_traceback, wait_for
 from tests.scans import beam_angles, wall_scan
 
 pytestmark = pytest.mark.ros
@@ -276,3 +276,172 @@ def test_odometry_speed_reaches_the_follower_and_stale_or_broken_odometry_does_n
     assert feed.steady() is not None and node.alive()
     assert node.interrupt() == 0
     assert no_traceback(node.stderr()), node.stderr()
+
+
+# -- runtime parameters: validated in the callback, applied after it, the same follower reconfigured -------------
+def _inproc_node(**overrides):
+    """A WallFollowerNode in this process (its own namespace), with parameter overrides."""
+    from rclpy.parameter import Parameter
+
+    from mpc_wall.nodes.wall_follower import WallFollowerNode
+
+    return WallFollowerNode(namespace="inproc_reconfigure",
+                            parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+
+
+class _Feed(ScanFeed):
+    """ScanFeed's corridor scans without a probe (the node's scan callback is called directly)."""
+
+    def __init__(self) -> None:
+        self.k = 0
+
+
+def _drive(node, feed: _Feed, scans: int = 1) -> None:
+    for _ in range(scans):
+        node._on_scan(feed.corridor())
+
+
+def _set(node, **values):
+    from rclpy.parameter import Parameter
+
+    return node.set_parameters_atomically([Parameter(k, value=v) for k, v in values.items()])
+
+
+@pytest.mark.parametrize(("first", "second"), [("pd", "pp"), ("pp", "pd")])
+def test_a_parameter_change_reconfigures_the_same_follower_and_keeps_its_state(rclpy_session, first, second):
+    node = _inproc_node(controller=first, scan_timeout=5.0)
+    try:
+        feed = _Feed()
+        _drive(node, feed, 60)  # no odometry: the speed estimate ramps from rest to the 1 m/s command
+        follower = node.follower
+        speed, wall = follower.speed_estimate, follower._prev_wall
+        assert speed == pytest.approx(1.0, abs=1e-3) and wall is not None and wall.valid
+
+        # the set-parameters callback only validates: nothing is applied inside it
+        from rclpy.parameter import Parameter
+
+        assert node._on_set_parameters([Parameter("pd.kp", value=5.0)]).successful
+        assert node.config.pd.kp == 2.0 and follower.config.pd.kp == 2.0
+        node._pending = None
+
+        # applied after the callback, through reconfigure: the same object, its state kept
+        result = _set(node, **{"pd.kp": 3.0, "velocity": 1.5})
+        assert result.successful, result.reason
+        assert node.follower is follower and node.config is follower.config
+        assert (follower.config.pd.kp, follower.config.velocity) == (3.0, 1.5)
+        assert follower.speed_estimate == speed and follower._prev_wall is wall
+
+        # another law, the same follower: the next scan is answered by the new law, from the current speed
+        result = _set(node, controller=second)
+        assert result.successful, result.reason
+        assert node.follower is follower and follower.config.controller == second
+        assert follower.speed_estimate == speed and follower._prev_wall is wall
+        cmd = follower.step(*_corridor_args(feed))
+        assert cmd.source in ("pd", "pp") and cmd.source == second, cmd.source
+        assert follower.speed_estimate == pytest.approx(speed)  # the step used the kept 1 m/s, not rest
+        follower.step(*_corridor_args(feed))
+        assert follower.speed_estimate > speed  # ramping on from 1 m/s towards 1.5 m/s
+        assert node.get_parameter("controller").value == second
+
+        # a rejected set changes nothing: the configuration, the follower, the parameter values
+        before = node.config
+        for values, needle in [({"desired_distance": 0.0}, "desired_distance"), ({"controller": "bang_bang"},
+                                                                                "controller"),
+                               ({"velocity": 1.0, "perception.min_points": 1}, "min_points")]:
+            result = _set(node, **values)
+            assert not result.successful and needle in result.reason, (values, result.reason)
+            assert node.config is before and follower.config is before and node.follower is follower
+            assert node._pending is None
+        assert node.get_parameter("velocity").value == 1.5
+        assert node.get_parameter("desired_distance").value == 1.0
+    finally:
+        node.destroy_node()
+
+
+def _corridor_args(feed: _Feed):
+    msg = feed.corridor()
+    from mpc_wall.nodes.ros_common import scan_ranges, stamp_to_sec
+
+    return scan_ranges(msg), msg.angle_min, msg.angle_increment, stamp_to_sec(msg.header.stamp)
+
+
+def test_a_change_that_cannot_be_applied_is_set_back_and_the_follower_keeps_running(rclpy_session):
+    from rclpy.executors import SingleThreadedExecutor
+
+    node = _inproc_node(controller="pd", scan_timeout=5.0)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        feed = _Feed()
+        _drive(node, feed, 5)
+        follower, config = node.follower, node.config
+
+        def fail(_config):
+            raise RuntimeError("no law today")
+
+        follower.reconfigure = fail  # the library could not build the law (e.g. a CasADi / OSQP failure)
+        result = _set(node, **{"pd.kp": 7.0})
+        assert result.successful  # validation passed; applying failed after the callback
+        assert node.config is config and follower.config is config
+        del follower.reconfigure  # the library's own again
+        assert wait_for(lambda: node.get_parameter("pd.kp").value == 2.0, 5.0, lambda t: executor.spin_once(t))
+        assert node.config is config and node.follower is follower
+        _drive(node, feed, 1)  # still answering scans with the configuration in force
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def test_runtime_law_switch_over_dds_pp_to_pd(start_node, probe):
+    node = start_node("wall_follower", {"scan_timeout": 2.0, "controller": "pp"})
+    feed = ScanFeed(probe)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+    assert feed.steady(30.0) is not None, node.output()
+    assert feed.cruising(1.0) is not None, node.output()
+
+    def shows(controller: str, laws: tuple[str, ...]):
+        def check():
+            feed.pub.publish(feed.corridor())
+            if not diagnostics:
+                return False
+            values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+            return values.get("controller") == controller and values.get("active_law") in laws
+        return check
+
+    assert probe.spin_until(shows("pp", ("pp",)), 10.0), node.output()
+    results = probe.set_parameters("wall_follower", {"controller": "pd", "velocity": 1.5})
+    assert all(r.successful for r in results), [r.reason for r in results]
+    assert probe.spin_until(shows("pd", ("pd",)), 10.0), node.output()
+    # the speed estimate survived the change: the next answers ramp from 1 m/s to 1.5 m/s, never from rest
+    answers = [feed.steady() for _ in range(3)]
+    assert all(a is not None and a.drive.speed >= 1.0 - 1e-3 for a in answers), [a.drive.speed for a in answers]
+    assert feed.cruising(1.5) is not None
+    (result,) = probe.set_parameters("wall_follower", {"controller": "bang_bang"})
+    assert not result.successful and "controller" in result.reason
+    assert probe.get_parameters("wall_follower", ["controller", "velocity"]) == {"controller": "pd", "velocity": 1.5}
+    assert probe.spin_until(shows("pd", ("pd",)), 10.0), node.output()
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
+
+
+@pytest.mark.parametrize("executor", ["single", "multi"])
+def test_the_executor_is_chosen_by_the_environment(start_node, probe, ros_install, monkeypatch, executor):
+    # the default (events) runs every other test here; the other two answer scans and stop cleanly as well
+    monkeypatch.setitem(ros_install.env, "MPC_WALL_EXECUTOR", executor)
+    node = start_node("wall_follower", {"controller": "pd", "scan_timeout": 2.0})
+    feed = ScanFeed(probe)
+    assert feed.steady(30.0) is not None, node.output()
+    (result,) = probe.set_parameters("wall_follower", {"velocity": 1.5})
+    assert result.successful, result.reason
+    assert feed.cruising(1.5) is not None, node.output()
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
+
+
+def test_an_unknown_executor_name_exits_with_one_line(start_node, ros_install, monkeypatch):
+    monkeypatch.setitem(ros_install.env, "MPC_WALL_EXECUTOR", "fastest")
+    node = start_node("wall_follower", {"controller": "pd"})
+    assert node.proc.wait(30) == 1, node.output()
+    err = node.stderr()
+    assert "invalid configuration: MPC_WALL_EXECUTOR must be one of events, single, multi, got 'fastest'" in err, err
+    assert no_traceback(err), err

@@ -218,36 +218,41 @@ def test_a_side_only_stop_needs_no_front_margin():
     assert not mon.check(ahead, a, 0.0, 0.35).stop
 
 
-def test_a_spurious_return_beside_the_body_does_not_hold_a_car_that_follows_a_wall_closely():
-    # d = 0.25 m: the body is 0.10 m from the wall. One noise spike inside the footprint (contact) or beside it
-    # stops the car; the wall is where it was, so the stop releases after release_time (a stopped car cannot
-    # gain side clearance: a fixed 0.15 m release clearance held it for good).
+def _object_at(scan, angles, bearing, rng, width=0.02):
+    """`scan` with an object `width` [m] wide at range `rng` [m] and `bearing` [rad] from the LiDAR: every beam
+    within atan(width / (2 rng)) of the bearing returns rng (a real object, as wide as the issue's pole)."""
+    out = scan.copy()
+    out[np.abs(angles - bearing) <= math.atan(width / (2.0 * rng))] = rng
+    return out
+
+
+def test_a_short_intrusion_beside_the_body_does_not_hold_a_car_that_follows_a_wall_closely():
+    # d = 0.25 m: the body is 0.10 m from the wall. A 2 cm object for one scan inside the footprint (contact) or
+    # beside it stops the car; the wall is where it was, so the stop releases after release_time (a stopped car
+    # cannot gain side clearance: a fixed 0.15 m release clearance held it for good).
     cfg = SafetyConfig(release_time=0.2)
     a = beam_angles(1081)[0]
     wall = _right_wall(a, 0.10)
-    right = int(np.argmin(np.abs(a + math.pi / 2)))
-    for spike_range, reason in ((0.05, "contact"), (CAR.width / 2 + 0.02, "side")):
+    for obj_range, reason in ((0.05, "contact"), (CAR.width / 2 + 0.02, "side")):
         mon = SafetyMonitor(CAR, cfg)
         assert not mon.check(wall, a, 1.0, 0.0).stop
-        spiked = wall.copy()
-        spiked[right] = spike_range
+        spiked = _object_at(wall, a, -math.pi / 2, obj_range)
         assert mon.check(spiked, a, 1.0, 0.025).reason == reason
-        assert mon.check(wall, a, 0.0, 0.05).stop
-        assert mon.check(wall, a, 0.0, 0.2).stop
-        assert not mon.check(wall, a, 0.0, 0.3).stop and not mon.stopped
-        # another spike on the next scan after the release: released again (the release scan saw the wall)
-        assert mon.check(spiked, a, 0.0, 0.325).stop
-        assert mon.check(wall, a, 0.0, 0.4).stop
-        assert not mon.check(wall, a, 0.0, 0.65).stop
+        held = _hold_time(mon, wall, a, 0.05)
+        assert held == pytest.approx(cfg.release_time, abs=0.03) and not mon.stopped
+        # again on the next scan after the release: released again (the release scan saw the wall)
+        t = 0.05 + held + 0.025
+        assert mon.check(spiked, a, 0.0, t).stop
+        assert _hold_time(mon, wall, a, t + 0.025) == pytest.approx(cfg.release_time, abs=0.03)
         # a person standing closer than the wall was stays a stop
-        mon.check(spiked, a, 0.0, 0.7)
-        assert mon.check(_beside(a, 0.07), a, 0.0, 0.75).stop and mon.check(_beside(a, 0.07), a, 0.0, 1.25).stop
+        t += 1.0
+        mon.check(spiked, a, 0.0, t)
+        assert _hold_time(mon, _beside(a, 0.07), a, t + 0.025, limit=3.0) == math.inf
 
 
 def _spike_beside(scan, angles):
-    spiked = scan.copy()
-    spiked[int(np.argmin(np.abs(angles + math.pi / 2)))] = CAR.width / 2 + 0.02
-    return spiked
+    """A 2 cm object 0.02 m from the body's right side, beside the LiDAR (it stops the car at once)."""
+    return _object_at(scan, angles, -math.pi / 2, CAR.width / 2 + 0.02)
 
 
 def _hold_time(mon, scan, angles, t0, dt=0.025, limit=5.0):
@@ -314,7 +319,7 @@ def test_a_car_that_closed_on_the_wall_itself_is_released_after_the_patience_tim
     wall = _right_wall(a, 0.10)
     assert mon.check(_spike_beside(wall, a), a, 1.0, t).reason == "side"
     held = _hold_time(mon, wall, a, t + 0.025)
-    assert SIDE_PATIENCE + 0.2 <= held <= SIDE_PATIENCE + 0.2 + 0.1
+    assert SIDE_PATIENCE + 0.2 - 1e-6 <= held <= SIDE_PATIENCE + 0.2 + 0.1
 
 
 @pytest.mark.parametrize("noise", [0.01, 0.02])
@@ -348,24 +353,22 @@ def test_side_releases_work_with_range_noise(noise):
     assert held >= SIDE_PATIENCE
 
 
-def test_someone_closing_in_from_the_side_is_waited_for():
-    # a person runs up to the car's side and stops it; then they stay below the bar (0.15 m) and creep closer at
-    # 1 cm/s: held (they are closing in); standing still: released within SIDE_PATIENCE (+ release_time)
-    from mpc_wall.safety.monitor import SIDE_PATIENCE
-
+def test_someone_standing_beside_the_car_keeps_it_stopped():
+    # a person runs up to the car's side and stops it; then they stay inside the release band (closer than
+    # side_distance + release_margin = 0.15 m), first creeping closer at 1 cm/s, then standing still: held for as
+    # long as they stand there (8 s; the patience is for walls only); they step back to 0.16 m: released
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.2))
     a = beam_angles(1081)[0]
     t, c = 0.0, 0.60
     while not mon.check(_beside(a, c), a, 0.5, t).stop:
         t, c = t + 0.025, c - 1.0 * 0.025
     c = 0.14
-    for _ in range(160):  # 4 s
-        t, c = t + 0.025, c - 0.01 * 0.025
+    for k in range(320):  # 8 s
+        t = t + 0.025
+        c = c - 0.01 * 0.025 if k < 160 else c
         assert mon.check(_beside(a, c), a, 0.0, t).reason == "hold", (t, c)
-    held = _hold_time(mon, _beside(a, c), a, t + 0.025)
-    # released once the last SIDE_PATIENCE no longer shows them closing in (the halves' medians within
-    # SIDE_TREND), then release_time
-    assert 0.5 < held <= SIDE_PATIENCE + 0.2 + 0.1
+    assert mon.state == "stopped-side" and mon.causes == {"right"}
+    assert _hold_time(mon, _beside(a, 0.16), a, t + 0.025) == pytest.approx(0.2, abs=0.03)
 
 
 def test_a_side_intrusion_behind_a_front_stop_needs_the_side_margin():
@@ -386,10 +389,10 @@ def test_a_frozen_stamp_does_not_grow_the_side_memory():
     wall = _right_wall(a, 0.3)
     for _ in range(5000):
         mon.check(wall, a, 1.0, 12.5)
-    assert len(mon._before._t) == 1
+    assert len(mon._before["right"]._t) == 1
     for k in range(5000):
         mon.check(wall, a, 1.0, 12.5 + 0.025 * k)
-    assert len(mon._before._t) <= 42  # SIDE_MEMORY at 40 Hz
+    assert 40 <= len(mon._before["right"]._t) <= 42  # SIDE_MEMORY at 40 Hz
 
 
 def _front_stop_clear_since_0_05():
@@ -399,35 +402,47 @@ def _front_stop_clear_since_0_05():
     close, a = obstacle_ahead(0.5)
     far, _ = obstacle_ahead(3.0)
     assert mon.check(close, a, 1.0, 0.0).stop
+    assert mon.check(close, a, 0.0, 0.025).stop
     assert mon.check(far, a, 0.0, 0.05).stop  # clear since 0.05
     return mon, far, a
 
 
+def _feed(mon, scan, angles, t0, t1, dt=0.025):
+    """Feed `scan` at 40 Hz from t0 to t1 [s] (inclusive) -> the last verdict."""
+    verdict = None
+    for t in np.arange(t0, t1 + 1e-9, dt):
+        verdict = mon.check(scan, angles, 0.0, float(t))
+    return verdict
+
+
 def test_a_new_configuration_restarts_the_release_timer():
     mon, far, a = _front_stop_clear_since_0_05()
+    assert _feed(mon, far, a, 0.075, 0.175).stop
     mon.configure(SafetyConfig(release_time=0.2, release_margin=0.2))
     assert mon.check(far, a, 0.0, 0.2).stop  # clear since 0.2 under the new configuration
-    assert mon.check(far, a, 0.0, 0.3).stop  # 0.25 s after the old timer started, 0.1 s after the new one
-    assert not mon.check(far, a, 0.0, 0.41).stop
+    assert _feed(mon, far, a, 0.225, 0.3).stop  # 0.25 s after the old timer started, 0.1 s after the new one
+    assert not _feed(mon, far, a, 0.325, 0.4).stop
 
 
 def test_the_same_configuration_again_changes_nothing():
     # a node re-setting unchanged parameters periodically must not keep restarting the release timer
     mon, far, a = _front_stop_clear_since_0_05()
+    assert _feed(mon, far, a, 0.075, 0.2).stop
     mon.configure(SafetyConfig(release_time=0.2))
-    assert not mon.check(far, a, 0.0, 0.26).stop
+    assert not _feed(mon, far, a, 0.225, 0.25).stop
 
 
 def test_a_gap_in_the_scans_is_not_patience():
-    # held by a side stop, two scans 0.5 s apart: no scans in between is no evidence that nothing closed in
+    # held by a side stop beside a wall 0.10 m away (below the bar: nothing was beside the car before), two scans
+    # 0.5 s apart: no scans in between is no evidence that nothing closed in
     from mpc_wall.safety.monitor import SIDE_PATIENCE
 
     mon = SafetyMonitor(CAR, SafetyConfig(release_time=0.0))  # the patience alone decides
     a = beam_angles(1081)[0]
-    assert mon.check(_beside(a, 0.03), a, 0.5, 0.0).reason == "side"
-    near = _beside(a, 0.10)  # below the bar (0.15 m: nothing beside the car before)
+    near = _right_wall(a, 0.10)
+    assert mon.check(_spike_beside(near, a), a, 0.5, 0.0).reason == "side"
     assert mon.check(near, a, 0.0, 0.025).stop
-    t = 0.525  # a gap of 0.5 s: longer than SIDE_GAP, well inside the patience window
+    t = 0.525  # a gap of 0.5 s: longer than the gap limit, well inside the patience window
     assert mon.check(near, a, 0.0, t).stop
     # the patience starts at the first scan after the gap: held for another SIDE_PATIENCE (not 1.5 s)
     assert SIDE_PATIENCE - 0.05 <= _hold_time(mon, near, a, t + 0.025) <= SIDE_PATIENCE + 0.1
@@ -436,8 +451,8 @@ def test_a_gap_in_the_scans_is_not_patience():
 def test_a_gap_in_the_scans_restarts_the_release_timer():
     mon, far, a = _front_stop_clear_since_0_05()
     assert mon.check(far, a, 0.0, 2.0).stop  # 2 s later: nothing seen in between, the timer restarts
-    assert mon.check(far, a, 0.0, 2.1).stop
-    assert not mon.check(far, a, 0.0, 2.225).stop
+    assert _feed(mon, far, a, 2.025, 2.175).stop
+    assert not _feed(mon, far, a, 2.2, 2.2).stop
 
 
 def test_a_new_configuration_keeps_a_held_stop():

@@ -83,7 +83,8 @@ def test_sim_record_mcap_writes_the_file_asked_for(tmp_path):
     assert bag.is_file() and sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]  # no run/, no temp dir
     with Reader(bag) as reader:  # a single MCAP file (rosbags >= 0.11, ros2 bag, Foxglove)
         topics = {c.topic: c.msgcount for c in reader.connections}
-    assert set(topics) == {"/scan", "/drive", "/odom"} and topics["/scan"] > 50
+    assert set(topics) == {"/scan", "/drive", "/odom", "/tf", "/tf_static"} and topics["/scan"] > 50
+    assert topics["/tf"] == topics["/odom"] == topics["/scan"] and topics["/tf_static"] == 1  # tests/test_sim_record.py
 
 
 def test_bad_scenario_and_list(capsys):

@@ -1,0 +1,809 @@
+r"""Corridor MPC (controller "mpc"): track the reference path at the desired distance from the followed wall,
+inside convex free space taken from the scan, with one supervisor for the modes.
+
+Frame: the rear-axle frame at the scan instant (x forward, y left) [m]. The reference path (mpc_wall.reference:
+where the LiDAR should go, in the laser frame) is moved into it by the LiDAR offset (lidar_x, lidar_y).
+
+State, input, model (mpc_wall.qp): s = (x, y, theta, delta, v), u = (delta_dot, a); the kinematic bicycle in
+CasADi, RK4 over the N steps dt_k of MPCConfig.steps, linearised around a guess (one CasADi call).
+
+Guess (the linearisation trajectory) \bar s_k: the previous plan's inputs shifted by the time since its scan and
+rolled out from the current state (real-time iteration); without a plan (first scan, after a failure or a seek)
+the pure-pursuit rollout on the path: a trajectory that already turns with it (no straight-line guess, no second
+QP). The guess's LiDAR points \bar l_k project onto the path polyline at arc lengths \bar s_k (made
+non-decreasing in k), feet r_k, unit tangents t_k, left normals n_k; phi_k is the path's tangent angle there,
+unwrapped continuously along the path from its start (never modulo 2 pi: a plan that loops pays for the loop).
+
+Cost (stage weights per second, times dt_k; 0.5 z'Pz + q'z in the QP):
+
+    sum_{k=1}^{N-1} dt_k [ w_lat e_k^2 + w_head (theta_k - phi_k)^2 + w_steer delta_k^2 + w_speed (v_k - vbar_k)^2 ]
+  + sum_{k=0}^{N-1} dt_k [ w_rate delta_dot_k^2 + w_acc a_k^2 ]
+  + (e_N, theta_N - phi_N, delta_N)' P_T (e_N, theta_N - phi_N, delta_N) + terminal_factor w_speed dt (v_N - vbar_N)^2
+  + sum_k (rho_1 sigma_k + rho_2 sigma_k^2)                                    (exact L1 + L2 slack penalty)
+
+    e_k = n_k . (l_k - r_k),  l_k = p_k + R(theta_k) (lidar_x, lidar_y)   (linearised in theta at \bar theta_k)
+
+P_T: the discrete Riccati cost-to-go of the lateral dynamics (e, psi, delta) along a straight path at the
+commanded velocity (MPCConfig.terminal = "riccati").
+
+Constraints (k = 1..N):
+  * dynamics, linearised; initial state = the current pose propagated by MPCConfig.delay with the current
+    command, its speed the measured (or estimated) one;
+  * hard: |delta_k| <= max_steering_angle [rad], |delta_dot| <= max_steering_rate [rad/s],
+    -min(MPCConfig.max_decel, vehicle.max_decel) <= a <= max_accel [m/s^2];
+  * speed, hard: 0 <= v_k <= vbar_k,
+        vbar_k = max( min(velocity, v_path(\bar s_k), v_stop(c_k - release_margin - arc_margin)),  v_0 - decel t_k )
+    v_path: the path's speed profile (its curvature and lateral acceleration, and the stopping distance to the
+    first obstacle on it); c_k: the free length [m] of the safety monitor's front zone (safety.monitor.
+    front_clearance: the bands the bumper sweeps on the arcs of \bar delta_{k-1} and \bar delta_k: the wheels
+    lag the command) at the guess's stage-k pose; v_stop
+    the inverse stopping distance (reference.stop_speed). The plan never drives where the monitor would stop
+    it, and a plan that moves again after a stop also releases it (release_margin). The outer max keeps the QP
+    feasible: braking at the limit is the most any plan can do.
+  * free space, soft (one slack sigma_k >= 0 [m] per stage): a safe corridor from the scan points q (the valid
+    returns in the rear-axle frame). At stage k's guess pose the point o nearest to the body (safety.footprint)
+    within CorridorConfig.reach gives the unit normal a = (nearest body point - o) / |.| and the half-plane
+
+        a . c_k(p_k, theta_k) + sigma_k >= a . o + side_distance + margin,
+
+    c_k the body's support corner in the direction -a (the whole rectangle is then on the free side),
+    linearised in theta at \bar theta_k. The points on the far side of it (a . q <= a . o) are dropped and the
+    next nearest point gives the next half-plane, up to CorridorConfig.halfplanes per stage.
+
+Corners, doorways, wall ends and recesses are properties of the path and of these constraints, not modes.
+
+Supervisor (one state machine, the command's source says which state answered):
+    "mpc"          track: the QP solved (status checked, finite); the command is the plan's stage 1, its speed
+                   at most the speed bound above for the command's own arcs (from the current steering to the
+                   planned one: the QP's steering may differ from the guess's);
+    "mpc_shifted"  the QP failed, or the path was lost (a noisy scan): the last good plan, shifted, for up to
+                   MPCConfig.max_shifted_steps scans;
+    "pd_fallback"  then the seed's law (seek / front turn / PD) for up to MPCConfig.max_pd_steps scans;
+    "stop"         then speed 0 until a solve succeeds;
+    "no_wall" / "front_turn" / "pd"  no usable path (no wall on the followed side, a path too short to drive):
+                   the seed's law, warm start forgotten (the next path starts from the pursuit guess).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from mpc_wall.command import DriveCommand, Percept
+from mpc_wall.config import FollowerConfig
+from mpc_wall.controllers import bounded, clip_steering, seed_law
+from mpc_wall.models.bicycle import arc_step
+from mpc_wall.qp import (
+    IACC,
+    IDL,
+    IRATE,
+    ITH,
+    IV,
+    IX,
+    IY,
+    NU,
+    NX,
+    BufferedCall,
+    MPCPlan,
+    OSQPBackend,
+    QPBackend,
+    QPResult,
+    build_linearisation,
+)
+from mpc_wall.reference import ReferencePath, reference_path, stop_speed
+from mpc_wall.safety.footprint import Footprint
+from mpc_wall.safety.monitor import swept_clearances
+
+__all__ = ["CorridorMPC", "CorridorQP", "Corridor", "safe_corridor", "project_on_path"]
+
+#: a stage's projection onto the path looks this far along it either side of the guess's travelled length [m]
+PROJECTION_WINDOW = 1.0
+#: the scan period assumed before a second scan tells it [s]
+NOMINAL_PERIOD = 0.025
+#: spacing of the steering angles [rad] at which the command's own arcs are checked (the monitor's is 0.1 rad)
+ARC_STEERING_SAMPLE = 0.05
+#: a point closer than this to the body counts as touching it: the half-plane's normal then comes from the
+#: body's centre [m]
+_TOUCH = 1e-6
+
+
+# --------------------------------------------------------------------------- geometry
+def project_on_path(path_xy: np.ndarray, phi: np.ndarray, s: np.ndarray, px: np.ndarray, py: np.ndarray,
+                    along: np.ndarray | None = None, window: float = math.inf
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Project points (K,) onto a polyline (n, 2) with unwrapped segment angles phi (n-1,) and arc lengths s (n,)
+    -> (s_k, r_x, r_y, phi_k, seg): the foot's arc length [m], the foot [m], the tangent angle there [rad] (of
+    its segment) and the segment index. Beyond the ends the end segments extend as lines (foot on the line,
+    arc length < 0 or > the length). With `along` (K,) [m], point k only looks at the segments that overlap
+    [along_k - window, along_k + window]: a path that bends back near itself (a U-turn, a recess) is
+    followed along its length, not cut short where its end passes close to its start."""
+    ax, ay = path_xy[:-1, 0], path_xy[:-1, 1]
+    ex, ey = path_xy[1:, 0] - ax, path_xy[1:, 1] - ay
+    ll = np.maximum(ex * ex + ey * ey, 1e-18)
+    t = ((px[:, None] - ax) * ex + (py[:, None] - ay) * ey) / ll
+    tc = np.clip(t, 0.0, 1.0)
+    fx, fy = ax + tc * ex, ay + tc * ey
+    d2 = (px[:, None] - fx) ** 2 + (py[:, None] - fy) ** 2
+    if along is not None and math.isfinite(window):
+        a = np.asarray(along, dtype=float)[:, None]
+        out = (s[None, 1:] < a - window) | (s[None, :-1] > a + window)
+        out[np.all(out, axis=1)] = False  # nothing in the window (beyond the path): every segment
+        d2 = np.where(out, np.inf, d2)
+    seg = np.argmin(d2, axis=1)
+    k = np.arange(px.shape[0])
+    tt = t[k, seg]
+    last = ex.shape[0] - 1
+    tt = np.where((seg == 0) & (tt < 0.0), tt, np.where((seg == last) & (tt > 1.0), tt, tc[k, seg]))
+    rx, ry = ax[seg] + tt * ex[seg], ay[seg] + tt * ey[seg]
+    sk = s[seg] + tt * np.sqrt(ll[seg])
+    return sk, rx, ry, phi[seg], seg
+
+
+@dataclass(frozen=True)
+class Corridor:
+    """Half-planes per stage: rows a . c_k(p, theta) >= b for k = 1..N, M per stage.
+
+    Attributes:
+        ax, ay: unit normals (K, M) (0 where unused).
+        b: right-hand sides a . o + clearance [m] (K, M) (-inf where unused).
+        cu, cw: the body's support corner in the body frame [m] (K, M).
+        used: which rows hold a half-plane (K, M).
+    """
+
+    ax: np.ndarray
+    ay: np.ndarray
+    b: np.ndarray
+    cu: np.ndarray
+    cw: np.ndarray
+    used: np.ndarray
+
+
+def safe_corridor(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+                  body: Footprint, halfplanes: int, reach: float, clearance: float) -> Corridor:
+    """The safe corridor of the module docstring: up to `halfplanes` half-planes per pose (K,) separating the
+    body from the points (P,) within `reach` [m] of it, each kept `clearance` [m] from the body."""
+    K, M = x.shape[0], halfplanes
+    ax = np.zeros((K, M))
+    ay = np.zeros((K, M))
+    b = np.full((K, M), -np.inf)
+    cu = np.zeros((K, M))
+    cw = np.zeros((K, M))
+    used = np.zeros((K, M), dtype=bool)
+    if qx.shape[0] == 0 or K == 0:
+        return Corridor(ax, ay, b, cu, cw, used)
+    dist, bx, by = body.nearest(qx, qy, x, y, theta)
+    active = dist <= reach
+    corners = body.corners
+    c, s = np.cos(theta), np.sin(theta)
+    # body centre (for points touching the body)
+    mu = 0.5 * (body.x_min + body.x_max)
+    zx, zy = x + c * mu, y + s * mu
+    rows = np.arange(K)
+    for j in range(M):
+        if not active.any():
+            break
+        dm = np.where(active, dist, np.inf)
+        i = np.argmin(dm, axis=1)
+        ok = np.isfinite(dm[rows, i])
+        if not ok.any():
+            break
+        ox, oy = qx[i], qy[i]
+        nx, ny = bx[rows, i] - ox, by[rows, i] - oy
+        nl = np.hypot(nx, ny)
+        touch = nl < _TOUCH
+        nx = np.where(touch, zx - ox, nx)
+        ny = np.where(touch, zy - oy, ny)
+        nl = np.maximum(np.hypot(nx, ny), 1e-12)
+        nx, ny = nx / nl, ny / nl
+        # support corner in -a: minimises a . R(theta) corner
+        wx = c[:, None] * corners[None, :, 0] - s[:, None] * corners[None, :, 1]
+        wy = s[:, None] * corners[None, :, 0] + c[:, None] * corners[None, :, 1]
+        jc = np.argmin(nx[:, None] * wx + ny[:, None] * wy, axis=1)
+        ax[ok, j], ay[ok, j] = nx[ok], ny[ok]
+        b[ok, j] = (nx * ox + ny * oy + clearance)[ok]
+        cu[ok, j], cw[ok, j] = corners[jc, 0][ok], corners[jc, 1][ok]
+        used[ok, j] = True
+        # drop the points on the far side of this half-plane (and the point itself)
+        beyond = nx[:, None] * (qx[None, :] - ox[:, None]) + ny[:, None] * (qy[None, :] - oy[:, None]) <= 1e-9
+        active &= ~(beyond & ok[:, None])
+    return Corridor(ax, ay, b, cu, cw, used)
+
+
+def _near(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """The points within the bounding box of the positions (x, y) grown by reach [m] (a cheap superset of the
+    points within reach of any of them)."""
+    keep = (qx >= x.min() - reach) & (qx <= x.max() + reach) & (qy >= y.min() - reach) & (qy <= y.max() + reach)
+    return qx[keep], qy[keep]
+
+
+# --------------------------------------------------------------------------- the QP
+class _Layout:
+    """z = [S (N+1 x 5), U (N x 2), E (N+1), sigma (N)];
+    rows = [init (5), dynamics (5N), lateral output (N+1), half-planes (N M), box (nz)]."""
+
+    def __init__(self, n: int, m: int) -> None:
+        self.n, self.m = n, m
+        self.s0 = 0
+        self.u0 = NX * (n + 1)
+        self.e0 = self.u0 + NU * n
+        self.g0 = self.e0 + n + 1
+        self.nz = self.g0 + n
+        self.r_init = 0
+        self.r_dyn = NX
+        self.r_out = self.r_dyn + NX * n
+        self.r_hp = self.r_out + n + 1
+        self.r_box = self.r_hp + n * m
+        self.nc = self.r_box + self.nz
+
+    def state(self, k, i):
+        return self.s0 + np.asarray(k) * NX + i
+
+    def input(self, k, j):
+        return self.u0 + np.asarray(k) * NU + j
+
+    def lateral(self, k):
+        return self.e0 + np.asarray(k)
+
+    def slack(self, k):  # k = 1..N
+        return self.g0 + np.asarray(k) - 1
+
+
+def lateral_riccati(lin, cfg: FollowerConfig, dt: float) -> np.ndarray | None:
+    """P_T on (e, psi, delta) of a straight path at the commanded velocity (None at standstill): the DARE of
+    the model's Jacobian in (y, theta, delta) mapped to e = y + lidar_x theta (+ lidar_y), psi = theta, with
+    Q = dt diag(w_lat, w_head, w_steer), R = dt w_rate."""
+    m = cfg.mpc
+    v = cfg.velocity
+    if v < 0.05:
+        return None
+    A_nz, B_nz, _ = lin.jac(np.array([0.0, 0.0, 0.0, 0.0, v]), np.zeros(NU), dt)
+    A = np.zeros((NX, NX))
+    B = np.zeros((NX, NU))
+    A[lin.a_rows, lin.a_cols] = np.asarray(A_nz).ravel()
+    B[lin.b_rows, lin.b_cols] = np.asarray(B_nz).ravel()
+    lat = [IY, ITH, IDL]
+    T = np.array([[1.0, cfg.vehicle.lidar_x, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    Ti = np.linalg.inv(T)
+    Ae, Be = T @ A[np.ix_(lat, lat)] @ Ti, T @ B[np.ix_(lat, [IRATE])]
+    cc = cfg.corridor
+    Q = dt * np.diag([m.w_lateral, cc.w_heading, max(m.w_steering, 1e-9)])
+    R = dt * np.array([[cc.w_steering_rate]])
+    try:
+        P = scipy.linalg.solve_discrete_are(Ae, Be, Q, R)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return 0.5 * (P + P.T) if np.all(np.isfinite(P)) else None
+
+
+@dataclass(frozen=True)
+class Reference:
+    """What one solve tracks, in the rear-axle frame: the path (xy (n, 2) [m], s (n,) [m], phi (n-1,) [rad]
+    unwrapped segment angles, v_max (n,) [m/s]) and the scan points (qx, qy) (P,) [m]."""
+
+    xy: np.ndarray
+    s: np.ndarray
+    phi: np.ndarray
+    v_max: np.ndarray
+    qx: np.ndarray
+    qy: np.ndarray
+
+
+@dataclass(frozen=True)
+class Linearised:
+    """The per-stage references of one solve (for inspection and tests): e, phi, vbar along the guess."""
+
+    guess: np.ndarray     # (N+1, 5) the guess states
+    s_ref: np.ndarray     # (N+1,) arc length of each stage's projection [m]
+    phi: np.ndarray       # (N+1,) heading reference [rad]
+    v_bar: np.ndarray     # (N,) speed bound of stages 1..N [m/s]
+    corridor: Corridor
+
+
+class CorridorQP:
+    """The sparse QP of the module docstring, built once (fixed sparsity); `solve(x0, U_guess, ref)` per scan."""
+
+    def __init__(self, cfg: FollowerConfig, backend: QPBackend | None = None) -> None:
+        self.cfg = cfg
+        m, veh, cc = cfg.mpc, cfg.vehicle, cfg.corridor
+        self.dt = m.steps
+        self.n = n = self.dt.shape[0]
+        self.times = np.concatenate(([0.0], np.cumsum(self.dt)))
+        self.lin = build_linearisation(veh.wheelbase, m.integrator_substeps, self.dt)
+        self._roll_jac = BufferedCall(self.lin.rollout_and_jacobians)
+        self.L = _Layout(n, cc.halfplanes)
+        self.body = Footprint.of(veh)
+        self._half_diagonal = math.hypot(max(-self.body.x_min, self.body.x_max), self.body.half_width)
+        self.clearance = cfg.safety.side_distance + cc.margin
+        self.arc_margin = cfg.safety.release_margin + cc.arc_margin
+        self.zone_w = 0.5 * veh.width + cfg.safety.lateral_margin
+        self.decel = min(m.max_decel, veh.max_decel)
+        self.backend: QPBackend = backend if backend is not None else OSQPBackend()
+        self._build_pattern()
+        self._build_cost()
+        self._build_box()
+        L = self.L
+        l0 = np.zeros(L.nc)
+        u0 = np.zeros(L.nc)
+        l0[L.r_box:] = self.box_l
+        u0[L.r_box:] = self.box_u
+        l0[L.r_hp:L.r_box] = -np.inf
+        u0[L.r_hp:L.r_box] = np.inf
+        self.backend.setup(self.P, self.q_const.copy(), self.A0, l0, u0, m)
+        self.last: Linearised | None = None
+
+    # -- setup ---------------------------------------------------------------
+    def _build_pattern(self) -> None:
+        L, n, lin = self.L, self.n, self.lin
+        k = np.arange(n)
+        k1 = np.arange(1, n + 1)
+        ka = np.arange(n + 1)
+        rows, cols, self._slices = [], [], {}
+
+        def block(name: str, r: np.ndarray, c: np.ndarray) -> None:
+            start = sum(x.size for x in rows)
+            rows.append(np.asarray(r).ravel())
+            cols.append(np.asarray(c).ravel())
+            self._slices[name] = slice(start, start + rows[-1].size)
+
+        block("init", L.r_init + np.arange(NX), L.state(0, np.arange(NX)))
+        dyn_row = L.r_dyn + k[None, :] * NX
+        block("dyn_next", dyn_row + np.arange(NX)[:, None], L.state(k[None, :] + 1, np.arange(NX)[:, None]))
+        block("dyn_A", dyn_row + lin.a_rows[:, None], L.state(k[None, :], lin.a_cols[:, None]))
+        block("dyn_B", dyn_row + lin.b_rows[:, None], L.input(k[None, :], lin.b_cols[:, None]))
+        out_row = L.r_out + ka
+        block("out", np.vstack([out_row] * 4),
+              np.vstack([L.state(ka, IX), L.state(ka, IY), L.state(ka, ITH), L.lateral(ka)]))
+        # half-plane rows: stage-major (K, M) flattened; columns x, y, theta, sigma of the stage
+        hp = L.r_hp + np.arange(n * L.m).reshape(n, L.m)  # (N, M)
+        kk = np.repeat(k1[:, None], L.m, axis=1)
+        block("hp", np.stack([hp] * 4), np.stack([L.state(kk, IX), L.state(kk, IY), L.state(kk, ITH),
+                                                  L.slack(kk)]))
+        block("box", L.r_box + np.arange(L.nz), np.arange(L.nz))
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        nnz = r.size
+        tagged = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (r, c)), shape=(L.nc, L.nz)).tocsc()
+        if tagged.nnz != nnz:
+            raise RuntimeError("duplicate entries in the QP constraint pattern")
+        self._perm = tagged.data.astype(np.intp) - 1
+        self._vals = np.ones(nnz)
+        self.A0 = sp.csc_matrix((self._vals[self._perm], tagged.indices, tagged.indptr), shape=tagged.shape)
+
+    def _build_cost(self) -> None:
+        cfg, m, L, n = self.cfg, self.cfg.mpc, self.L, self.n
+        dt = self.dt
+        d = np.zeros(L.nz)
+        k = np.arange(1, n)
+        cc = cfg.corridor
+        d[L.state(k, ITH)] = cc.w_heading * dt[k]
+        d[L.state(k, IDL)] = m.w_steering * dt[k]
+        d[L.lateral(k)] = m.w_lateral * dt[k]
+        ku = np.arange(n)
+        d[L.input(ku, IRATE)] = cc.w_steering_rate * dt
+        d[L.input(ku, IACC)] = m.w_accel * dt
+        self.w_speed = np.zeros(n + 1)
+        self.w_speed[1:n] = m.w_speed * dt[1:]
+        self.w_speed[n] = m.terminal_factor * m.w_speed * dt[-1]
+        d[L.state(np.arange(n + 1), IV)] = self.w_speed
+        d[L.g0:L.nz] = m.slack_l2
+        P = sp.diags(2.0 * d).tolil()
+        PT = lateral_riccati(self.lin, cfg, float(dt[-1])) if m.terminal == "riccati" else None
+        if PT is None:
+            f = m.terminal_factor
+            PT = np.diag([f * m.w_lateral, f * cc.w_heading, f * m.w_steering])
+        self.PT = PT
+        idx = [L.lateral(n), L.state(n, ITH), L.state(n, IDL)]
+        for a in range(3):
+            for b in range(3):
+                P[idx[a], idx[b]] = P[idx[a], idx[b]] + 2.0 * PT[a, b]
+        self._terminal_idx = np.array(idx, dtype=np.intp)
+        self.P = sp.triu(P.tocsc(), format="csc")
+        self.q_const = np.zeros(L.nz)
+        self.q_const[L.g0:L.nz] = m.slack_l1
+        self._w_head = d[L.state(np.arange(n + 1), ITH)]
+        self._i_th = L.state(np.arange(n + 1), ITH)
+        self._i_v = L.state(np.arange(n + 1), IV)
+        self._i_x_last = L.state(n, IX)
+        self._i_y_last = L.state(n, IY)
+
+    def _build_box(self) -> None:
+        cfg, L, n = self.cfg, self.L, self.n
+        veh = cfg.vehicle
+        lo = np.full(L.nz, -np.inf)
+        hi = np.full(L.nz, np.inf)
+        k1 = np.arange(1, n + 1)
+        lo[L.state(k1, IDL)], hi[L.state(k1, IDL)] = -veh.max_steering_angle, veh.max_steering_angle
+        lo[L.state(k1, IV)], hi[L.state(k1, IV)] = 0.0, cfg.velocity
+        k = np.arange(n)
+        lo[L.input(k, IRATE)], hi[L.input(k, IRATE)] = -veh.max_steering_rate, veh.max_steering_rate
+        lo[L.input(k, IACC)], hi[L.input(k, IACC)] = -self.decel, veh.max_accel
+        lo[L.g0:L.nz] = 0.0
+        self.box_l, self.box_u = lo, hi
+        self._r_vbox = L.r_box + L.state(k1, IV)
+
+    # -- per scan ------------------------------------------------------------
+    def linearise(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Rollout of U (N, 2) from x0 and its Jacobians -> (S (N+1, 5), A_nz, B_nz, c (N, 5))."""
+        n, lin = self.n, self.lin
+        out = self._roll_jac(np.concatenate((x0, U.ravel())))
+        i1 = NX * (n + 1)
+        i2 = i1 + lin.a_rows.size * n
+        i3 = i2 + lin.b_rows.size * n
+        return (out[:i1].reshape(n + 1, NX), out[i1:i2].reshape(n, -1).T, out[i2:i3].reshape(n, -1).T,
+                out[i3:].reshape(n, NX))
+
+    def speed_bound(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray) -> np.ndarray:
+        """vbar_k, k = 1..N [m/s] (module docstring)."""
+        cfg, veh = self.cfg, self.cfg.vehicle
+        v = np.minimum(cfg.velocity, np.interp(s_ref[1:], ref.s, ref.v_max))
+        # only points within the longest zone of any stage can limit it
+        reach = veh.front_overhang + cfg.safety.stopping.distance(cfg.velocity) + self.arc_margin + self.zone_w
+        qx, qy = _near(ref.qx, ref.qy, S[:, IX], S[:, IY], reach)
+        if qx.shape[0]:
+            # the monitor's zone covers the arcs between the wheels' angle and the command: at stage k those of
+            # the steering at stages k - 1 and k
+            n = self.n
+            kap = np.tan(np.concatenate((S[1:, IDL], S[:-1, IDL]))) / veh.wheelbase
+            c2 = swept_clearances(qx, qy, np.tile(S[1:, IX], 2), np.tile(S[1:, IY], 2),
+                                  np.tile(S[1:, ITH], 2), kap, veh.front_overhang, self.zone_w)
+            c_arc = np.minimum(c2[:n], c2[n:])
+            fin = np.isfinite(c_arc)
+            if fin.any():
+                v[fin] = np.minimum(v[fin], stop_speed(cfg.safety.stopping, c_arc[fin] - self.arc_margin))
+        floor = S[0, IV] - self.decel * self.times[1:]
+        return np.maximum(np.maximum(v, floor), 0.0)
+
+    def assemble(self, x0: np.ndarray, S: np.ndarray, Anz: np.ndarray, Bnz: np.ndarray, C: np.ndarray,
+                 ref: Reference):
+        """QP values (Ax in CSC order), q, l, u around the guess S."""
+        cfg, L, n, sl = self.cfg, self.L, self.n, self._slices
+        veh, cc = cfg.vehicle, cfg.corridor
+        v = self._vals
+        v[sl["dyn_A"]] = -Anz.ravel()
+        v[sl["dyn_B"]] = -Bnz.ravel()
+        x, y, th = S[:, IX], S[:, IY], S[:, ITH]
+        ct, st = np.cos(th), np.sin(th)
+        lo = np.empty(L.nc)
+        hi = np.empty(L.nc)
+        lo[L.r_init:L.r_dyn] = hi[L.r_init:L.r_dyn] = x0
+        lo[L.r_dyn:L.r_out] = hi[L.r_dyn:L.r_out] = C.ravel()
+        # lateral error of the LiDAR point to the path, k = 0..N
+        lx, ly = veh.lidar_x, veh.lidar_y
+        plx, ply = x + lx * ct - ly * st, y + lx * st + ly * ct
+        dpx, dpy = -lx * st - ly * ct, lx * ct - ly * st
+        # the path starts beside the car (s = 0); stage k looks within PROJECTION_WINDOW of the guess's arc
+        # length travelled so far
+        travelled = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(plx), np.diff(ply)))))
+        s_ref, rx, ry, phi, _ = project_on_path(ref.xy, ref.phi, ref.s, plx, ply, travelled, PROJECTION_WINDOW)
+        s_ref = np.maximum.accumulate(s_ref)
+        nx, ny = -np.sin(phi), np.cos(phi)
+        e = nx * (plx - rx) + ny * (ply - ry)
+        gth = nx * dpx + ny * dpy
+        v[sl["out"]] = np.concatenate((nx, ny, gth, -np.ones(n + 1)))
+        lo[L.r_out:L.r_hp] = hi[L.r_out:L.r_hp] = nx * x + ny * y + gth * th - e
+        # the safe corridor at the guess's stages 1..N
+        qx, qy = _near(ref.qx, ref.qy, x[1:], y[1:], cc.reach + self._half_diagonal)
+        cor = safe_corridor(qx, qy, x[1:], y[1:], th[1:], self.body, L.m, cc.reach, self.clearance)
+        c1, s1 = ct[1:, None], st[1:, None]
+        # support corner world position and d/dtheta
+        wx = c1 * cor.cu - s1 * cor.cw
+        wy = s1 * cor.cu + c1 * cor.cw
+        gc = cor.ax * (-s1 * cor.cu - c1 * cor.cw) + cor.ay * (c1 * cor.cu - s1 * cor.cw)
+        xs, ys, ths = x[1:, None], y[1:, None], th[1:, None]
+        v[sl["hp"]] = np.concatenate((cor.ax.ravel(), cor.ay.ravel(), gc.ravel(), np.ones(n * L.m)))
+        rhs = cor.b - cor.ax * (xs + wx) - cor.ay * (ys + wy) + cor.ax * xs + cor.ay * ys + gc * ths
+        lo[L.r_hp:L.r_box] = np.where(cor.used, rhs, -np.inf).ravel()
+        hi[L.r_hp:L.r_box] = np.inf
+        # box, with the speed bound
+        lo[L.r_box:] = self.box_l
+        hi[L.r_box:] = self.box_u
+        vbar = self.speed_bound(S, ref, s_ref)
+        hi[self._r_vbox] = vbar
+        # linear cost: heading and speed references, terminal heading offset
+        phi_full = phi
+        q = self.q_const.copy()
+        q[self._i_th] -= 2.0 * self._w_head * phi_full
+        vref = np.concatenate(([S[0, IV]], vbar))
+        q[self._i_v] -= 2.0 * self.w_speed * vref
+        q[self._terminal_idx] -= 2.0 * self.PT @ np.array([0.0, phi_full[-1], 0.0])
+        if cc.w_progress > 0.0:  # reward progress along the path's tangent at the horizon's end
+            q[self._i_x_last] -= cc.w_progress * math.cos(phi_full[-1])
+            q[self._i_y_last] -= cc.w_progress * math.sin(phi_full[-1])
+        self._const = float(self._w_head @ (phi_full * phi_full) + self.PT[1, 1] * phi_full[-1] ** 2
+                            + self.w_speed @ (vref * vref))
+        self.last = Linearised(S, s_ref, phi_full, vbar, cor)
+        return v[self._perm], q, lo, hi
+
+    def solve(self, x0: np.ndarray, U: np.ndarray, ref: Reference, y_warm: np.ndarray | None
+              ) -> tuple[QPResult, MPCPlan | None]:
+        """One real-time iteration: rollout + linearise + QP (warm-started from the guess)."""
+        S, Anz, Bnz, C = self.linearise(x0, U)
+        Ax, q, lo, hi = self.assemble(x0, S, Anz, Bnz, C, ref)
+        z = np.zeros(self.L.nz)
+        z[self.L.s0:self.L.u0] = S.ravel()
+        z[self.L.u0:self.L.e0] = U.ravel()
+        res = self.backend.solve(q, Ax, lo, hi, z, y_warm)
+        if not res.ok or res.x is None:
+            return res, None
+        L = self.L
+        states = res.x[L.s0:L.u0].reshape(self.n + 1, NX).copy()
+        inputs = res.x[L.u0:L.e0].reshape(self.n, NU).copy()
+        slack = float(max(0.0, np.max(res.x[L.g0:L.nz])))
+        obj = res.objective + self._const if math.isfinite(res.objective) else math.nan
+        return res, MPCPlan(self.times, states, inputs, slack, res.iterations, res.solve_time, obj)
+
+
+# --------------------------------------------------------------------------- the law and its supervisor
+@dataclass
+class _Memory:
+    """What the law remembers between scans (rear-axle frame of the last scan)."""
+
+    plan: MPCPlan | None = None
+    y: np.ndarray | None = None
+    stamp: float = math.nan
+    steering: float = 0.0
+    speed: float = 0.0
+    failures: int = 0
+    fallback_plan: MPCPlan | None = None
+    fallback_age: float = 0.0
+
+
+class CorridorMPC:
+    """The corridor MPC for WallFollower (`command(percept) -> DriveCommand`), QP built once.
+
+    Args:
+        cfg: the follower configuration (cfg.mpc: horizon, weights, solver; cfg.corridor; cfg.reference).
+        backend: the QP solver (default OSQPBackend); tests inject failing ones.
+    """
+
+    def __init__(self, cfg: FollowerConfig, backend: QPBackend | None = None) -> None:
+        if not isinstance(cfg, FollowerConfig):
+            raise ValueError("CorridorMPC needs a FollowerConfig")
+        self.cfg = cfg
+        self.mcfg = cfg.mpc
+        self.qp = CorridorQP(cfg, backend)
+        self.n = self.qp.n
+        self.mem = _Memory()
+        self._fail_next = 0
+        self.last_plan: MPCPlan | None = None
+        self.last_result: QPResult | None = None
+        self.last_path: ReferencePath | None = None
+
+    def reset(self) -> None:
+        """Forget warm starts and fallback counters."""
+        self.mem = _Memory()
+        self.last_plan = None
+        self.last_result = None
+        self.last_path = None
+
+    def inherit(self, other: object) -> None:
+        """Take over another law's warm start (WallFollower.reconfigure): its plan when the horizon is the same."""
+        mem = getattr(other, "mem", None)
+        if isinstance(other, CorridorMPC) and mem is not None and other.n == self.n \
+                and np.array_equal(other.qp.dt, self.qp.dt):
+            self.mem = replace(mem, y=None)
+            self.last_plan = other.last_plan
+
+    def fail_next(self, count: int = 1) -> None:
+        """Test seam: treat the next `count` solves as failed."""
+        self._fail_next = int(count)
+
+    # -- per scan ------------------------------------------------------------
+    def command(self, p: Percept) -> DriveCommand:
+        """Answer one percept (never None, never raises on content)."""
+        cfg, mem = self.cfg, self.mem
+        veh = cfg.vehicle
+        elapsed = self._elapsed(p.stamp)
+        error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
+        path = reference_path(p.scan, cfg.side, cfg.desired_distance, veh, cfg.reference,
+                              stopping=cfg.safety.stopping, velocity=cfg.velocity)
+        self.last_path = path
+        if not path.valid:
+            # a path lost for a scan or two (noise, a dropout burst) keeps the last plan, as a failed solve does;
+            # lost for longer: the seed's law (seek / front turn / PD), the warm start forgotten
+            mem.failures += 1
+            held = self._shifted_plan(p, error, elapsed)
+            if held is not None:
+                return self._emit(held)
+            mem.fallback_plan = None
+            mem.failures = 0  # the seed's law answers; a failed solve later starts its own count
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg)
+            self._forget_plan()
+            return self._emit(DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front))
+        ref = self._reference(p, path)
+        v_meas = min(max(p.speed, 0.0), cfg.velocity)
+        x0 = self._initial_state(v_meas)
+        U = self._shifted_inputs(elapsed) if self.cfg.corridor.guess == "shifted" else None
+        y_warm = mem.y
+        if U is None:
+            U = self._pursuit_guess(x0, ref)
+        plan = self._solve_checked(x0, U, ref, y_warm)
+        if plan is not None:
+            mem.failures = 0
+            self.last_plan = mem.plan = mem.fallback_plan = plan
+            mem.fallback_age = 0.0
+            # the command holds until the next scan: the plan's steering then (the model's initial steering next
+            # time is this command), its speed at the end of the first step (a set-point the drive ramps to)
+            hold = min(max(elapsed, 0.0) or NOMINAL_PERIOD, float(self.qp.dt[0]))
+            delta = float(plan.state_at(hold)[IDL])
+            speed = min(float(plan.states[1, IV]), self._arc_speed(ref, delta))
+            return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front, plan.solve_time,
+                                           plan.iterations, plan.slack, plan.states[:, :2].copy()))
+        return self._emit(self._fallback(p, error, elapsed))
+
+    # -- internals -------------------------------------------------------------
+    def _reference(self, p: Percept, path: ReferencePath) -> Reference:
+        veh = self.cfg.vehicle
+        xy = path.xy + np.array([veh.lidar_x, veh.lidar_y])
+        d = np.diff(xy, axis=0)
+        phi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        scan = p.scan
+        qx, qy = scan.x + veh.lidar_x, scan.y + veh.lidar_y
+        return Reference(xy, path.s, phi, path.v_max, qx, qy)
+
+    def _pursuit_guess(self, x0: np.ndarray, ref: Reference) -> np.ndarray:
+        """Inputs (N, 2) of the pure-pursuit rollout on the path from x0 (steering rate and acceleration
+        limited; speed towards the path's profile). The nearest path point only moves forwards along the path
+        (a local search from the previous one); plain floats: N small steps."""
+        cfg, veh = self.cfg, self.cfg.vehicle
+        n = self.n
+        U = np.zeros((n, NU))
+        x, y, th, dl, v = (float(a) for a in x0)
+        wb, dmax, rmax = veh.wheelbase, veh.max_steering_angle, veh.max_steering_rate
+        decel, amax, vcap = self.qp.decel, veh.max_accel, cfg.velocity
+        pc = cfg.pursuit
+        px, py = ref.xy[:, 0].tolist(), ref.xy[:, 1].tolist()
+        vmax = ref.v_max.tolist()
+        sl = ref.s.tolist()
+        m = len(px)
+        # the path starts beside the car: the nearest point within its first PROJECTION_WINDOW
+        d2 = (ref.xy[:, 0] - x) ** 2 + (ref.xy[:, 1] - y) ** 2
+        i0 = int(np.argmin(np.where(ref.s <= PROJECTION_WINDOW, d2, np.inf)))
+        for k, dt in enumerate(self.qp.dt.tolist()):
+            best = (px[i0] - x) ** 2 + (py[i0] - y) ** 2
+            while i0 + 1 < m:
+                dn = (px[i0 + 1] - x) ** 2 + (py[i0 + 1] - y) ** 2
+                if dn > best:
+                    break
+                i0, best = i0 + 1, dn
+            ld = min(max(pc.lookahead_gain * v + pc.lookahead_min, pc.lookahead_min), pc.lookahead_max)
+            gi = min(bisect.bisect_left(sl, sl[i0] + ld), m - 1)  # the lookahead along the path
+            gx, gy = px[gi] - x, py[gi] - y
+            c, s = math.cos(th), math.sin(th)
+            lx_, ly_ = c * gx + s * gy, -s * gx + c * gy
+            chord = math.hypot(lx_, ly_)
+            target = math.atan(2.0 * wb * ly_ / (chord * chord)) if chord > 1e-6 else 0.0
+            target = max(-dmax, min(dmax, target))
+            rate = max(-rmax, min(rmax, (target - dl) / dt))
+            acc = max(-decel, min(amax, (min(vcap, vmax[i0]) - v) / dt))
+            U[k, 0], U[k, 1] = rate, acc
+            dl = max(-dmax, min(dmax, dl + rate * dt))
+            # exact arc of the step (the rollout that is linearised is CasADi's RK4 of these inputs)
+            kap = math.tan(dl) / wb
+            ds = v * dt
+            if abs(kap * ds) < 1e-9:
+                x, y = x + ds * c, y + ds * s
+            else:
+                th1 = th + kap * ds
+                x, y = x + (math.sin(th1) - s) / kap, y - (math.cos(th1) - c) / kap
+                th = th1
+            v = max(0.0, v + acc * dt)
+        return U
+
+    def _solve_checked(self, x0: np.ndarray, U: np.ndarray, ref: Reference, y_warm: np.ndarray | None
+                       ) -> MPCPlan | None:
+        if self._fail_next > 0:
+            self._fail_next -= 1
+            self.last_result = QPResult(False, "injected failure")
+            return None
+        t0 = time.perf_counter()
+        try:
+            res, plan = self.qp.solve(x0, U, ref, y_warm)
+        except Exception as exc:  # noqa: BLE001 - any solver error is a failed solve
+            self.last_result = QPResult(False, f"exception: {exc!r}", solve_time=time.perf_counter() - t0)
+            return None
+        self.last_result = res
+        if plan is None:
+            return None
+        if not (np.all(np.isfinite(plan.states)) and np.all(np.isfinite(plan.inputs))):
+            self.last_result = replace(res, ok=False, status="non-finite plan")
+            return None
+        self.mem.y = res.y
+        return plan
+
+    def _elapsed(self, stamp: float) -> float:
+        last = self.mem.stamp
+        if math.isfinite(stamp) and math.isfinite(last) and stamp > last:
+            return min(stamp - last, float(self.qp.times[-1]))
+        return 0.025 if math.isfinite(last) or self.mem.plan is not None else 0.0
+
+    def _initial_state(self, v_meas: float) -> np.ndarray:
+        """Current state propagated by the delay with the current command."""
+        veh, mem = self.cfg.vehicle, self.mem
+        delta = clip_steering(mem.steering, veh.max_steering_angle)
+        pose = np.zeros(3)
+        if self.mcfg.delay > 0.0:
+            pose = arc_step(pose, v_meas, delta, self.mcfg.delay, veh.wheelbase)
+        return np.array([pose[0], pose[1], pose[2], delta, v_meas])
+
+    def _shifted_inputs(self, elapsed: float) -> np.ndarray | None:
+        plan = self.mem.plan
+        if plan is None:
+            return None
+        t = self.qp.times[:-1] + elapsed
+        k = np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, self.n - 1)
+        U = plan.inputs[k].copy()
+        U[t >= plan.times[-1] - 1e-12, IRATE] = 0.0
+        return U
+
+    def _forget_plan(self) -> None:
+        self.mem.plan = None
+        self.mem.y = None
+        self.last_plan = None
+
+    def _arc_speed(self, ref: Reference, delta: float) -> float:
+        """The largest speed [m/s] whose stopping distance (+ the margins) fits the safety monitor's front zone on
+        the arcs between the current steering and `delta` [rad], from where the car is: the speed bound of the
+        module docstring for the command itself (the plan's steering may differ from the guess's)."""
+        veh, qp = self.cfg.vehicle, self.qp
+        lo, hi = sorted((clip_steering(self.mem.steering, veh.max_steering_angle), delta))
+        deltas = np.linspace(lo, hi, max(2, int(math.ceil((hi - lo) / ARC_STEERING_SAMPLE)) + 1))
+        zeros = np.zeros(deltas.shape[0])
+        c = swept_clearances(ref.qx, ref.qy, zeros, zeros, zeros, np.tan(deltas) / veh.wheelbase,
+                             veh.front_overhang, qp.zone_w)
+        c_min = float(np.min(c))
+        if not math.isfinite(c_min):
+            return math.inf
+        return float(stop_speed(self.cfg.safety.stopping, np.array([c_min - qp.arc_margin]))[0])
+
+    def _shifted_plan(self, p: Percept, error: float, elapsed: float, solve_time: float = 0.0,
+                      iterations: int = 0) -> DriveCommand | None:
+        """The last good plan, shifted by the time since it was made, while failures <= max_shifted_steps and
+        the plan lasts; None otherwise."""
+        mem = self.mem
+        fb = mem.fallback_plan
+        if fb is None:
+            return None
+        mem.fallback_age += elapsed
+        if mem.failures > self.mcfg.max_shifted_steps or mem.fallback_age >= fb.times[-1]:
+            return None
+        s_now = fb.state_at(mem.fallback_age)
+        s_next = fb.state_at(mem.fallback_age + float(self.qp.dt[0]))
+        rel = fb.states[:, :2] - s_now[:2]
+        c, s = math.cos(s_now[ITH]), math.sin(s_now[ITH])
+        rel = np.column_stack((c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]))
+        return DriveCommand(float(s_next[IDL]), float(s_next[IV]), "mpc_shifted", p.stamp, error, p.wall,
+                            p.front, solve_time, iterations, fb.slack, rel)
+
+    def _fallback(self, p: Percept, error: float, elapsed: float) -> DriveCommand:
+        """The QP failed: warm start reset, then the shifted plan -> the seed's law -> stop."""
+        cfg, mem, m = self.cfg, self.mem, self.mcfg
+        mem.failures += 1
+        self._forget_plan()
+        res = self.last_result
+        st = res.solve_time if res is not None else 0.0
+        it = res.iterations if res is not None else 0
+        held = self._shifted_plan(p, error, elapsed, st, it)
+        if held is not None:
+            return held
+        mem.fallback_plan = None
+        if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
+            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg)
+            return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
+        return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
+                            error, p.wall, p.front, st, it)
+
+    def _emit(self, cmd: DriveCommand) -> DriveCommand:
+        delta, speed = bounded(cmd.steering_angle, cmd.speed, self.cfg)
+        if delta != cmd.steering_angle or speed != cmd.speed:
+            cmd = replace(cmd, steering_angle=delta, speed=speed)
+        self.mem.steering, self.mem.speed = delta, speed
+        if math.isfinite(cmd.stamp):
+            self.mem.stamp = cmd.stamp
+        return cmd

@@ -1,0 +1,268 @@
+"""The corridor MPC (controller "mpc"): its geometry (footprint, swept zone, safe corridor, path projection), the QP
+against an LQR oracle, the supervisor's fallback chain, and closed loops that must not loop or hit walls."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from benchmarks.scenarios import SCENARIOS, closed_loop
+from mpc_wall.config import FollowerConfig
+from mpc_wall.corridor_mpc import CorridorMPC, project_on_path, safe_corridor
+from mpc_wall.follower import WallFollower
+from mpc_wall.models import VehicleParams
+from mpc_wall.mpc_config import CorridorConfig, MPCConfig
+from mpc_wall.qp import IDL, ITH, IV, OSQPBackend, QPResult
+from mpc_wall.safety.footprint import Footprint
+from mpc_wall.safety.monitor import front_clearance, swept_clearances
+
+GENEROUS = MPCConfig(time_limit=1.0)
+
+
+# -- geometry ------------------------------------------------------------------------------------------------
+def test_footprint_distances_beside_ahead_inside():
+    fp = Footprint.of(VehicleParams())
+    qx = np.array([0.0, 1.0, 0.2, fp.x_max + 0.3])
+    qy = np.array([0.5, 0.0, 0.0, fp.half_width + 0.4])
+    d, bx, by = fp.nearest(qx, qy, np.array([0.0]), np.array([0.0]), np.array([0.0]))
+    np.testing.assert_allclose(d[0], [0.5 - fp.half_width, 1.0 - fp.x_max, 0.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose([bx[0, 0], by[0, 0]], [0.0, fp.half_width])
+    # the same point seen from a pose turned by 90 deg: the point ahead is now beside
+    d90, _, _ = fp.nearest(np.array([0.0]), np.array([1.0]), np.array([0.0]), np.array([0.0]),
+                           np.array([math.pi / 2]))
+    assert d90[0, 0] == pytest.approx(1.0 - fp.x_max)
+
+
+@pytest.mark.parametrize("bad", [dict(x_min=0.2, x_max=0.1, half_width=0.1),
+                                 dict(x_min=-0.1, x_max=0.4, half_width=0.0),
+                                 dict(x_min=math.nan, x_max=0.4, half_width=0.1)])
+def test_footprint_validates(bad):
+    with pytest.raises(ValueError, match="Footprint"):
+        Footprint(**bad)
+
+
+def test_swept_clearances_equal_the_monitors_front_clearance():
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-3.0, 5.0, (400, 2))
+    k = 60
+    x, y, th = rng.uniform(-1, 1, k), rng.uniform(-1, 1, k), rng.uniform(-3, 3, k)
+    kap = rng.uniform(-3.0, 3.0, k)
+    kap[:10] = rng.uniform(-5e-4, 5e-4, 10)  # the straight band
+    got = swept_clearances(q[:, 0], q[:, 1], x, y, th, kap, 0.45, 0.2)
+    for i in range(k):
+        c, s = math.cos(th[i]), math.sin(th[i])
+        dx, dy = q[:, 0] - x[i], q[:, 1] - y[i]
+        want = front_clearance(c * dx + s * dy, -s * dx + c * dy, kap[i], 0.45, 0.2)
+        assert (math.isinf(want) and math.isinf(got[i])) or got[i] == pytest.approx(want, abs=1e-9)
+
+
+def test_safe_corridor_of_a_wall_and_a_corner():
+    fp = Footprint.of(VehicleParams())
+    # a wall y = -0.5 (dense points) and, for the second pose, a wall ahead x = 2
+    wx = np.linspace(-2.0, 4.0, 601)
+    qx = np.concatenate((wx, np.full(200, 2.0)))
+    qy = np.concatenate((np.full(601, -0.5), np.linspace(-0.5, 1.5, 200)))
+    side_only = qx < 1.9  # first pose: only the side wall
+    cor = safe_corridor(qx[side_only], qy[side_only], np.array([0.0]), np.array([0.0]), np.array([0.0]), fp,
+                        4, 1.0, 0.07)
+    assert cor.used[0].sum() == 1  # one half-plane covers a straight wall (every other point lies beyond it)
+    assert cor.ax[0, 0] == pytest.approx(0.0, abs=1e-12) and cor.ay[0, 0] == pytest.approx(1.0)
+    assert cor.b[0, 0] == pytest.approx(-0.5 + 0.07)
+    assert cor.cw[0, 0] == pytest.approx(-fp.half_width)  # the corner on the wall's side
+    # near the corner: the side wall and the wall ahead, each a half-plane facing the body
+    cor = safe_corridor(qx, qy, np.array([1.2]), np.array([0.0]), np.array([0.0]), fp, 4, 1.0, 0.07)
+    normals = {(round(a, 3), round(b, 3)) for a, b, u in zip(cor.ax[0], cor.ay[0], cor.used[0], strict=True) if u}
+    assert (0.0, 1.0) in normals and (-1.0, 0.0) in normals
+    # the body at the pose lies on the free side of each half-plane's boundary through its point (b - clearance),
+    # and every scan point lies on the other side of some half-plane or farther than reach from the body
+    corners = fp.corners + np.array([1.2, 0.0])
+    used = np.flatnonzero(cor.used[0])
+    for j in used:
+        assert np.all(cor.ax[0, j] * corners[:, 0] + cor.ay[0, j] * corners[:, 1] >= cor.b[0, j] - 0.07 - 1e-9)
+    dist, _, _ = fp.nearest(qx, qy, np.array([1.2]), np.array([0.0]), np.array([0.0]))
+    near = dist[0] <= 1.0
+    cut = np.zeros(qx.shape[0], dtype=bool)
+    for j in used:
+        cut |= cor.ax[0, j] * qx + cor.ay[0, j] * qy <= cor.b[0, j] - 0.07 + 1e-9
+    assert np.all(cut[near])
+
+
+def test_path_projection_unwraps_the_heading_over_a_full_turn():
+    # a circle of radius 1 run 1.5 times: the tangent angle goes on past 2 pi, never modulo 2 pi
+    t = np.linspace(0.0, 3.0 * math.pi, 300)
+    xy = np.column_stack((np.sin(t), 1.0 - np.cos(t)))
+    d = np.diff(xy, axis=0)
+    phi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    s = np.concatenate(([0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))))
+    assert phi[-1] > 2.5 * math.pi
+    sk, rx, ry, ph, _ = project_on_path(xy, phi, s, np.array([0.0, 1.0]), np.array([-0.1, 1.0]))
+    assert sk[0] == pytest.approx(0.0, abs=0.01) and ry[0] == pytest.approx(0.0, abs=0.01)
+    assert ph[0] == pytest.approx(0.0, abs=0.05)
+
+
+def test_corridor_config_validates():
+    for bad in (dict(halfplanes=0), dict(reach=0.0), dict(margin=-0.1), dict(guess="straight"),
+                dict(halfplanes=True)):
+        with pytest.raises(ValueError, match="CorridorConfig"):
+            CorridorConfig(**bad)
+
+
+# -- closed loops --------------------------------------------------------------------------------------------
+def _cfg(**kw) -> FollowerConfig:
+    return FollowerConfig(controller="mpc", mpc=GENEROUS, **kw)
+
+
+@pytest.mark.parametrize("name", ["straight", "inside_corner", "outside_corner"])
+def test_limits_clearance_and_tracking_closed_loop(name):
+    cfg = _cfg(velocity=2.0)
+    veh = cfg.vehicle
+    run = closed_loop(cfg, SCENARIOS[name](), n_beams=271)
+    delta = np.array([c.steering_angle for c in run.commands])
+    speed = np.array([c.speed for c in run.commands])
+    assert np.all(np.abs(delta) <= veh.max_steering_angle + 1e-12)
+    assert np.all((speed >= 0.0) & (speed <= cfg.velocity + 1e-12))
+    assert min(run.clearance) > 0.0
+    sources = {c.source for c in run.commands}
+    assert "mpc" in sources and "stop" not in sources
+
+
+def test_follows_a_straight_wall_at_the_desired_distance():
+    cfg = _cfg(velocity=2.0, desired_distance=0.8)
+    run = closed_loop(cfg, SCENARIOS["straight"](), n_beams=271)
+    err = np.array([c.distance_error for c in run.commands])
+    late = err[len(err) // 2:]
+    assert np.nanmax(np.abs(late)) < 0.05
+    assert all(c.source == "mpc" for c in run.commands[len(err) // 2:])
+
+
+def test_first_command_steers_like_the_lqr_oracle():
+    """Small offset from the path on a straight wall: the MPC's first steering has the sign and about the size of
+    the infinite-horizon LQR on the same linear lateral model (the terminal cost is that LQR's cost-to-go)."""
+    from tests.scans import beam_angles, wall_scan
+
+    angles, a0, inc = beam_angles(721)
+    out = []
+    for d in (0.9, 1.1):  # wall 0.1 m too close / too far (desired 1.0)
+        cfg = _cfg(velocity=2.0, desired_distance=1.0, side=-1)
+        f = WallFollower(cfg)
+        cmd = None
+        for k in range(3):  # the same scan again: the steering state catches up, the answer converges
+            cmd = f.step(wall_scan(angles, d, 0.0, -1), a0, inc, stamp=0.025 * k, speed=2.0)
+        out.append(cmd.steering_angle)
+        assert cmd.source == "mpc"
+    # too close to the right wall: steer left (positive); too far: right
+    assert out[0] > 0.0 > out[1]
+    assert abs(out[0] + out[1]) < 0.3 * abs(out[0] - out[1])  # about symmetric
+
+
+class FailingBackend:
+    """OSQP until `fail` is set, then failures (or a crash)."""
+
+    def __init__(self, raise_error: bool = False) -> None:
+        self.inner = OSQPBackend()
+        self.fail = False
+        self.raise_error = raise_error
+
+    def setup(self, *args):
+        self.inner.setup(*args)
+
+    def solve(self, *args):
+        if self.fail:
+            if self.raise_error:
+                raise RuntimeError("solver crashed")
+            return QPResult(False, "max iter reached (injected)")
+        return self.inner.solve(*args)
+
+
+def test_failed_solves_walk_the_fallback_chain_and_recover():
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=3, time_limit=1.0))
+    backend = FailingBackend()
+    follower = WallFollower(cfg, mpc_backend=backend)
+    assert isinstance(follower._mpc, CorridorMPC)
+
+    def hook(f, t):
+        backend.fail = 0.25 <= t < 0.25 + 8 * 0.025 - 1e-9
+
+    run = closed_loop(cfg, SCENARIOS["straight"](), n_beams=271, follower=follower, step_hook=hook)
+    sources = [c.source for c in run.commands]
+    i = next(k for k, t in enumerate(run.t) if t >= 0.25 - 1e-9)
+    assert sources[i:i + 8] == ["mpc_shifted"] * 2 + ["pd_fallback"] * 3 + ["stop"] * 3
+    assert all(c.speed == 0.0 for c in run.commands[i + 5:i + 8])
+    assert "mpc" in sources[i + 8:i + 12]  # recovers when the solver works again
+
+
+def test_a_crashing_solver_is_a_failed_solve_not_an_exception():
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1, time_limit=1.0))
+    backend = FailingBackend(raise_error=True)
+    follower = WallFollower(cfg, mpc_backend=backend)
+    from tests.scans import beam_angles, wall_scan
+
+    angles, a0, inc = beam_angles(271)
+    scan = wall_scan(angles, 1.0, 0.0, -1)
+    assert follower.step(scan, a0, inc, stamp=0.0, speed=1.0).source == "mpc"
+    backend.fail = True
+    seen = [follower.step(scan, a0, inc, stamp=0.025 * k, speed=1.0).source for k in range(1, 4)]
+    assert seen == ["mpc_shifted", "pd_fallback", "stop"]
+
+
+@pytest.mark.parametrize("heading", [-1.2, 1.2])
+def test_a_start_across_the_wall_turns_onto_the_path_without_looping(heading):
+    """Started at +-69 deg to the wall: the car turns onto the path and follows it; its heading stays within
+    pi of the wall's direction (no 360 deg loop), and nothing is hit."""
+    from dataclasses import replace
+
+    from mpc_wall.sim.env import SimConfig, run_episode
+    from mpc_wall.sim.scenarios import straight
+
+    sc = straight()
+    x0, y0, _ = sc.start
+    scenario = replace(sc, start=(x0 + 2.0, y0, heading), max_time=12.0)
+    log = run_episode(scenario, "mpc", SimConfig())
+    assert not log.collided
+    th = np.unwrap(log.theta)
+    assert np.max(np.abs(th)) < math.pi  # it turns back towards the wall, never round (a loop is 2 pi)
+    assert abs(th[-1]) < 0.05  # and ends along the wall (heading 0)
+    err = log.true_distance[log.t > 6.0] - scenario.desired_distance
+    assert np.max(np.abs(err)) < 0.05
+
+
+def test_reconfigure_keeps_the_warm_start_and_speed_estimate():
+    from tests.scans import beam_angles, wall_scan
+
+    angles, a0, inc = beam_angles(271)
+    f = WallFollower(_cfg(velocity=1.5))
+    for k in range(10):
+        f.step(wall_scan(angles, 1.0, 0.0, -1), a0, inc, stamp=0.025 * k)
+    v = f.speed_estimate
+    assert v > 0.0
+    law = f._mpc
+    f.reconfigure(_cfg(velocity=1.5))  # the same settings: the same law, its plan kept
+    assert f._mpc is law and law.mem.plan is not None
+    f.reconfigure(_cfg(velocity=1.0, corridor=CorridorConfig(halfplanes=3)))
+    assert f._mpc is not law and isinstance(f._mpc, CorridorMPC)
+    assert f._mpc.mem.plan is not None  # the warm start carried over (same horizon)
+    assert f.speed_estimate == v and f.config.velocity == 1.0
+    with pytest.raises(ValueError, match="FollowerConfig"):
+        f.reconfigure("fast")  # type: ignore[arg-type]
+    f.reconfigure(FollowerConfig(controller="pd"))
+    assert f._mpc is None and f.speed_estimate == v
+
+
+def test_plan_states_are_within_limits_and_heading_is_continuous():
+    from tests.scans import beam_angles, corner_scan
+
+    angles, a0, inc = beam_angles(541)
+    f = WallFollower(_cfg(velocity=2.0, desired_distance=0.8))
+    cmd = None
+    for k in range(5):
+        cmd = f.step(corner_scan(angles, 0.8, 3.0, -1), a0, inc, stamp=0.025 * k, speed=2.0)
+    plan = f._mpc.last_plan
+    assert cmd.source == "mpc" and plan is not None
+    veh = f.config.vehicle
+    assert np.all(np.abs(plan.states[:, IDL]) <= veh.max_steering_angle + 1e-2)
+    assert np.all(plan.states[:, IV] >= -1e-2)
+    assert np.all(np.abs(np.diff(plan.states[:, ITH])) < 0.5)
+    # an inside corner on the right at 3 m: the plan turns left, away from the wall ahead
+    assert plan.states[-1, ITH] > 0.3
