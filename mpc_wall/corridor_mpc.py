@@ -10,9 +10,11 @@ CasADi, RK4 over the N steps dt_k of MPCConfig.steps, linearised around a guess 
 Guess (the linearisation trajectory) \bar s_k: the previous plan's inputs shifted by the time since its scan and
 rolled out from the current state (real-time iteration); without a plan (first scan, after a failure or a seek)
 the pure-pursuit rollout on the path: a trajectory that already turns with it (no straight-line guess, no second
-QP). The guess's LiDAR points \bar l_k project onto the path polyline at arc lengths \bar s_k (made
-non-decreasing in k), feet r_k, unit tangents t_k, left normals n_k; phi_k is the path's tangent angle there,
-unwrapped continuously along the path from its start (never modulo 2 pi: a plan that loops pays for the loop).
+QP). The guess's LiDAR points \bar l_k project onto the path polyline (stage k among the segments within
+PROJECTION_WINDOW of the guess's travelled length: a path that bends back past its start is followed along
+it) with feet r_k, unit tangents t_k, left normals n_k; phi_k is the path's tangent angle there, unwrapped
+continuously along the path from its start (never modulo 2 pi: a plan that loops pays for the loop). The
+feet's arc lengths, made non-decreasing in k, are \bar s_k (where the speed profile is read).
 
 Cost (stage weights per second, times dt_k; 0.5 z'Pz + q'z in the QP):
 
@@ -35,8 +37,9 @@ Constraints (k = 1..N):
         vbar_k = max( min(velocity, v_path(\bar s_k), v_stop(c_k - release_margin - arc_margin)),  v_0 - decel t_k )
     v_path: the path's speed profile (its curvature and lateral acceleration, and the stopping distance to the
     first obstacle on it); c_k: the free length [m] of the safety monitor's front zone (safety.monitor.
-    front_clearance: the bands the bumper sweeps on the arcs of \bar delta_{k-1} and \bar delta_k: the wheels
-    lag the command) at the guess's stage-k pose; v_stop
+    front_clearance: the bands the bumper sweeps on the arcs of \bar delta_{k-1} and \bar delta_k, the two
+    ends of the step, as the wheels lag the command; the monitor also samples between them, every 0.1 rad) at
+    the guess's stage-k pose; v_stop
     the inverse stopping distance (reference.stop_speed). The plan never drives where the monitor would stop
     it, and a plan that moves again after a stop also releases it (release_margin). The outer max keeps the QP
     feasible: braking at the limit is the most any plan can do.
@@ -549,7 +552,8 @@ class _Memory:
     stamp: float = math.nan
     steering: float = 0.0
     speed: float = 0.0
-    failures: int = 0
+    failures: int = 0  # consecutive failed solves (reset by a successful one only)
+    lost: int = 0  # consecutive scans without a usable path
     fallback_plan: MPCPlan | None = None
     fallback_age: float = 0.0
 
@@ -583,11 +587,18 @@ class CorridorMPC:
         self.last_path = None
 
     def inherit(self, other: object) -> None:
-        """Take over another law's warm start (WallFollower.reconfigure): its plan when the horizon is the same."""
+        """Take over what another law knows (WallFollower.reconfigure): the last command's steering and speed and
+        its stamp (the wheels do not jump to 0 with new settings), and, from a CorridorMPC with the same horizon
+        steps, its plan (the warm start and the shifted-plan fallback)."""
         mem = getattr(other, "mem", None)
-        if isinstance(other, CorridorMPC) and mem is not None and other.n == self.n \
-                and np.array_equal(other.qp.dt, self.qp.dt):
-            self.mem = replace(mem, y=None)
+        if mem is None:
+            return
+        for name in ("steering", "speed", "stamp"):
+            value = getattr(mem, name, None)
+            if isinstance(value, float) and not isinstance(value, bool):
+                setattr(self.mem, name, value)
+        if isinstance(other, CorridorMPC) and np.array_equal(other.qp.dt, self.qp.dt):
+            self.mem.plan, self.mem.fallback_plan = mem.plan, mem.fallback_plan
             self.last_plan = other.last_plan
 
     def fail_next(self, count: int = 1) -> None:
@@ -607,15 +618,15 @@ class CorridorMPC:
         if not path.valid:
             # a path lost for a scan or two (noise, a dropout burst) keeps the last plan, as a failed solve does;
             # lost for longer: the seed's law (seek / front turn / PD), the warm start forgotten
-            mem.failures += 1
-            held = self._shifted_plan(p, error, elapsed)
+            mem.lost += 1
+            held = self._shifted_plan(p, error, elapsed, mem.lost)
             if held is not None:
                 return self._emit(held)
             mem.fallback_plan = None
-            mem.failures = 0  # the seed's law answers; a failed solve later starts its own count
             delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg)
             self._forget_plan()
             return self._emit(DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front))
+        mem.lost = 0
         ref = self._reference(p, path)
         v_meas = min(max(p.speed, 0.0), cfg.velocity)
         x0 = self._initial_state(v_meas)
@@ -634,7 +645,8 @@ class CorridorMPC:
             delta = float(plan.state_at(hold)[IDL])
             speed = min(float(plan.states[1, IV]), self._arc_speed(ref, delta))
             return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front, plan.solve_time,
-                                           plan.iterations, plan.slack, plan.states[:, :2].copy()))
+                                           plan.iterations, plan.slack, plan.states[:, :2].copy(),
+                                           float(np.max(plan.states[1:, IV]))))
         return self._emit(self._fallback(p, error, elapsed))
 
     # -- internals -------------------------------------------------------------
@@ -721,7 +733,7 @@ class CorridorMPC:
         last = self.mem.stamp
         if math.isfinite(stamp) and math.isfinite(last) and stamp > last:
             return min(stamp - last, float(self.qp.times[-1]))
-        return 0.025 if math.isfinite(last) or self.mem.plan is not None else 0.0
+        return NOMINAL_PERIOD if math.isfinite(last) or self.mem.plan is not None else 0.0
 
     def _initial_state(self, v_meas: float) -> np.ndarray:
         """Current state propagated by the delay with the current command."""
@@ -762,16 +774,16 @@ class CorridorMPC:
             return math.inf
         return float(stop_speed(self.cfg.safety.stopping, np.array([c_min - qp.arc_margin]))[0])
 
-    def _shifted_plan(self, p: Percept, error: float, elapsed: float, solve_time: float = 0.0,
+    def _shifted_plan(self, p: Percept, error: float, elapsed: float, count: int, solve_time: float = 0.0,
                       iterations: int = 0) -> DriveCommand | None:
-        """The last good plan, shifted by the time since it was made, while failures <= max_shifted_steps and
-        the plan lasts; None otherwise."""
+        """The last good plan, shifted by the time since it was made, while `count` (the consecutive failed
+        solves, or scans without a path) <= max_shifted_steps and the plan lasts; None otherwise."""
         mem = self.mem
         fb = mem.fallback_plan
         if fb is None:
             return None
         mem.fallback_age += elapsed
-        if mem.failures > self.mcfg.max_shifted_steps or mem.fallback_age >= fb.times[-1]:
+        if count > self.mcfg.max_shifted_steps or mem.fallback_age >= fb.times[-1]:
             return None
         s_now = fb.state_at(mem.fallback_age)
         s_next = fb.state_at(mem.fallback_age + float(self.qp.dt[0]))
@@ -789,7 +801,7 @@ class CorridorMPC:
         res = self.last_result
         st = res.solve_time if res is not None else 0.0
         it = res.iterations if res is not None else 0
-        held = self._shifted_plan(p, error, elapsed, st, it)
+        held = self._shifted_plan(p, error, elapsed, mem.failures, st, it)
         if held is not None:
             return held
         mem.fallback_plan = None

@@ -53,13 +53,6 @@ def _build_law(config: FollowerConfig, backend: object | None):
     return MPCLaw(config, backend=backend)  # type: ignore[arg-type]
 
 
-def _law_settings(config: FollowerConfig) -> tuple:
-    """What a QP law's set-up depends on (a change of anything else keeps the law and its warm start)."""
-    return (config.controller, config.side, config.velocity, config.desired_distance, config.vehicle, config.mpc,
-            config.safety, config.reference, config.pd, config.seek, config.front_turn, config.perception,
-            config.corridor)
-
-
 class WallFollower:
     """Follow a wall from LiDAR scans (one verb: `step`)."""
 
@@ -72,6 +65,7 @@ class WallFollower:
             raise ValueError("WallFollower needs a FollowerConfig")
         self.config = config
         self._mpc = None
+        self._backend = mpc_backend
         if config.controller in _QP_LAWS:
             self._mpc = _build_law(config, mpc_backend)  # the MPC is built once, here
         elif mpc_backend is not None:
@@ -106,21 +100,22 @@ class WallFollower:
 
     def reconfigure(self, config: FollowerConfig) -> None:
         """Take new settings without dropping what the follower tracks: the speed estimate, the previous wall
-        (the prior of the next fit), the last steering and, when the law is unchanged, the law itself with its
-        warm start. A law whose set-up depends on the change (another controller, other MPC, vehicle, safety,
-        velocity or distance settings) is built anew, once, here; it takes over what it can of the old one
-        (`inherit`). Raises ValueError for anything that is not a FollowerConfig (nothing changes then)."""
+        (the prior of the next fit), the last steering and, when the configuration is the same, the law itself
+        with its warm start. Any change of a QP law's configuration builds it anew, once, here, with the same
+        solver backend (`mpc_backend`); it takes over what it can of the old one (`inherit`: the steering and
+        command state, and the plan when the horizon is the same). Raises ValueError for anything that is not a
+        FollowerConfig (nothing changes then)."""
         if not isinstance(config, FollowerConfig):
             raise ValueError("WallFollower.reconfigure needs a FollowerConfig")
         old = self.config
         law = self._mpc
-        if law is not None and _law_settings(old) != _law_settings(config):
-            law = _build_law(config, None)
+        if config.controller in _QP_LAWS and (law is None or config != old):
+            # a QP law reads nearly every setting (vehicle, safety, reference, pursuit, weights ...): any change
+            # builds it anew, with the same solver backend
+            law = _build_law(config, self._backend)
             inherit = getattr(law, "inherit", None)
             if inherit is not None and self._mpc is not None:
                 inherit(self._mpc)
-        elif law is None and config.controller in _QP_LAWS:
-            law = _build_law(config, None)
         if config.controller not in _QP_LAWS:
             law = None
         self.config = config

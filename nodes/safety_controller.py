@@ -118,7 +118,7 @@ class SafetyControllerNode(Node):
             n = ranges.shape[0]
             angles = beam_angles(msg.angle_min, msg.angle_increment, n)  # cached per scan geometry
             verdict = self.monitor.check(ranges, angles, self.speed, stamp_to_sec(msg.header.stamp),
-                                         steering=self.steering)
+                                         steering=self.steering, scan_time=float(msg.scan_time))
             stop, reason = verdict.stop, verdict.reason
         except Exception as exc:  # never die on a scan; an unreadable scan stops the car
             stop, reason = True, f"exception: {type(exc).__name__}"

@@ -28,9 +28,11 @@ Objects have a size (SafetyConfig.min_object_width = w, default 0.02 m: a chair 
 Only obstacle points enter the zones above. A return at range r is an obstacle point when it is
 *supported* or *persistent*:
 
-* Support. An object whose silhouette seen from the LiDAR is at least w wide subtends, at range r,
+* Support. An object whose silhouette seen from the LiDAR is at least w wide, its nearest return at
+  range r, subtends at least the angle of a round pole of diameter w whose front is at r (centre at
+  r + w / 2; a flat plate of width w at r subtends more, 2 atan(w / (2 r))):
 
-      alpha(r) = 2 atan(w / (2 r))   [rad].
+      alpha(r) = 2 asin(w / (2 r + w))   [rad].
 
   The beams are a grid of spacing Delta [rad] (the median |angle step| of the scan); any interval of
   length alpha contains at least
@@ -49,10 +51,10 @@ Only obstacle points enter the zones above. A return at range r is an obstacle p
   is not linked to it. Up to BRIDGE_BEAMS = 2 consecutive unusable beams (NaN, inf, <= 0, beyond range_max:
   dropouts) between two such returns are bridged, and counted: the support of a return is the number of
   beams from the first to the last beam of its chain. A return is supported when its support >= n(r).
-  Hokuyo UST-10LX (Delta = 0.25 deg = 4.36 mrad), w = 2 cm: n = 9 at 0.5 m, 4 at 1 m, 2 at 2 m and 1
-  beyond w / (2 Delta) = 2.29 m; the MIT simulator's 100 beams over 4.71 rad (Delta = 47.6 mrad): 1 beyond
-  0.21 m. So a single-beam spike ahead within 2.29 m of a Hokuyo does not stop the car, a 2 cm pole
-  anywhere does (it covers n(r) beams), and where one beam is all a 2 cm object must cover (beyond 2.29 m,
+  Hokuyo UST-10LX (Delta = 0.25 deg = 4.36 mrad), w = 2 cm: n = 8 at 0.5 m, 4 at 1 m, 2 at 2 m and 1
+  beyond 2.28 m (~ w / (2 Delta)); the MIT simulator's 100 beams over 4.71 rad (Delta = 47.6 mrad): 1 beyond
+  0.20 m. So a single-beam spike ahead within 2.28 m of a Hokuyo does not stop the car, a 2 cm pole
+  anywhere does (it covers n(r) beams), and where one beam is all a 2 cm object must cover (beyond 2.28 m,
   or on the MIT simulator's LiDAR) one beam counts. An object narrower than r Delta can fall between two
   beams: no rule on returns can see it; w is a property of the world the car drives in, not of the sensor.
 * Persistence. A return that is not supported still counts when the previous scan (not older than the
@@ -382,13 +384,14 @@ def beam_spacing(angles: np.ndarray) -> float:
 
 
 def required_beams(ranges: np.ndarray, spacing: float, min_width: float) -> np.ndarray:
-    """n(r) = max(1, floor(2 atan(w / (2 r)) / Delta)): the fewest consecutive beams of spacing Delta [rad] that
-    an object at least min_width = w [m] wide at range r [m] returns on (module docstring) -> int array."""
+    """n(r) = max(1, floor(2 asin(w / (2 r + w)) / Delta)): the fewest consecutive beams of spacing Delta [rad]
+    that an object at least min_width = w [m] wide, its nearest return at range r [m], returns on (a round pole:
+    module docstring) -> int array."""
     r = np.asarray(ranges, dtype=float)
     if not min_width > 0.0 or not math.isfinite(spacing) or spacing <= 0.0:
         return np.ones(r.shape, dtype=int)
     with np.errstate(divide="ignore", invalid="ignore"):
-        alpha = 2.0 * np.arctan(min_width / (2.0 * np.maximum(r, 1e-9)))
+        alpha = 2.0 * np.arcsin(np.minimum(1.0, min_width / (2.0 * np.maximum(r, 1e-9) + min_width)))
     n = np.floor(alpha / spacing * (1.0 - 1e-9))  # (1 - 1e-9): alpha an exact multiple of Delta is not rounded up
     return np.maximum(1, np.nan_to_num(n, nan=1.0)).astype(int)
 

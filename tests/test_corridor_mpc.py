@@ -137,9 +137,9 @@ def test_follows_a_straight_wall_at_the_desired_distance():
     assert all(c.source == "mpc" for c in run.commands[len(err) // 2:])
 
 
-def test_first_command_steers_like_the_lqr_oracle():
-    """Small offset from the path on a straight wall: the MPC's first steering has the sign and about the size of
-    the infinite-horizon LQR on the same linear lateral model (the terminal cost is that LQR's cost-to-go)."""
+def test_first_command_steers_back_symmetrically_from_either_side_of_the_path():
+    """0.1 m too close to / too far from a straight wall: the MPC steers back towards the path, and by about the
+    same amount from either side (the lateral problem is symmetric about the path)."""
     from tests.scans import beam_angles, wall_scan
 
     angles, a0, inc = beam_angles(721)
@@ -193,6 +193,36 @@ def test_failed_solves_walk_the_fallback_chain_and_recover():
     assert "mpc" in sources[i + 8:i + 12]  # recovers when the solver works again
 
 
+def test_reconfigure_keeps_an_injected_backend():
+    backend = FailingBackend()
+    f = WallFollower(_cfg(velocity=1.5), mpc_backend=backend)
+    f.reconfigure(_cfg(velocity=1.0))
+    assert f._mpc.qp.backend is backend
+
+
+def test_a_lost_path_keeps_the_plan_then_seeks_and_does_not_reset_the_solver_failures():
+    """No path for a scan: the last plan, shifted; for longer: the seed's law. A solver that keeps failing reaches
+    "stop" however often the path comes and goes (the two counts are apart)."""
+    from tests.scans import beam_angles, wall_scan
+
+    cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=2, max_pd_steps=2, time_limit=1.0))
+    f = WallFollower(cfg)
+    angles, a0, inc = beam_angles(271)
+    wall = wall_scan(angles, 1.0, 0.0, -1)
+    empty_right = np.where(angles < 0.0, np.inf, wall_scan(angles, 1.0, 0.0, 1))  # a wall on the left only
+    t = iter(0.025 * k for k in range(100))
+    assert f.step(wall, a0, inc, stamp=next(t), speed=1.0).source == "mpc"
+    lost = [f.step(empty_right, a0, inc, stamp=next(t), speed=1.0).source for _ in range(4)]
+    assert lost[:2] == ["mpc_shifted", "mpc_shifted"] and lost[2] == "no_wall"
+    assert f.step(wall, a0, inc, stamp=next(t), speed=1.0).source == "mpc"  # the path back: a plan again
+    f._mpc.fail_next(100)
+    seen = [f.step(wall, a0, inc, stamp=next(t), speed=1.0).source for _ in range(5)]
+    assert seen == ["mpc_shifted", "mpc_shifted", "pd_fallback", "pd_fallback", "stop"]
+    f.step(empty_right, a0, inc, stamp=next(t), speed=1.0)  # the path lost for a scan ...
+    cmd = f.step(wall, a0, inc, stamp=next(t), speed=1.0)
+    assert cmd.source == "stop" and cmd.speed == 0.0  # ... does not restart the solver's fallback budget
+
+
 def test_a_crashing_solver_is_a_failed_solve_not_an_exception():
     cfg = FollowerConfig(controller="mpc", mpc=MPCConfig(max_shifted_steps=1, max_pd_steps=1, time_limit=1.0))
     backend = FailingBackend(raise_error=True)
@@ -240,10 +270,20 @@ def test_reconfigure_keeps_the_warm_start_and_speed_estimate():
     law = f._mpc
     f.reconfigure(_cfg(velocity=1.5))  # the same settings: the same law, its plan kept
     assert f._mpc is law and law.mem.plan is not None
+    steering = law.mem.steering
     f.reconfigure(_cfg(velocity=1.0, corridor=CorridorConfig(halfplanes=3)))
     assert f._mpc is not law and isinstance(f._mpc, CorridorMPC)
     assert f._mpc.mem.plan is not None  # the warm start carried over (same horizon)
+    assert f._mpc.mem.steering == steering  # and the wheels' command
     assert f.speed_estimate == v and f.config.velocity == 1.0
+    # a setting the law reads (the pursuit guess's lookahead) rebuilds it; another horizon keeps the steering only
+    from mpc_wall.config import PursuitConfig
+
+    law = f._mpc
+    f.reconfigure(_cfg(velocity=1.0, corridor=CorridorConfig(halfplanes=3), pursuit=PursuitConfig(lookahead_min=1.5)))
+    assert f._mpc is not law and f._mpc.cfg.pursuit.lookahead_min == 1.5
+    f.reconfigure(FollowerConfig(controller="mpc", mpc=MPCConfig(horizon_steps=10, time_limit=1.0)))
+    assert f._mpc.mem.plan is None and f._mpc.mem.steering == steering
     with pytest.raises(ValueError, match="FollowerConfig"):
         f.reconfigure("fast")  # type: ignore[arg-type]
     f.reconfigure(FollowerConfig(controller="pd"))

@@ -32,9 +32,14 @@ def _free(angles):
 
 
 def _pole(angles, rng, bearing=0.0, width=0.02, scan=None):
-    """An object `width` [m] wide at range `rng` [m] from the LiDAR: every beam within atan(w / 2r) of it."""
+    """A round pole of diameter `width` [m], its front `rng` [m] from the LiDAR at `bearing` [rad]: exact
+    ray-circle intersections (the narrowest silhouette an object that wide has)."""
     out = _free(angles) if scan is None else scan.copy()
-    out[np.abs(angles - bearing) <= math.atan(width / (2.0 * rng))] = rng
+    rho = 0.5 * width
+    c = rng + rho  # centre distance
+    off = np.sin(angles - bearing) * c
+    hit = (np.abs(off) <= rho) & (np.cos(angles - bearing) > 0.0)
+    out[hit] = c * np.cos(angles[hit] - bearing) - np.sqrt(rho * rho - off[hit] ** 2)
     return out
 
 
@@ -57,9 +62,9 @@ def test_required_beams_is_the_floor_of_the_angle_a_min_width_object_subtends():
     assert d == pytest.approx(math.radians(0.25), rel=1e-6)
     r = np.array([0.5, 1.0, 2.0, 2.2, 2.35, 8.0])
     n = required_beams(r, d, 0.02)
-    assert n.tolist() == [9, 4, 2, 2, 1, 1]
-    for ri, ni in zip(r, n, strict=True):  # the bound: floor(alpha / Delta), alpha = 2 atan(w / 2r)
-        assert ni == max(1, math.floor(2 * math.atan(0.01 / ri) / d))
+    assert n.tolist() == [8, 4, 2, 2, 1, 1]
+    for ri, ni in zip(r, n, strict=True):  # the bound: floor(alpha / Delta), alpha = 2 asin(w / (2r + w))
+        assert ni == max(1, math.floor(2 * math.asin(0.02 / (2 * ri + 0.02)) / d))
     assert required_beams(np.array([0.2, 0.5]), beam_spacing(MIT), 0.02).tolist() == [2, 1]
     assert required_beams(np.array([0.5]), d, 0.0).tolist() == [1]  # w = 0: every return counts
     assert required_beams(np.array([0.5]), math.inf, 0.02).tolist() == [1]  # one beam
@@ -113,12 +118,16 @@ def test_a_2cm_pole_at_the_stopping_distance_stops_the_car_at_once(angles, v):
     assert verdict.front_clearance == pytest.approx(d - 0.01, abs=1e-3)  # r cos(beam angle)
 
 
-def test_the_hokuyo_sees_a_2cm_pole_at_every_stopping_distance_up_to_4_m_s():
-    # w / Delta = 4.58 m > the LiDAR-to-zone-end range at 4 m/s (3.64 m): the pole always returns on a beam
-    rng = CAR.front_overhang - CAR.lidar_x + CFG.stopping.distance(4.0)
-    assert 0.02 / beam_spacing(HOKUYO) > rng
-    for offset in np.linspace(0.0, beam_spacing(HOKUYO), 7):  # every placement relative to the beam grid
-        assert np.isfinite(_pole(HOKUYO, rng, bearing=offset)).sum() >= 1
+@pytest.mark.parametrize("v", [0.5, 1.0, 2.0, 3.0, 4.0])
+def test_a_round_2cm_pole_at_the_stopping_distance_stops_the_car_at_every_placement_on_the_beam_grid(v):
+    # the round pole is the narrowest silhouette of a 2 cm object (the bound n(r) is derived for it): at the end of
+    # the front zone, wherever it falls on the Hokuyo's beam grid, its returns are supported and the car stops
+    rng = CAR.front_overhang - CAR.lidar_x + CFG.stopping.distance(v) - 0.02
+    for offset in np.linspace(0.0, beam_spacing(HOKUYO), 9):
+        pole = _pole(HOKUYO, rng, bearing=offset)
+        assert np.isfinite(pole).sum() >= 1
+        verdict = SafetyMonitor(CAR, CFG).check(pole, HOKUYO, v, 0.0)
+        assert verdict.stop and verdict.reason == "front", (v, offset)
 
 
 def test_a_pole_with_a_dropout_inside_still_stops_and_a_pole_with_a_broken_chain_stops_a_scan_later():
@@ -128,11 +137,12 @@ def test_a_pole_with_a_dropout_inside_still_stops_and_a_pole_with_a_broken_chain
     nan_inside = pole.copy()
     nan_inside[hit[1]] = np.nan
     assert _primed().check(nan_inside, HOKUYO, 2.0, 0.025).stop
-    inf_inside = pole.copy()
-    inf_inside[hit[2]] = np.inf  # splits it into pieces of < 4 beams
+    broken = pole.copy()
+    broken[hit[1]] = 0.5  # a range jump (> LINK_TOL) inside the pole: its chain breaks into pieces of < 4 beams
     mon = _primed()
-    if not mon.check(inf_inside, HOKUYO, 2.0, 0.025).stop:
-        assert mon.check(inf_inside, HOKUYO, 2.0, 0.05).stop  # persistent: a scan later
+    assert not mon.check(broken, HOKUYO, 2.0, 0.025).stop
+    mon.check(pole, HOKUYO, 0.5, 0.05)  # the whole pole seen once (outside the zone at 0.5 m/s: no stop) ...
+    assert mon.check(broken, HOKUYO, 2.0, 0.075).stop  # ... then its broken pieces persist: a stop
 
 
 def test_an_obstacle_whose_chain_breaks_still_counts_but_two_spikes_in_a_row_do_not():
