@@ -408,7 +408,7 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
                                 speed=st.speed if measured_speed else None)
             latency = perf() - w0
             verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle,
-                                    command_speed=cmd.release_speed, scan_time=lid.period)
+                                    command_speed=getattr(cmd, "release_speed", cmd.speed), scan_time=lid.period)
         drive_speed = 0.0 if verdict.stop else cmd.speed
         applied = getattr(follower, "applied", None)  # (test doubles of the follower may not have it)
         if applied is not None and ranges is not None:

@@ -306,3 +306,28 @@ def test_plan_states_are_within_limits_and_heading_is_continuous():
     assert np.all(np.abs(np.diff(plan.states[:, ITH])) < 0.5)
     # an inside corner on the right at 3 m: the plan turns left, away from the wall ahead
     assert plan.states[-1, ITH] > 0.3
+
+
+def test_the_speed_bound_is_the_inverse_stopping_distance_of_the_monitors_free_zone():
+    """vbar_k for a guess driving straight at a wall ahead: min(velocity, the path's profile, v_stop(c_k - the
+    margins)) with c_k the monitor's front-zone clearance at stage k, never below braking at the limit from v_0."""
+    from mpc_wall.corridor_mpc import Reference
+    from mpc_wall.reference import stop_speed
+
+    cfg = _cfg(velocity=3.0)
+    qp = CorridorMPC(cfg).qp
+    n = qp.n
+    S = np.zeros((n + 1, 5))
+    S[:, 4] = 3.0
+    S[:, 0] = 3.0 * qp.times  # straight at 3 m/s
+    wall_x = 7.0  # beyond the guess's last stage (6 m): every stage sees it ahead
+    qy = np.linspace(-1.0, 1.0, 201)
+    ref = Reference(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([0.0, 10.0]), np.array([0.0]),
+                    np.array([3.0, 3.0]), np.full(qy.shape, wall_x), qy)
+    vbar = qp.speed_bound(S, ref, S[:, 0])
+    bumper = cfg.vehicle.front_overhang
+    c = wall_x - S[1:, 0] - bumper
+    want = np.minimum(3.0, stop_speed(cfg.safety.stopping, c - qp.arc_margin))
+    floor = 3.0 - qp.decel * qp.times[1:]
+    np.testing.assert_allclose(vbar, np.maximum(np.maximum(want, floor), 0.0), atol=1e-9)
+    assert vbar[-1] < 1.0 and np.all(np.diff(vbar[vbar > floor + 1e-9]) <= 1e-9)  # slower as the wall nears
