@@ -81,7 +81,6 @@ import scipy.sparse as sp
 from mpc_wall.command import DriveCommand, Percept
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import bounded, clip_steering, seed_law
-from mpc_wall.models.bicycle import arc_step
 from mpc_wall.qp import (
     IACC,
     IDL,
@@ -90,6 +89,7 @@ from mpc_wall.qp import (
     IV,
     IX,
     IY,
+    NOMINAL_PERIOD,
     NU,
     NX,
     BufferedCall,
@@ -98,6 +98,9 @@ from mpc_wall.qp import (
     QPBackend,
     QPResult,
     build_linearisation,
+    delayed_state,
+    elapsed_since,
+    shifted_inputs,
 )
 from mpc_wall.reference import ReferencePath, reference_path, stop_speed
 from mpc_wall.safety.footprint import Footprint
@@ -107,8 +110,6 @@ __all__ = ["CorridorMPC", "CorridorQP", "Corridor", "safe_corridor", "project_on
 
 #: a stage's projection onto the path looks this far along it either side of the guess's travelled length [m]
 PROJECTION_WINDOW = 1.0
-#: the scan period assumed before a second scan tells it [s]
-NOMINAL_PERIOD = 0.025
 #: spacing of the steering angles [rad] at which the command's own arcs are checked (the monitor's is 0.1 rad)
 ARC_STEERING_SAMPLE = 0.05
 #: a point closer than this to the body counts as touching it: the half-plane's normal then comes from the
@@ -730,29 +731,16 @@ class CorridorMPC:
         return plan
 
     def _elapsed(self, stamp: float) -> float:
-        last = self.mem.stamp
-        if math.isfinite(stamp) and math.isfinite(last) and stamp > last:
-            return min(stamp - last, float(self.qp.times[-1]))
-        return NOMINAL_PERIOD if math.isfinite(last) or self.mem.plan is not None else 0.0
+        return elapsed_since(stamp, self.mem.stamp, float(self.qp.times[-1]), self.mem.plan is not None)
 
     def _initial_state(self, v_meas: float) -> np.ndarray:
         """Current state propagated by the delay with the current command."""
-        veh, mem = self.cfg.vehicle, self.mem
-        delta = clip_steering(mem.steering, veh.max_steering_angle)
-        pose = np.zeros(3)
-        if self.mcfg.delay > 0.0:
-            pose = arc_step(pose, v_meas, delta, self.mcfg.delay, veh.wheelbase)
-        return np.array([pose[0], pose[1], pose[2], delta, v_meas])
+        veh = self.cfg.vehicle
+        return delayed_state(self.mem.steering, v_meas, self.mcfg.delay, veh.wheelbase, veh.max_steering_angle)
 
     def _shifted_inputs(self, elapsed: float) -> np.ndarray | None:
-        plan = self.mem.plan
-        if plan is None:
-            return None
-        t = self.qp.times[:-1] + elapsed
-        k = np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, self.n - 1)
-        U = plan.inputs[k].copy()
-        U[t >= plan.times[-1] - 1e-12, IRATE] = 0.0
-        return U
+        """The stored plan's inputs at t_k + elapsed (the last one held) or None without a plan."""
+        return shifted_inputs(self.mem.plan, self.qp.times, elapsed)
 
     def _forget_plan(self) -> None:
         self.mem.plan = None

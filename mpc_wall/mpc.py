@@ -161,6 +161,9 @@ from mpc_wall.qp import (  # noqa: F401 - the QP core, re-exported for the users
     QPResult,
     bicycle_ode,
     build_linearisation,
+    delayed_state,
+    elapsed_since,
+    shifted_inputs,
     step_function,
     stopping_distance_vec,
 )
@@ -1111,10 +1114,7 @@ class MPCLaw:
         return plan
 
     def _elapsed(self, stamp: float) -> float:
-        last = self.mem.stamp
-        if math.isfinite(stamp) and math.isfinite(last) and stamp > last:
-            return min(stamp - last, float(self.qp.times[-1]))
-        return 0.025 if math.isfinite(last) or self.mem.plan is not None else 0.0
+        return elapsed_since(stamp, self.mem.stamp, float(self.qp.times[-1]), self.mem.plan is not None)
 
     def _moved_pose(self, elapsed: float) -> tuple[float, float, float]:
         """Pose of the car now in the last scan's frame (from the plan, else the last command)."""
@@ -1171,23 +1171,12 @@ class MPCLaw:
 
     def _initial_state(self, v_meas: float) -> np.ndarray:
         """Current state propagated by the delay with the current command."""
-        veh, mem = self.cfg.vehicle, self.mem
-        delta = clip_steering(mem.steering, veh.max_steering_angle)
-        pose = np.zeros(3)
-        if self.mcfg.delay > 0.0:
-            pose = arc_step(pose, v_meas, delta, self.mcfg.delay, veh.wheelbase)
-        return np.array([pose[0], pose[1], pose[2], delta, v_meas])
+        veh = self.cfg.vehicle
+        return delayed_state(self.mem.steering, v_meas, self.mcfg.delay, veh.wheelbase, veh.max_steering_angle)
 
     def _shifted_inputs(self, elapsed: float) -> np.ndarray | None:
         """The stored plan's inputs at t_k + elapsed (the last one held) or None without a plan."""
-        plan = self.mem.plan
-        if plan is None:
-            return None
-        t = self.qp.times[:-1] + elapsed
-        k = np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, self.n - 1)
-        U = plan.inputs[k].copy()
-        U[t >= plan.times[-1] - 1e-12, IRATE] = 0.0
-        return U
+        return shifted_inputs(self.mem.plan, self.qp.times, elapsed)
 
     def _forget_plan(self) -> None:
         self.mem.plan = None

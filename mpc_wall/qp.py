@@ -21,6 +21,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from mpc_wall.controllers import clip_steering
+from mpc_wall.models.bicycle import arc_step
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.safety.stopping import StoppingDistance
 
@@ -231,3 +233,38 @@ class OSQPBackend:
         ok = info.status_val in _OSQP_OK and res.x is not None and bool(np.all(np.isfinite(res.x)))
         return QPResult(ok, str(info.status), res.x if ok else None, res.y if ok else None,
                         int(info.iter), float(info.solve_time + info.update_time), float(info.obj_val))
+
+
+# --------------------------------------------------------------------------- per-scan helpers of both laws
+#: the scan period assumed before a second scan tells it [s]
+NOMINAL_PERIOD = 0.025
+
+
+def elapsed_since(stamp: float, last: float, horizon: float, has_plan: bool) -> float:
+    """Time since the last command [s]: the stamp difference (capped at the horizon); NOMINAL_PERIOD when the stamps
+    do not tell (missing, equal or backwards) after a first scan; 0 on the very first."""
+    if math.isfinite(stamp) and math.isfinite(last) and stamp > last:
+        return min(stamp - last, horizon)
+    return NOMINAL_PERIOD if math.isfinite(last) or has_plan else 0.0
+
+
+def delayed_state(steering: float, speed: float, delay: float, wheelbase: float, max_steering: float) -> np.ndarray:
+    """The initial state (x, y, theta, delta, v): the current pose propagated by `delay` [s] on the current
+    command's arc (steering [rad] clipped to +-max_steering) at `speed` [m/s]."""
+    delta = clip_steering(steering, max_steering)
+    pose = np.zeros(3)
+    if delay > 0.0:
+        pose = arc_step(pose, speed, delta, delay, wheelbase)
+    return np.array([pose[0], pose[1], pose[2], delta, speed])
+
+
+def shifted_inputs(plan: MPCPlan | None, times: np.ndarray, elapsed: float) -> np.ndarray | None:
+    """A plan's inputs at t_k + elapsed, k = 0..N-1 (the last one held, its steering rate 0 past the plan's end);
+    None without a plan."""
+    if plan is None:
+        return None
+    t = times[:-1] + elapsed
+    k = np.clip(np.searchsorted(plan.times, t, side="right") - 1, 0, times.shape[0] - 2)
+    U = plan.inputs[k].copy()
+    U[t >= plan.times[-1] - 1e-12, IRATE] = 0.0
+    return U

@@ -14,9 +14,10 @@ from mpc_wall.corridor_mpc import CorridorMPC, project_on_path, safe_corridor
 from mpc_wall.follower import WallFollower
 from mpc_wall.models import VehicleParams
 from mpc_wall.mpc_config import CorridorConfig, MPCConfig
-from mpc_wall.qp import IDL, ITH, IV, OSQPBackend, QPResult
+from mpc_wall.qp import IDL, ITH, IV
 from mpc_wall.safety.footprint import Footprint
 from mpc_wall.safety.monitor import front_clearance, swept_clearances
+from tests.backends import FailingBackend
 
 GENEROUS = MPCConfig(time_limit=1.0)
 
@@ -155,25 +156,6 @@ def test_first_command_steers_back_symmetrically_from_either_side_of_the_path():
     # too close to the right wall: steer left (positive); too far: right
     assert out[0] > 0.0 > out[1]
     assert abs(out[0] + out[1]) < 0.3 * abs(out[0] - out[1])  # about symmetric
-
-
-class FailingBackend:
-    """OSQP until `fail` is set, then failures (or a crash)."""
-
-    def __init__(self, raise_error: bool = False) -> None:
-        self.inner = OSQPBackend()
-        self.fail = False
-        self.raise_error = raise_error
-
-    def setup(self, *args):
-        self.inner.setup(*args)
-
-    def solve(self, *args):
-        if self.fail:
-            if self.raise_error:
-                raise RuntimeError("solver crashed")
-            return QPResult(False, "max iter reached (injected)")
-        return self.inner.solve(*args)
 
 
 def test_failed_solves_walk_the_fallback_chain_and_recover():

@@ -21,13 +21,13 @@ from mpc_wall.mpc import (
     FrontConstraint,
     MPCLaw,
     MPCProblem,
-    QPResult,
     WallGeometry,
     stopping_distance_vec,
 )
 from mpc_wall.mpc_config import MPCConfig
 from mpc_wall.nmpc_reference import NMPCReference
 from mpc_wall.safety.stopping import StoppingDistance
+from tests.backends import FailingBackend
 
 #: every MPC built in a test gets a generous wall-clock cap (max_iter still bounds each solve): a cold solve on a
 #: loaded CI machine must not hit the car's 10 ms limit. Only tests about the time limit itself may lower it.
@@ -157,27 +157,6 @@ def test_stopping_distance_vectorised_matches_scalar():
 
 
 # (e) fault injection walks the chain in order
-class FailingBackend:
-    """Solves with OSQP until `fail` is set, then reports failures (or raises)."""
-
-    def __init__(self, raise_error: bool = False) -> None:
-        from mpc_wall.mpc import OSQPBackend
-
-        self.inner = OSQPBackend()
-        self.fail = False
-        self.raise_error = raise_error
-
-    def setup(self, *args):
-        self.inner.setup(*args)
-
-    def solve(self, *args):
-        if self.fail:
-            if self.raise_error:
-                raise RuntimeError("solver crashed")
-            return QPResult(False, "max iter reached (injected)")
-        return self.inner.solve(*args)
-
-
 @pytest.mark.parametrize("raise_error", [False, True])
 def test_injected_failure_walks_fallback_chain(raise_error):
     # a generous time limit: only the injected failures may fail (the wall clock of a loaded CI must not)

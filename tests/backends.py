@@ -1,0 +1,24 @@
+"""QP backends for tests: OSQP until told to fail."""
+
+from __future__ import annotations
+
+from mpc_wall.qp import OSQPBackend, QPResult
+
+
+class FailingBackend:
+    """Solves with OSQP until `fail` is set, then reports failures (or raises, with raise_error)."""
+
+    def __init__(self, raise_error: bool = False) -> None:
+        self.inner = OSQPBackend()
+        self.fail = False
+        self.raise_error = raise_error
+
+    def setup(self, *args):
+        self.inner.setup(*args)
+
+    def solve(self, *args):
+        if self.fail:
+            if self.raise_error:
+                raise RuntimeError("solver crashed")
+            return QPResult(False, "max iter reached (injected)")
+        return self.inner.solve(*args)
