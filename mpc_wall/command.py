@@ -35,8 +35,6 @@ class DriveCommand:
         slack: largest soft-constraint violation in the MPC plan [m].
         predicted_path: MPC plan (x, y) in the rear-axle frame [m], shape (N+1, 2), or None; for "pp" the
             reference path it pursues (mpc_wall.reference), in the same frame.
-        planned_speed: the fastest speed the law's plan reaches [m/s] (an MPC from rest commands only its first
-            acceleration step; a safety monitor releasing a stop judges this one); NaN = `speed`.
     """
 
     steering_angle: float
@@ -50,13 +48,6 @@ class DriveCommand:
     iterations: int = 0
     slack: float = 0.0
     predicted_path: np.ndarray | None = None
-    planned_speed: float = math.nan
-
-    @property
-    def release_speed(self) -> float:
-        """The speed a monitor's release at rest should be judged for [m/s]: planned_speed, else speed."""
-        v = self.planned_speed
-        return max(self.speed, v) if isinstance(v, float) and math.isfinite(v) else self.speed
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,19 @@ closer than c_v v + c_d d, commands delta = -side max_steering_angle.
 
 Seeking: no wall on the followed side -> delta = side atan(L kappa_seek) at a
 reduced speed, so the car curves back towards where the wall should be.
+
+Speed (every branch): v_cmd = min(v_law, v_free(delta)),
+    v_free(delta) = d^-1(c_f(delta) - release_margin - arc_margin)   [m/s]
+c_f(delta): the safety monitor's own front-zone clearance of the scan's points on
+the arcs between the wheels' angle (the last command, when given) and delta
+(safety.monitor.zone_clearance), d^-1 the inverse stopping distance
+(reference.stop_speed), arc_margin = CorridorConfig.arc_margin (the range noise
+between this scan and the monitor's). The monitor stops a car when c_f < d(v) and
+releases one at rest only for a command with d(v_cmd) + release_margin <= c_f: a
+law that commands its configured velocity into a shorter clearance (the wall ahead
+after a stop close to it, a full-lock arc along a corner) is held for ever; capped,
+it drives on at the speed the clearance allows, as the MPC's speed bound and the
+pure pursuit's do.
 """
 
 from __future__ import annotations
@@ -21,6 +34,8 @@ import math
 from mpc_wall.config import FollowerConfig
 from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import WallEstimate, sector_slice
+from mpc_wall.reference import stop_speed
+from mpc_wall.safety.monitor import zone_clearance
 
 
 def clip_steering(delta: float, limit: float) -> float:
@@ -67,17 +82,32 @@ def seek_command(cfg: FollowerConfig) -> tuple[float, float]:
     return clip_steering(delta, cfg.vehicle.max_steering_angle), cfg.velocity * cfg.seek.speed_factor
 
 
-def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig) -> tuple[float, float, str]:
+def free_speed(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None) -> float:
+    """v_free [m/s]: the fastest command on the arcs between steering_now and steering [rad] that the safety
+    monitor's front zone neither stops nor holds (module docstring); inf when nothing is in the zone."""
+    veh, sc = cfg.vehicle, cfg.safety
+    x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
+    c = zone_clearance(x, y, veh, sc, steering, steering_now)
+    if not math.isfinite(c):
+        return math.inf
+    return float(stop_speed(sc.stopping, c - sc.release_margin - cfg.corridor.arc_margin))
+
+
+def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
+             steering_now: float | None = None) -> tuple[float, float, str]:
     """The seed's wall follower as one law -> (steering [rad], speed [m/s], "pd" | "front_turn" | "no_wall").
 
     No trustworthy wall on the followed side: seek it (the front turn would steer away from it at the
     far wall of a corridor that bends). A wall and a point close ahead: front turn. Else the PD.
-    The PD controller uses it, and the MPC falls back to it.
+    The speed is capped by the safety monitor's front zone on the command's arcs, from steering_now [rad] (the
+    wheels' angle) when given (module docstring). The PD controller uses it, and the MPC falls back to it.
     """
     if not wall.valid:
         delta, v = seek_command(cfg)
-        return delta, v, "no_wall"
-    if front_turn_triggered(scan, speed, cfg):
-        return front_turn_steering(cfg), cfg.velocity, "front_turn"
-    delta, _ = pd_steering(wall, speed, cfg)
-    return delta, cfg.velocity, "pd"
+        source = "no_wall"
+    elif front_turn_triggered(scan, speed, cfg):
+        delta, v, source = front_turn_steering(cfg), cfg.velocity, "front_turn"
+    else:
+        delta, _ = pd_steering(wall, speed, cfg)
+        v, source = cfg.velocity, "pd"
+    return delta, min(v, free_speed(scan, delta, cfg, steering_now)), source

@@ -445,7 +445,8 @@ class CorridorQP:
     def speed_bound(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray) -> np.ndarray:
         """vbar_k, k = 1..N [m/s] (module docstring)."""
         cfg, veh = self.cfg, self.cfg.vehicle
-        v = np.minimum(cfg.velocity, np.interp(s_ref[1:], ref.s, ref.v_max))
+        # s_ref is the LiDAR's station; the profile is the rear axle's (reference.py, 6.), lidar_x behind it
+        v = np.minimum(cfg.velocity, np.interp(s_ref[1:] - veh.lidar_x, ref.s, ref.v_max))
         # only points within the longest zone of any stage can limit it
         reach = veh.front_overhang + cfg.safety.stopping.distance(cfg.velocity) + self.arc_margin + self.zone_w
         qx, qy = _near(ref.qx, ref.qy, S[:, IX], S[:, IY], reach)
@@ -624,7 +625,7 @@ class CorridorMPC:
             if held is not None:
                 return self._emit(held)
             mem.fallback_plan = None
-            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg)
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
             self._forget_plan()
             return self._emit(DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front))
         mem.lost = 0
@@ -646,8 +647,7 @@ class CorridorMPC:
             delta = float(plan.state_at(hold)[IDL])
             speed = min(float(plan.states[1, IV]), self._arc_speed(ref, delta))
             return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front, plan.solve_time,
-                                           plan.iterations, plan.slack, plan.states[:, :2].copy(),
-                                           float(np.max(plan.states[1:, IV]))))
+                                           plan.iterations, plan.slack, plan.states[:, :2].copy()))
         return self._emit(self._fallback(p, error, elapsed))
 
     # -- internals -------------------------------------------------------------
@@ -794,7 +794,7 @@ class CorridorMPC:
             return held
         mem.fallback_plan = None
         if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
-            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg)
+            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
             return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
         return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
                             error, p.wall, p.front, st, it)

@@ -206,7 +206,7 @@ class WallFollower:
 
     # -- laws -------------------------------------------------------------
     def _pd_command(self, p: Percept) -> DriveCommand:
-        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config)
+        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config, steering_now=self._last_steering)
         error = p.wall.distance - self.config.desired_distance if p.wall.valid else math.nan
         return DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front)
 
@@ -217,7 +217,7 @@ class WallFollower:
         path = reference_path(p.scan, cfg.side, cfg.desired_distance, cfg.vehicle, cfg.reference,
                               stopping=cfg.safety.stopping, velocity=cfg.velocity)
         if not path.valid:
-            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg)
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self._last_steering)
             return DriveCommand(delta, v, "pp_no_path" if source == "pd" else source, p.stamp, error, p.wall,
                                 p.front)
         pc = pursue(path, p.speed, cfg, p.scan)

@@ -19,8 +19,10 @@ the metres ahead (the profile decelerates towards every slower stretch and stop 
 the lookahead would stop the car a lookahead before each stop point. c_arc (with the scan): the free
 length of the band the bumper sweeps on the commanded arc (safety.monitor.front_clearance, the safety
 monitor's own front zone: half-width width / 2 + lateral_margin), v_stop its inverse stopping distance
-(reference.stop_speed), margin = ARC_MARGIN: off the path (a start far from it, a corner cut) the car
-slows down before the monitor would have to stop it. Stateless: the same path, speed and scan give the
+(reference.stop_speed), margin = SafetyConfig.release_margin + ARC_MARGIN: off the path (a start far from
+it, a corner cut) the car slows down before the monitor would have to stop it, and after a stop it commands
+only what the monitor's release at rest accepts (c_arc >= d(v) + release_margin), never a speed it holds
+the car for. Stateless: the same path, speed and scan give the
 same command.
 """
 
@@ -115,5 +117,6 @@ def pursue(path: ReferencePath, speed: float, cfg: FollowerConfig, scan: Scan | 
         c_arc = front_clearance(scan.x + veh.lidar_x, scan.y + veh.lidar_y, math.tan(delta) / wheelbase,
                                 veh.front_overhang, zone)
         if math.isfinite(c_arc):
-            v = min(v, float(stop_speed(cfg.safety.stopping, np.array([c_arc - ARC_MARGIN]))[0]))
+            margin = cfg.safety.release_margin + ARC_MARGIN
+            v = min(v, float(stop_speed(cfg.safety.stopping, np.array([c_arc - margin]))[0]))
     return PursuitCommand(delta, max(0.0, v), ld, gx + rx, gy + ry, float(path.s[i0]))

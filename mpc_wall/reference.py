@@ -47,9 +47,11 @@ tol = min(clearance_tolerance, d / 2).
    surface and they at most 3 h apart (a small feature of the wall), or when they are at most
    max(link_distance, 1.6 h) apart and the link does not turn back (more than ~107 deg from the
    previous step; links shorter than 1.5 h are not checked). The path starts at the survivor from the
-   followed side (side * bearing >= 0) nearest to the rear axle (-lidar_x, -lidar_y) and follows
-   links; where they end it goes on with the nearest later run starting within that reach that does
-   not turn back (at most 16 such joins).
+   followed side (side * bearing >= 0) nearest to the rear axle (-lidar_x, -lidar_y) among those whose
+   run leads forward there (x increasing in the laser frame; among all of the followed side when none
+   does: the offsets of a wall the car heads into at an angle, crossing to the followed side ahead, run
+   back towards the car and are no start) and follows links; where they end it goes on with the
+   nearest later run starting within that reach that does not turn back (at most 16 such joins).
 5. Smoothing. The chain is resampled at `spacing` by arc length (at most max_length) and smoothed
    with a Gaussian (sigma = smoothing). Where |kappa| > 1 / R_min (R_min = wheelbase /
    tan(max_steering_angle)) it is blended (weight 1 within 3 sigma_c of such points, falling linearly
@@ -245,6 +247,14 @@ def _continues(tx: np.ndarray, ty: np.ndarray, tl: np.ndarray, wx: np.ndarray, w
     tl = np.maximum(tl, 1e-12)
     along = (tx * wx + ty * wy) / tl
     return (along > 0.0) & (np.abs(tx * wy - ty * wx) / tl <= CONTINUES_OFF + CONTINUES_SLOPE * along)
+
+
+def _station(x: np.ndarray, y: np.ndarray, s: np.ndarray, px: float, py: float) -> float:
+    """Arc length [m] of the foot of (px, py) on the polyline (x, y) with arc lengths s, clipped to [0, s[-1]]."""
+    ax, ay, ex, ey = x[:-1], y[:-1], np.diff(x), np.diff(y)
+    t = np.clip(((px - ax) * ex + (py - ay) * ey) / np.maximum(ex * ex + ey * ey, 1e-18), 0.0, 1.0)
+    i = int(np.argmin((ax + t * ex - px) ** 2 + (ay + t * ey - py) ** 2))
+    return float(s[i] + t[i] * (s[i + 1] - s[i]))
 
 
 def _arc_length(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -623,9 +633,17 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     run_start = np.concatenate(([0], breaks + 1))
     run_end = np.concatenate((breaks, [Px.shape[0] - 1]))
     rx, ry = -vehicle.lidar_x, -vehicle.lidar_y
-    cand = np.flatnonzero(from_side)
+    # the path leads forward from where it starts: a survivor whose run goes on backwards there (the offsets of
+    # a wall the car is heading into at an angle, crossing to the followed side ahead) is no start
+    run_of = np.searchsorted(run_start, np.arange(Px.shape[0]), "right") - 1
+    nxt = np.minimum(np.arange(Px.shape[0]) + 1, run_end[run_of])
+    prv = np.maximum(np.arange(Px.shape[0]) - 1, run_start[run_of])
+    forward = Px[nxt] - Px[prv] > 0.0
+    cand = np.flatnonzero(from_side & forward)
+    if cand.shape[0] == 0:
+        cand = np.flatnonzero(from_side)
     k0 = int(cand[np.argmin((Px[cand] - rx) ** 2 + (Py[cand] - ry) ** 2)])
-    run = int(np.searchsorted(run_start, k0, "right")) - 1
+    run = int(run_of[k0])
     pieces = [(k0, int(run_end[run]))]
     for _ in range(MAX_JOINS):
         if run + 1 >= run_start.shape[0]:
@@ -731,7 +749,9 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     bumper = vehicle.front_overhang
     if not math.isfinite(stop_s) and not open_end and qx[-1] ** 2 + qy[-1] ** 2 < cfg.reliable_range ** 2:
         stop_s = float(s[-1])
-        if float(stop_speed(model, np.array([stop_s - bumper]))[0]) < MIN_PATH_SPEED:
+        # where the car stands on it: the rear axle's station (the path is the LiDAR's, lidar_x ahead of it)
+        s_car = _station(qx, qy, s, -vehicle.lidar_x, -vehicle.lidar_y)
+        if float(stop_speed(model, np.array([stop_s - s_car - bumper]))[0]) < MIN_PATH_SPEED:
             return invalid_path("too_short")  # it ends where the car stands: no path to drive on
     v = np.minimum(v_cap, np.sqrt(cfg.lateral_accel / np.maximum(np.abs(kappa), 1e-9)))
     if math.isfinite(stop_s):

@@ -81,7 +81,8 @@ side (or a contact on it) adds that side, also behind a front stop. Every scan:
     STOPPED_*  --all causes released-->      RELEASING (timer started at this scan)
     RELEASING  --a cause not released-->     STOPPED_* (timer cleared)
     RELEASING  --released for release_time and RELEASE_SCANS scans-->  CLEAR
-    any state  --gap in the scans-->         the timer and the memories restart (no scans are no evidence)
+    any state  --gap in the scans-->         the timer and the patience restart (no scans are no evidence); the
+                                             memories of before a stop are kept (they describe the past)
 
 Release conditions:
 
@@ -110,7 +111,8 @@ Release conditions:
 
 Timers named after the scan period T [s]: `scan_time` from the LaserScan when the caller gives it (> 0),
 else the median of the last stamp differences. The release needs release_time [s] and >= RELEASE_SCANS
-clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the memories; the side
+clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the patience (not the
+memories of before a stop: with them cleared, a car 0.10 m from a wall needed 0.15 m after a scan loss); the side
 memory spans max(SIDE_MEMORY, MEMORY_PERIODS T), the patience max(SIDE_PATIENCE, PATIENCE_PERIODS T).
 A 40 Hz LiDAR (T = 25 ms): release after 0.2 s (9 scans), gap 0.1 s; a 5 Hz one (T = 0.2 s): release
 after 0.2 s (2 scans), gap 0.8 s, memory 1 s (5 scans), patience 2 s (10 scans).
@@ -371,6 +373,35 @@ def swept_clearances(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarra
 
 
 
+def zone_steerings(steering: object, steering_now: object, vehicle: VehicleParams) -> tuple[float, ...]:
+    """The steering angles [rad] whose arcs the front zone covers: the command, and with the wheels' actual
+    angle steering_now (None: only the command) every _STEERING_SAMPLE between the two (clipped to the limit)."""
+    delta = _steering(steering, vehicle)
+    if steering_now is None:
+        return (delta,)
+    now = _steering(steering_now, vehicle)
+    if abs(now - delta) <= _STEERING_SAMPLE:
+        return (delta,)
+    n = 1 + int(math.ceil(abs(now - delta) / _STEERING_SAMPLE))
+    return tuple(float(d) for d in np.linspace(now, delta, n))
+
+
+def zone_clearance(x: np.ndarray, y: np.ndarray, vehicle: VehicleParams, config: SafetyConfig,
+                   steering: float = 0.0, steering_now: float | None = None) -> float:
+    """The front zone's clearance [m] of rear-axle-frame points (x, y) [m] (inf: none in the zone): the check's
+    own geometry (the points beside the body are the side zones', the arcs between steering_now and steering
+    [rad]). A law that keeps d(v) + release_margin <= this for its command is neither stopped by the check
+    nor held at rest by the release (module docstring)."""
+    xs, ys = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+    ok = np.isfinite(xs) & np.isfinite(ys)
+    xs, ys = xs[ok], ys[ok]
+    ahead = ~Footprint.of(vehicle).alongside(xs)
+    xs, ys = xs[ahead], ys[ahead]
+    zone_w = 0.5 * vehicle.width + config.lateral_margin
+    return min(front_clearance(xs, ys, math.tan(d) / vehicle.wheelbase, vehicle.front_overhang, zone_w)
+               for d in zone_steerings(steering, steering_now, vehicle))
+
+
 def beam_spacing(angles: np.ndarray) -> float:
     """The angular spacing Delta of a scan's beams [rad]: the median |difference| of consecutive finite angles
     (inf for fewer than two beams or no positive difference: then one beam is all any object must cover)."""
@@ -497,13 +528,7 @@ def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previ
         v = math.nan
     if not math.isfinite(v):
         v = vehicle.max_speed
-    delta = _steering(steering, vehicle)
-    deltas = (delta,)
-    if steering_now is not None:
-        now = _steering(steering_now, vehicle)
-        if abs(now - delta) > _STEERING_SAMPLE:
-            n = 1 + int(math.ceil(abs(now - delta) / _STEERING_SAMPLE))
-            deltas = tuple(float(d) for d in np.linspace(now, delta, n))
+    deltas = zone_steerings(steering, steering_now, vehicle)
     d_stop = config.stopping.distance(v)
     try:
         r = np.asarray(ranges, dtype=float).ravel()
@@ -767,9 +792,11 @@ class SafetyMonitor:
         period = self.scan_period
         gap_s = GAP_PERIODS * period
         if gap:
-            self._hold()  # no scans in between: no evidence that it stayed clear
-            for m in (*self._before.values(), *self._held.values()):
+            self._hold()  # no scans in between: no evidence that it stayed clear (nor that a wall stayed put)
+            for m in self._held.values():
                 m.clear()
+            # (the memories of before a stop are kept: they describe the past, and a gap changes nothing about
+            # it; a gap while driving restarts them at their next scan, _SideMemory.add)
         sides = {"left": verdict.left_clearance, "right": verdict.right_clearance}
         if verdict.stop:
             if self._state == STATE_CLEAR:

@@ -12,7 +12,7 @@ nodes use, in the mux's priority order:
     obs  = sim.step(drive)
     cmd  = WallFollower.step(obs.ranges, angle_min, angle_increment, t, speed=v)   (autonomy)
     safe = SafetyMonitor.check(obs.ranges, angles, v, t, cmd.steering_angle,       (safety)
-                               command_speed=cmd.release_speed, scan_time=T_scan)
+                               command_speed=cmd.speed, scan_time=T_scan)
     drive = (cmd.steering_angle, 0 if safe.stop else cmd.speed)                    (safety overrides)
 
 Deterministic: all randomness (sensor noise, dropouts) comes from
@@ -255,6 +255,7 @@ class RunLog:
     gate_times: list = field(default_factory=list)
     finished_at: float = math.nan
     collided: bool = False
+    contact_speed: float = math.nan  # the car's speed [m/s] at its first contact (nan: none)
     travelled: float = 0.0
     end_reason: str = ""
     angle_min: float = 0.0
@@ -408,7 +409,7 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
                                 speed=st.speed if measured_speed else None)
             latency = perf() - w0
             verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle,
-                                    command_speed=getattr(cmd, "release_speed", cmd.speed), scan_time=lid.period)
+                                    command_speed=cmd.speed, scan_time=lid.period)
         drive_speed = 0.0 if verdict.stop else cmd.speed
         applied = getattr(follower, "applied", None)  # (test doubles of the follower may not have it)
         if applied is not None and ranges is not None:
@@ -436,6 +437,8 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
         if cfg.keep_scans:
             log.scans.append(obs.ranges if ranges is None else ranges)
         if obs.collision:
+            if not log.collided:
+                log.contact_speed = float(st.speed)
             log.collided = True
             if cfg.stop_on_collision:
                 end = "collision"

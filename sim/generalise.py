@@ -12,7 +12,10 @@ controller, so their rows pair up.
 
 Outcome of a run (`classify`), first that applies:
     finished        the finish gate crossed after min_travel, no collision
-    collision       the body touched an obstacle
+    collision       the body touched an obstacle while the car moved
+    struck          the body was touched while the car stood (speed <= REST_SPEED at the first contact): a
+                    person walked into the stopped car (the simulator's people keep to their schedule, they do
+                    not yield); counted apart from collisions, never as finished
     circling        the heading turned more than 2 pi beyond what the route needs (`loops` below)
     held            the safety stop held the car for most (>= HELD_SHARE) of the last TAIL_WINDOW s
     stalled         the car moved less than STALL_DISTANCE m in the last TAIL_WINDOW s
@@ -48,7 +51,9 @@ import numpy as np
 
 PLANTS = ("kinematic", "single_track")
 CONTROLLERS = ("mpc", "pd")
-OUTCOMES = ("finished", "collision", "circling", "held", "stalled", "timeout")
+OUTCOMES = ("finished", "collision", "struck", "circling", "held", "stalled", "timeout")
+#: [m/s] a car at most this fast at its first contact stood: it was struck (`classify`)
+REST_SPEED = 0.05
 VEHICLES = ("mit_racecar", "f1tenth")
 LIDARS = ("mit_sim", "hokuyo_ust10lx")
 SPEED_RANGE = (0.5, 4.0)          # [m/s]
@@ -225,7 +230,7 @@ def heading_excess(path: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.nda
 def classify(log, scenario, excess: float) -> str:
     """The outcome of a finished RunLog (module doc); the first that applies."""
     if log.collided:
-        return "collision"
+        return "struck" if log.contact_speed <= REST_SPEED else "collision"
     if log.end_reason == "finished":
         return "finished"
     if excess > LOOP_ANGLE:
@@ -402,6 +407,7 @@ def _block(rows: Sequence[dict]) -> dict:
         "runs": len(rows),
         "finished": outcomes["finished"],
         "collisions": outcomes["collision"],
+        "struck": outcomes["struck"],
         "safety_stops": outcomes["held"],
         "timeouts": outcomes["timeout"],
         "not_finished": len(rows) - outcomes["finished"],
@@ -425,7 +431,7 @@ def changed_outcomes(det: Sequence[dict], rt: Sequence[dict]) -> list[dict]:
     return out
 
 
-_SEVERITY = {"error": 0, "collision": 1, "circling": 2, "held": 3, "stalled": 4, "timeout": 5, "finished": 6}
+_SEVERITY = {"error": 0, "collision": 1, "struck": 1, "circling": 2, "held": 3, "stalled": 4, "timeout": 5, "finished": 6}
 
 
 def worst(rows: Sequence[dict], controller: str, n: int = WORST_PLOTS) -> list[dict]:
@@ -488,7 +494,8 @@ def verdict(summary: dict, rows: Sequence[dict] = ()) -> list[str]:
     for c in ctrls:
         s = summary[c]
         lines.append(f"- **{c}**: finished {s['finished']}/{s['runs']} ({100.0 * s['finished'] / max(1, s['runs']):.0f} %), "
-                     f"{s['collisions']} collisions, {s['loops']} runs with loops, held by a safety stop "
+                     f"{s['collisions']} collisions (+ {s['struck']} struck at rest), {s['loops']} runs with loops, "
+                     f"held by a safety stop "
                      f"{s['safety_stops']}, mean |error| over all its runs {_fmt(s['mean_abs_error_m'])} m "
                      f"(p95 {_fmt(s['p95_abs_error_m'])} m).")
     for i, a in enumerate(ctrls):
@@ -498,13 +505,13 @@ def verdict(summary: dict, rows: Sequence[dict] = ()) -> list[str]:
 
 
 def _table(summary: dict, key: str | None = None) -> list[str]:
-    lines = ["| controller | group | runs | finished | collisions | loops | held | stalled | circling | timeout "
-             "(moving) | mean abs err [m] | p95 abs err [m] |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| controller | group | runs | finished | collisions | struck at rest | loops | held | stalled | circling "
+             "| timeout (moving) | mean abs err [m] | p95 abs err [m] |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c, s in summary.items():
         groups = [("all", s)] if key is None else list(s[key].items())
         for g, b in groups:
             o = b["outcomes"]
-            lines.append(f"| {c} | {g} | {b['runs']} | {b['finished']} | {b['collisions']} | {b['loops']} | "
+            lines.append(f"| {c} | {g} | {b['runs']} | {b['finished']} | {b['collisions']} | {b['struck']} | {b['loops']} | "
                          f"{o.get('held', 0)} | {o.get('stalled', 0)} | {o.get('circling', 0)} | {o.get('timeout', 0)} | "
                          f"{_fmt(b['mean_abs_error_m'])} | {_fmt(b['p95_abs_error_m'])} |")
     return lines
@@ -649,7 +656,8 @@ def cmd_generalise(args: argparse.Namespace) -> int:
     payload = generalise(out, worlds=worlds, seed=args.seed, plants=plants, controllers=args.controllers,
                          realtime=args.realtime, measured_speed=not args.no_speed, jobs=args.jobs,
                          progress=not args.no_progress)
-    parts = [f"{c}: finished {s['finished']}/{s['runs']}, {s['collisions']} collisions, {s['loops']} loops, "
+    parts = [f"{c}: finished {s['finished']}/{s['runs']}, {s['collisions']} collisions, {s['struck']} struck, "
+             f"{s['loops']} loops, "
              f"mean |e| {_fmt(s['mean_abs_error_m'])} m" for c, s in payload["summary"].items()]
     print(f"wrote {out}/generalise.md, results.json, plots/ ({'; '.join(parts)})")
     errors = sum(s["errors"] for s in payload["summary"].values())

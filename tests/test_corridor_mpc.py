@@ -313,3 +313,50 @@ def test_the_speed_bound_is_the_inverse_stopping_distance_of_the_monitors_free_z
     floor = 3.0 - qp.decel * qp.times[1:]
     np.testing.assert_allclose(vbar, np.maximum(np.maximum(want, floor), 0.0), atol=1e-9)
     assert vbar[-1] < 1.0 and np.all(np.diff(vbar[vbar > floor + 1e-9]) <= 1e-9)  # slower as the wall nears
+
+
+def test_the_speed_bound_reads_the_profile_at_the_rear_axles_station():
+    """The path's speed profile is the rear axle's (reference.py, 6.: the bumper front_overhang ahead of it), the
+    stage projections are the LiDAR's: vbar_k reads the profile lidar_x behind the LiDAR's station, as the
+    pursuit guess does (it reads the profile at the path point nearest the rear axle). Reading it at the LiDAR's
+    station stopped the car lidar_x short of what the path allows, with the guess still moving: a deadlock."""
+    from mpc_wall.corridor_mpc import Reference
+
+    cfg = _cfg(velocity=3.0)
+    qp = CorridorMPC(cfg).qp
+    n = qp.n
+    S = np.zeros((n + 1, 5))
+    S[:, 4] = 1.0
+    S[:, 0] = 1.0 * qp.times
+    s_lidar = S[:, 0] + cfg.vehicle.lidar_x
+    ref = Reference(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([0.0, 10.0]), np.array([0.0]),
+                    np.array([0.0, 10.0]), np.zeros(0), np.zeros(0))  # a ramp v_max = s, no returns
+    vbar = qp.speed_bound(S, ref, s_lidar)
+    want = np.minimum(3.0, np.maximum(s_lidar[1:] - cfg.vehicle.lidar_x, 0.0))
+    floor = 1.0 - qp.decel * qp.times[1:]
+    np.testing.assert_allclose(vbar, np.maximum(want, floor), atol=1e-9)
+
+
+@pytest.mark.parametrize("ahead", [1.0, 1.4, 1.8, 2.2])
+def test_at_rest_after_a_stop_the_mpc_commands_only_what_the_monitor_releases(ahead):
+    """Stopped at rest in front of an obstacle (a box ahead on the lane, the wall on the right), the MPC's command
+    is a speed the monitor's release at rest accepts (free arc >= d(v) + release_margin, the release judged for
+    the command itself): never a command the monitor holds the car for, so a stop never ends in a deadlock."""
+    from mpc_wall.safety.monitor import SafetyMonitor
+    from tests.scans import beam_angles, ray_to_line, wall_scan
+
+    cfg = _cfg(velocity=3.0, desired_distance=0.6)
+    angles, a0, inc = beam_angles(1081)
+    box = np.where(np.abs(np.tan(angles) * ahead) < 0.4, ray_to_line(angles, 1.0, 0.0, ahead), np.inf)
+    r = np.minimum(wall_scan(angles, 0.6, 0.0, -1), box)
+    fol = WallFollower(cfg)
+    mon = SafetyMonitor(cfg.vehicle, cfg.safety)
+    assert mon.check(r, angles, 3.0, 0.0).stop  # arriving at 3 m/s: stopped
+    t, moved = 0.0, 0
+    for _ in range(24):
+        t += 0.025
+        cmd = fol.step(r, a0, inc, t, speed=0.0)
+        verdict = mon.check(r, angles, 0.0, t, steering=cmd.steering_angle, command_speed=cmd.speed)
+        moved += cmd.speed > 0.0
+    assert moved > 0  # room to go round the box: the MPC wants to move
+    assert not verdict.stop  # ... and the monitor lets it

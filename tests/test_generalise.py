@@ -72,13 +72,16 @@ def test_heading_excess_flags_a_full_circle_on_a_straight_route():
     assert gen.heading_excess(path, np.linspace(0, 10, 50), np.zeros(50), np.zeros(50)) < 1e-9
 
 
-def _log(t, x, y, stop, end="timeout", collided=False):
+def _log(t, x, y, stop, end="timeout", collided=False, contact_speed=math.nan):
     return SimpleNamespace(t=np.asarray(t, float), x=np.asarray(x, float), y=np.asarray(y, float),
-                           safety_stop=np.asarray(stop, bool), end_reason=end, collided=collided)
+                           safety_stop=np.asarray(stop, bool), end_reason=end, collided=collided,
+                           contact_speed=contact_speed)
 
 
 @pytest.mark.parametrize(("kwargs", "excess", "expected"), [
-    ({"collided": True, "end": "collision"}, 0.0, "collision"),
+    ({"collided": True, "end": "collision", "contact_speed": 0.8}, 0.0, "collision"),
+    ({"collided": True, "end": "collision", "contact_speed": 0.0}, 0.0, "struck"),
+    ({"collided": True, "end": "collision", "contact_speed": 0.06}, 0.0, "collision"),
     ({"end": "finished"}, 7.0, "finished"),
     ({}, 7.0, "circling"),
     ({"stop_all": True}, 0.0, "held"),
@@ -89,7 +92,8 @@ def test_classify(kwargs, excess, expected):
     t = np.arange(0, 20, 0.025)
     x = np.zeros_like(t) if kwargs.get("still") else t * 1.0
     stop = np.ones_like(t) if kwargs.get("stop_all") else np.zeros_like(t)
-    log = _log(t, x, np.zeros_like(t), stop, kwargs.get("end", "timeout"), kwargs.get("collided", False))
+    log = _log(t, x, np.zeros_like(t), stop, kwargs.get("end", "timeout"), kwargs.get("collided", False),
+               kwargs.get("contact_speed", math.nan))
     assert gen.classify(log, None, excess) == expected
 
 
@@ -260,3 +264,21 @@ def test_a_run_repeats_exactly_and_its_noise_follows_its_seed():
     _, scenario, sim_config, _ = gen.build_run(spec)
     _, _, other, _ = gen.build_run(replace(spec, sim_seed=spec.sim_seed + 1))
     assert sim_config.seed != other.seed  # the sensor noise is drawn from the run's own seed
+
+
+@pytest.mark.parametrize(("speed", "expected"), [(0.0, "struck"), (1.0, "collision")])
+def test_a_person_walking_into_a_standing_car_struck_it_a_moving_car_collided(speed, expected):
+    """The outcome tells who moved: a person (the simulator's people keep their schedule) walking into a car at
+    rest is "struck", a moving car that touches something collided. The contact speed is the car's own."""
+    from mpc_wall.sim.world import MovingBox, Scene
+
+    base = make_scenario("straight")
+    x0, y0, _ = base.start
+    # a person crossing the lane from the left through the point the car is at 1 s later (at `speed`)
+    xp = x0 + 0.3 + speed * 1.0
+    person = MovingBox(path=((0.0, xp, y0 + 3.0), (1.5, xp, y0 - 1.5)), size=(0.4, 0.4))
+    scenario = replace(base, scene=Scene(base.scene.static, (person,)), start_speed=speed)
+    log = run_episode(scenario, "pd", follower=_constant_follower(speed), max_time=3.0)
+    assert log.collided
+    assert (log.contact_speed > gen.REST_SPEED) == (speed > 0.0)  # (the monitor brakes the moving car a bit)
+    assert gen.classify(log, scenario, 0.0) == expected

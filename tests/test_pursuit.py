@@ -89,8 +89,21 @@ def test_the_free_arc_ahead_limits_the_speed():
     limited = pursue(line_path(0.0), 3.0, cfg, scan)
     assert free.speed == 3.0
     gap = 1.2 + VEH.lidar_x - VEH.front_overhang
-    assert cfg.safety.stopping.distance(limited.speed) == pytest.approx(gap - 0.05, abs=0.02)
+    # the margin: the monitor's release margin + ARC_MARGIN (a command the monitor's release at rest accepts)
+    assert cfg.safety.stopping.distance(limited.speed) == pytest.approx(gap - cfg.safety.release_margin - 0.05,
+                                                                        abs=0.02)
     assert limited.speed < 2.0
+    # ... so a car held in front of this wall is released for what the pursuit commands
+    from mpc_wall.safety.monitor import SafetyMonitor
+    mon = SafetyMonitor(cfg.vehicle, cfg.safety)
+    r = np.minimum(wall_scan(angles, 1.0, 0.0, -1), 1.2 / np.maximum(np.cos(angles), 1e-9))
+    angs = a0 + inc * np.arange(r.size)
+    assert mon.check(r, angs, 3.0, 0.0, steering=limited.steering_angle).stop  # too fast for 0.7 m: stopped
+    t = 0.0
+    for _ in range(20):
+        t += 0.025
+        v = mon.check(r, angs, 0.0, t, steering=limited.steering_angle, command_speed=limited.speed)
+    assert not v.stop
 
 
 def test_invalid_path_is_refused():

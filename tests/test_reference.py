@@ -330,3 +330,45 @@ def test_rejects_bad_arguments():
         reference_path(scan, 0, 1.0, VEH, CFG)
     with pytest.raises(ValueError, match="desired_distance"):
         reference_path(scan, -1, 0.0, VEH, CFG)
+
+
+@pytest.mark.parametrize("heading", [0.0, 0.5, -0.5])
+def test_a_path_ending_ahead_leaves_the_car_where_it_stands_room_to_move(heading):
+    """The too-short rule is judged where the car stands on the path (its rear axle's station), not at the
+    path's first point: for every dead end ahead, at any distance and with the car turned on the path, a valid
+    path with its stop at its end lets the car start from its own station at >= MIN_PATH_SPEED."""
+    from mpc_wall.reference import MIN_PATH_SPEED
+
+    angles, a0, inc = beam_angles(1081)
+    stopping = StoppingDistance()
+    seen = 0
+    for ahead in np.arange(0.8, 3.01, 0.1):
+        r = np.minimum(wall_scan(angles, 0.7, heading, -1), ray_to_line(angles, math.cos(heading),
+                                                                         math.sin(heading), ahead))
+        p = path_of(r, a0, inc, -1, 0.6, velocity=3.0)
+        if not p.valid or not (math.isfinite(p.stop_s) and p.stop_s == pytest.approx(p.s[-1])):
+            continue
+        seen += 1
+        # the rear axle's foot on the path (laser frame: the rear axle at (-lidar_x, 0))
+        foot = np.argmin(np.hypot(p.xy[:, 0] + VEH.lidar_x, p.xy[:, 1]))
+        s_car = p.s[foot]
+        assert stop_speed(stopping, np.array([p.stop_s - s_car - VEH.front_overhang]))[0] >= MIN_PATH_SPEED - 0.02
+    assert seen >= 3
+
+
+def test_heading_into_the_other_wall_at_an_angle_the_path_starts_on_the_followed_wall():
+    """A right-wall follower 0.28 m from the left wall and heading into it at 22 deg: the left wall crosses to
+    the right half of the scan ahead, and its offsets there run back towards the car. The path must start on
+    the right wall's offset and lead forward, not on those (it did: a 1 m path back to the car, a stall)."""
+    a = -0.38  # the corridor's direction in the laser frame [rad]
+    nx, ny = -math.sin(a), math.cos(a)  # its left normal
+    angles, a0, inc = beam_angles(1081)
+    c_left, c_right = 0.3 * ny, -2.5 * ny
+    r = np.minimum(ray_to_line(angles, nx, ny, c_left), ray_to_line(angles, nx, ny, c_right))
+    d = 0.6
+    p = path_of(r, a0, inc, -1, d, velocity=2.0)
+    assert p.valid
+    assert p.xy[1, 0] > p.xy[0, 0]  # leads forward
+    off = p.xy @ np.array([nx, ny])  # signed offset across the corridor
+    assert np.all(np.abs(off - (c_right + d)) < 0.1)  # at d from the right wall all along
+    assert p.s[-1] > 2.0

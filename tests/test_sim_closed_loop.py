@@ -5,10 +5,12 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from mpc_wall.safety import SafetyConfig
 from mpc_wall.sim.env import SimConfig, grader_distance, run_episode
 from mpc_wall.sim.metrics import settling_time, summarise
 from mpc_wall.sim.report import compare
@@ -53,10 +55,21 @@ def test_straight_pd_converges_to_desired_distance():
 
 
 def test_safety_overrides_autonomy():
-    # a wall right ahead: the follower would drive, the mux must command speed 0
+    # a wall right ahead and an autonomy that would drive into it (the laws here cap their own speed by the
+    # monitor's zone, so a stand-in that does not): the mux must command speed 0
+    class Reckless:
+        config = SimpleNamespace(safety=SafetyConfig())
+
+        def step(self, *args, **kwargs):
+            return SimpleNamespace(steering_angle=0.34, speed=1.0, source="probe", distance_error=0.0,
+                                   solve_time=0.0)
+
     sc = replace(make_scenario("grid_d1.00_v1.0"), start=(-0.7, 1.0, 0.0))
-    log = run_episode(sc, "pd", max_time=0.5)
+    log = run_episode(sc, "pd", max_time=0.5, follower=Reckless())
     assert log.safety_stop[0] and log.drive_speed[0] == 0.0 and log.cmd_speed[0] > 0.0
+    # the seed's law itself asks for no speed there: its free arc is shorter than standstill's distance
+    log = run_episode(sc, "pd", max_time=0.5)
+    assert log.cmd_speed[0] == 0.0 and not log.collided
 
 
 def test_settling_time_and_grader():
