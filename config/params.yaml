@@ -141,6 +141,7 @@ safety_controller:
   ros__parameters:
     scan_topic: "/scan"  # LaserScan input topic (read-only)
     command_topic: "/vesc/low_level/ackermann_cmd"  # the command actually going to the motors, for the speed (read-only)
+    autonomy_topic: "/drive"  # the autonomy's command, for the speed a stop at rest is released for; '' = none (read-only)
     safety_topic: "/vesc/low_level/input/safety"  # the mux's safety input (read-only)
     drive_frame_id: "base_link"  # frame_id of the stop commands (read-only)
     vehicle_preset: "mit_racecar"  # vehicle geometry: mit_racecar or f1tenth (read-only)

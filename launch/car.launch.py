@@ -47,6 +47,7 @@ def _nodes(context):
     safety = {
         "scan_topic": arg["scan_topic"],
         "command_topic": arg["command_topic"],
+        "autonomy_topic": arg["drive_topic"],
         "safety_topic": arg["safety_topic"],
     }
     nodes = [

@@ -100,7 +100,8 @@ def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
     No trustworthy wall on the followed side: seek it (the front turn would steer away from it at the
     far wall of a corridor that bends). A wall and a point close ahead: front turn. Else the PD.
     The speed is capped by the safety monitor's front zone on the command's arcs, from steering_now [rad] (the
-    wheels' angle) when given (module docstring). The PD controller uses it, and the MPC falls back to it.
+    last command, when given; the monitor's estimate of the wheels lags it at the servo's rate) (module
+    docstring). The PD controller uses it, and the MPC falls back to it.
     """
     if not wall.valid:
         delta, v = seek_command(cfg)

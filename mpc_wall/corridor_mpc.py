@@ -14,7 +14,8 @@ QP). The guess's LiDAR points \bar l_k project onto the path polyline (stage k a
 PROJECTION_WINDOW of the guess's travelled length: a path that bends back past its start is followed along
 it) with feet r_k, unit tangents t_k, left normals n_k; phi_k is the path's tangent angle there, unwrapped
 continuously along the path from its start (never modulo 2 pi: a plan that loops pays for the loop). The
-feet's arc lengths, made non-decreasing in k, are \bar s_k (where the speed profile is read).
+feet's arc lengths, made non-decreasing in k, are \bar s_k: the LiDAR's stations (the speed profile, the rear
+axle's, is read lidar_x behind them).
 
 Cost (stage weights per second, times dt_k; 0.5 z'Pz + q'z in the QP):
 
@@ -34,7 +35,8 @@ Constraints (k = 1..N):
   * hard: |delta_k| <= max_steering_angle [rad], |delta_dot| <= max_steering_rate [rad/s],
     -min(MPCConfig.max_decel, vehicle.max_decel) <= a <= max_accel [m/s^2];
   * speed, hard: 0 <= v_k <= vbar_k,
-        vbar_k = max( min(velocity, v_path(\bar s_k), v_stop(c_k - release_margin - arc_margin)),  v_0 - decel t_k )
+        vbar_k = max( min(velocity, v_path(\bar s_k - lidar_x), v_stop(c_k - release_margin - arc_margin)),
+                      v_0 - decel t_k )
     v_path: the path's speed profile (its curvature and lateral acceleration, and the stopping distance to the
     first obstacle on it); c_k: the free length [m] of the safety monitor's front zone (safety.monitor.
     front_clearance: the bands the bumper sweeps on the arcs of \bar delta_{k-1} and \bar delta_k, the two
@@ -80,7 +82,7 @@ import scipy.sparse as sp
 
 from mpc_wall.command import DriveCommand, Percept
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import bounded, clip_steering, seed_law
+from mpc_wall.controllers import bounded, clip_steering, free_speed, seed_law
 from mpc_wall.qp import (
     IACC,
     IDL,
@@ -110,8 +112,6 @@ __all__ = ["CorridorMPC", "CorridorQP", "Corridor", "safe_corridor", "project_on
 
 #: a stage's projection onto the path looks this far along it either side of the guess's travelled length [m]
 PROJECTION_WINDOW = 1.0
-#: spacing of the steering angles [rad] at which the command's own arcs are checked (the monitor's is 0.1 rad)
-ARC_STEERING_SAMPLE = 0.05
 #: a point closer than this to the body counts as touching it: the half-plane's normal then comes from the
 #: body's centre [m]
 _TOUCH = 1e-6
@@ -645,7 +645,7 @@ class CorridorMPC:
             # time is this command), its speed at the end of the first step (a set-point the drive ramps to)
             hold = min(max(elapsed, 0.0) or NOMINAL_PERIOD, float(self.qp.dt[0]))
             delta = float(plan.state_at(hold)[IDL])
-            speed = min(float(plan.states[1, IV]), self._arc_speed(ref, delta))
+            speed = min(float(plan.states[1, IV]), self._arc_speed(p, delta))
             return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front, plan.solve_time,
                                            plan.iterations, plan.slack, plan.states[:, :2].copy()))
         return self._emit(self._fallback(p, error, elapsed))
@@ -747,20 +747,12 @@ class CorridorMPC:
         self.mem.y = None
         self.last_plan = None
 
-    def _arc_speed(self, ref: Reference, delta: float) -> float:
+    def _arc_speed(self, p: Percept, delta: float) -> float:
         """The largest speed [m/s] whose stopping distance (+ the margins) fits the safety monitor's front zone on
         the arcs between the current steering and `delta` [rad], from where the car is: the speed bound of the
-        module docstring for the command itself (the plan's steering may differ from the guess's)."""
-        veh, qp = self.cfg.vehicle, self.qp
-        lo, hi = sorted((clip_steering(self.mem.steering, veh.max_steering_angle), delta))
-        deltas = np.linspace(lo, hi, max(2, int(math.ceil((hi - lo) / ARC_STEERING_SAMPLE)) + 1))
-        zeros = np.zeros(deltas.shape[0])
-        c = swept_clearances(ref.qx, ref.qy, zeros, zeros, zeros, np.tan(deltas) / veh.wheelbase,
-                             veh.front_overhang, qp.zone_w)
-        c_min = float(np.min(c))
-        if not math.isfinite(c_min):
-            return math.inf
-        return float(stop_speed(self.cfg.safety.stopping, np.array([c_min - qp.arc_margin]))[0])
+        module docstring for the command itself (the plan's steering may differ from the guess's), with the
+        monitor's own zone geometry (controllers.free_speed, as the seed law and the pursuit)."""
+        return free_speed(p.scan, delta, self.cfg, clip_steering(self.mem.steering, self.cfg.vehicle.max_steering_angle))
 
     def _shifted_plan(self, p: Percept, error: float, elapsed: float, count: int, solve_time: float = 0.0,
                       iterations: int = 0) -> DriveCommand | None:

@@ -1205,7 +1205,7 @@ class MPCLaw:
                                 st, it, fb.slack, path)
         mem.fallback_plan = None
         if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
-            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg)
+            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
             return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
         return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
                             error, p.wall, p.front, st, it)

@@ -17,13 +17,12 @@ with a_lat = ReferenceConfig.lateral_accel [m/s^2] (the arc of radius L / tan(de
 acceleration v^2 tan(delta) / L). v_max(s_0), the profile where the car is, already holds the limits of
 the metres ahead (the profile decelerates towards every slower stretch and stop point); a minimum over
 the lookahead would stop the car a lookahead before each stop point. c_arc (with the scan): the free
-length of the band the bumper sweeps on the commanded arc (safety.monitor.front_clearance, the safety
-monitor's own front zone: half-width width / 2 + lateral_margin), v_stop its inverse stopping distance
-(reference.stop_speed), margin = SafetyConfig.release_margin + ARC_MARGIN: off the path (a start far from
-it, a corner cut) the car slows down before the monitor would have to stop it, and after a stop it commands
-only what the monitor's release at rest accepts (c_arc >= d(v) + release_margin), never a speed it holds
-the car for. Stateless: the same path, speed and scan give the
-same command.
+length of the safety monitor's own front zone on the commanded arc (safety.monitor.zone_clearance, through
+controllers.free_speed, the seed law's cap too), v_stop its inverse stopping distance (reference.stop_speed),
+margin = SafetyConfig.release_margin + CorridorConfig.arc_margin: off the path (a start far from it, a
+corner cut) the car slows down before the monitor would have to stop it, and after a stop it commands only
+what the monitor's release at rest accepts (c_arc >= d(v) + release_margin), never a speed it holds the car
+for. Stateless: the same path, speed and scan give the same command.
 """
 
 from __future__ import annotations
@@ -34,13 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import clip_steering
+from mpc_wall.controllers import clip_steering, free_speed
 from mpc_wall.models.lidar import Scan
-from mpc_wall.reference import ReferencePath, stop_speed
-from mpc_wall.safety.monitor import front_clearance
-
-#: the commanded arc keeps this much more than the stopping distance free ahead of the bumper [m]
-ARC_MARGIN = 0.05
+from mpc_wall.reference import ReferencePath
 
 
 @dataclass(frozen=True)
@@ -113,10 +108,5 @@ def pursue(path: ReferencePath, speed: float, cfg: FollowerConfig, scan: Scan | 
     if tan_d > 1e-9:
         v = min(v, math.sqrt(cfg.reference.lateral_accel * wheelbase / tan_d))
     if scan is not None and scan.n_valid:
-        zone = 0.5 * veh.width + cfg.safety.lateral_margin
-        c_arc = front_clearance(scan.x + veh.lidar_x, scan.y + veh.lidar_y, math.tan(delta) / wheelbase,
-                                veh.front_overhang, zone)
-        if math.isfinite(c_arc):
-            margin = cfg.safety.release_margin + ARC_MARGIN
-            v = min(v, float(stop_speed(cfg.safety.stopping, np.array([c_arc - margin]))[0]))
+        v = min(v, free_speed(scan, delta, cfg))
     return PursuitCommand(delta, max(0.0, v), ld, gx + rx, gy + ry, float(path.s[i0]))

@@ -77,8 +77,9 @@ tol = min(clearance_tolerance, d / 2).
 
 valid False with the reason: no returns ("no_returns"), fewer than MIN_SIDE_POINTS returns on the
 followed side within max_range ("no_wall"), no surviving offset from the followed side
-("no_offset"), a path shorter than min_length, or one whose stop point leaves the car at s = 0 less
-than MIN_PATH_SPEED ("too_short": it ends where the car stands). The follower then uses the seed's
+("no_offset"), a path shorter than min_length, or one whose end (a stop point) leaves the car at its own
+station (its rear axle's foot on the path's first STATION_WINDOW) less than MIN_PATH_SPEED ("too_short":
+it ends where the car stands). The follower then uses the seed's
 law (seek / front turn / PD). Vectorised numpy (distances by broadcasting, a few hundred samples).
 """
 
@@ -110,8 +111,11 @@ LINK_SPACINGS = 1.6
 #: survivors from sources at most this many samples apart on one surface link up to NEAR_SPACINGS h [-]
 SOURCE_GAP = 6
 NEAR_SPACINGS = 3.0
-#: a path whose end lets the car (rear axle at s = 0) start at less than this is too short to follow [m/s]
+#: a path whose end lets the car (at its rear axle's station) start at less than this is too short to follow [m/s]
 MIN_PATH_SPEED = 0.1
+#: the rear axle's station is looked for on the path's first this many metres (the path starts beside the car; a
+#: path that bends back past the car is not cut short where its returning leg passes it) [m]
+STATION_WINDOW = 2.0
 #: a jump whose far side lies ahead on the nearer surface's line, within CONTINUES_OFF + CONTINUES_SLOPE x the
 #: distance along it [m, -], is no wall end
 CONTINUES_OFF = 0.1
@@ -250,10 +254,12 @@ def _continues(tx: np.ndarray, ty: np.ndarray, tl: np.ndarray, wx: np.ndarray, w
 
 
 def _station(x: np.ndarray, y: np.ndarray, s: np.ndarray, px: float, py: float) -> float:
-    """Arc length [m] of the foot of (px, py) on the polyline (x, y) with arc lengths s, clipped to [0, s[-1]]."""
+    """Arc length [m] of the foot of (px, py) on the polyline (x, y) with arc lengths s, clipped to [0, s[-1]],
+    among the segments that start within STATION_WINDOW of the path's start."""
     ax, ay, ex, ey = x[:-1], y[:-1], np.diff(x), np.diff(y)
     t = np.clip(((px - ax) * ex + (py - ay) * ey) / np.maximum(ex * ex + ey * ey, 1e-18), 0.0, 1.0)
-    i = int(np.argmin((ax + t * ex - px) ** 2 + (ay + t * ey - py) ** 2))
+    d2 = np.where(s[:-1] <= STATION_WINDOW, (ax + t * ex - px) ** 2 + (ay + t * ey - py) ** 2, np.inf)
+    i = int(np.argmin(d2))
     return float(s[i] + t[i] * (s[i + 1] - s[i]))
 
 
@@ -636,9 +642,9 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     # the path leads forward from where it starts: a survivor whose run goes on backwards there (the offsets of
     # a wall the car is heading into at an angle, crossing to the followed side ahead) is no start
     run_of = np.searchsorted(run_start, np.arange(Px.shape[0]), "right") - 1
-    nxt = np.minimum(np.arange(Px.shape[0]) + 1, run_end[run_of])
-    prv = np.maximum(np.arange(Px.shape[0]) - 1, run_start[run_of])
-    forward = Px[nxt] - Px[prv] > 0.0
+    ahead_i = np.minimum(np.arange(Px.shape[0]) + 1, run_end[run_of])
+    behind_i = np.maximum(np.arange(Px.shape[0]) - 1, run_start[run_of])
+    forward = Px[ahead_i] - Px[behind_i] > 0.0  # (a run of one survivor leads nowhere: no start while others do)
     cand = np.flatnonzero(from_side & forward)
     if cand.shape[0] == 0:
         cand = np.flatnonzero(from_side)

@@ -3,6 +3,10 @@
   in   scan_topic (/scan)                              sensor_msgs/LaserScan, sensor-data QoS
   in   command_topic (/vesc/low_level/ackermann_cmd)   the command going to the motors (its speed
                                                        sets the stopping distance)
+  in   autonomy_topic (/drive)                         the autonomy's command (the mux's navigation
+                                                       input): a stop at rest is released for its speed
+                                                       ('' or none for AUTONOMY_TIMEOUT s: for the
+                                                       speed at the stop)
   out  safety_topic (/vesc/low_level/input/safety)     zero-speed AckermannDriveStamped while stopped
   out  ~/stop                                          std_msgs/Bool, the verdict of every scan
 
@@ -42,6 +46,9 @@ from mpc_wall.nodes.ros_common import (
 )
 from mpc_wall.safety import SafetyConfig, SafetyMonitor
 
+#: [s] an autonomy command older than this no longer says what the car will be driven at
+AUTONOMY_TIMEOUT = 0.5
+
 
 def safety_specs() -> list[ParamSpec]:
     """Parameters of the safety controller."""
@@ -49,6 +56,8 @@ def safety_specs() -> list[ParamSpec]:
         ParamSpec("scan_topic", "/scan", "LaserScan input topic (read-only)"),
         ParamSpec("command_topic", "/vesc/low_level/ackermann_cmd",
                   "the command actually going to the motors, for the speed (read-only)"),
+        ParamSpec("autonomy_topic", "/drive",
+                  "the autonomy's command, for the speed a stop at rest is released for; '' = none (read-only)"),
         ParamSpec("safety_topic", "/vesc/low_level/input/safety", "the mux's safety input (read-only)"),
         ParamSpec("drive_frame_id", "base_link", "frame_id of the stop commands (read-only)"),
         ParamSpec("vehicle_preset", "mit_racecar", "vehicle geometry: mit_racecar or f1tenth (read-only)"),
@@ -79,6 +88,9 @@ class SafetyControllerNode(Node):
         self._stop_pub = self.create_publisher(Bool, "~/stop", 10)
         self.create_subscription(LaserScan, p["scan_topic"], self._on_scan, qos_profile_sensor_data)
         self.create_subscription(AckermannDriveStamped, p["command_topic"], self._on_command, COMMAND_QOS)
+        self._autonomy: tuple[float, float] | None = None  # (speed [m/s], monotonic time [s]) of the last one
+        if p["autonomy_topic"]:
+            self.create_subscription(AckermannDriveStamped, p["autonomy_topic"], self._on_autonomy, COMMAND_QOS)
         self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
         self.speed = 0.0
         self.steering = 0.0
@@ -111,6 +123,18 @@ class SafetyControllerNode(Node):
         if math.isfinite(delta):
             self.steering = max(-self.vehicle.max_steering_angle, min(self.vehicle.max_steering_angle, float(delta)))
 
+    def _on_autonomy(self, msg: AckermannDriveStamped) -> None:
+        v = msg.drive.speed
+        # a bad speed is no evidence of a slow command: the speed at the stop then decides (None)
+        self._autonomy = (float(v), time.monotonic()) if math.isfinite(v) else None
+
+    def command_speed(self) -> float | None:
+        """The autonomy's speed [m/s] if its last command is fresh (AUTONOMY_TIMEOUT), else None."""
+        a = self._autonomy
+        if a is None or time.monotonic() - a[1] > AUTONOMY_TIMEOUT:
+            return None
+        return a[0]
+
     def _on_scan(self, msg: LaserScan) -> None:
         self._last_scan = time.monotonic()
         try:
@@ -118,7 +142,8 @@ class SafetyControllerNode(Node):
             n = ranges.shape[0]
             angles = beam_angles(msg.angle_min, msg.angle_increment, n)  # cached per scan geometry
             verdict = self.monitor.check(ranges, angles, self.speed, stamp_to_sec(msg.header.stamp),
-                                         steering=self.steering, scan_time=float(msg.scan_time))
+                                         steering=self.steering, command_speed=self.command_speed(),
+                                         scan_time=float(msg.scan_time))
             stop, reason = verdict.stop, verdict.reason
         except Exception as exc:  # never die on a scan; an unreadable scan stops the car
             stop, reason = True, f"exception: {type(exc).__name__}"

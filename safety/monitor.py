@@ -81,8 +81,9 @@ side (or a contact on it) adds that side, also behind a front stop. Every scan:
     STOPPED_*  --all causes released-->      RELEASING (timer started at this scan)
     RELEASING  --a cause not released-->     STOPPED_* (timer cleared)
     RELEASING  --released for release_time and RELEASE_SCANS scans-->  CLEAR
-    any state  --gap in the scans-->         the timer and the patience restart (no scans are no evidence); the
-                                             memories of before a stop are kept (they describe the past)
+    any state  --gap in the scans-->         the timer and the patience restart (no scans are no evidence); held,
+                                             the memories of before the stop are kept (the car still stands
+                                             there); driving, they restart (it has moved on)
 
 Release conditions:
 
@@ -111,8 +112,9 @@ Release conditions:
 
 Timers named after the scan period T [s]: `scan_time` from the LaserScan when the caller gives it (> 0),
 else the median of the last stamp differences. The release needs release_time [s] and >= RELEASE_SCANS
-clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the patience (not the
-memories of before a stop: with them cleared, a car 0.10 m from a wall needed 0.15 m after a scan loss); the side
+clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the patience, and, while
+driving, the side memories (held, the memories of before the stop are kept: the car still stands where they were
+taken; with them cleared a car held 0.10 m from a wall needed 0.15 m after a scan loss); the side
 memory spans max(SIDE_MEMORY, MEMORY_PERIODS T), the patience max(SIDE_PATIENCE, PATIENCE_PERIODS T).
 A 40 Hz LiDAR (T = 25 ms): release after 0.2 s (9 scans), gap 0.1 s; a 5 Hz one (T = 0.2 s): release
 after 0.2 s (2 scans), gap 0.8 s, memory 1 s (5 scans), patience 2 s (10 scans).
@@ -153,7 +155,7 @@ _PERSIST_CHUNK = 256  # candidate returns per distance block (memory bound)
 # release
 REST_SPEED = 0.1  # [m/s] at or below this |speed| the car is at rest (the front release uses the command's speed)
 RELEASE_SCANS = 2  # clear scans needed for a release, at least (besides release_time)
-GAP_PERIODS = 4.0  # a gap between scans longer than this many scan periods restarts the timer and the memories
+GAP_PERIODS = 4.0  # a gap between scans longer than this many scan periods restarts the timer (and see check)
 DEFAULT_SCAN_PERIOD = 0.025  # [s] until stamps or scan_time tell (40 Hz)
 _PERIOD_HISTORY = 9  # stamp differences kept for the period estimate
 SIDE_NOISE = 0.02  # [m] range-noise allowance of a side clearance compared with one from before (a median)
@@ -793,10 +795,11 @@ class SafetyMonitor:
         gap_s = GAP_PERIODS * period
         if gap:
             self._hold()  # no scans in between: no evidence that it stayed clear (nor that a wall stayed put)
-            for m in self._held.values():
+            held = self._state != STATE_CLEAR
+            for m in (*self._held.values(), *(() if held else self._before.values())):
                 m.clear()
-            # (the memories of before a stop are kept: they describe the past, and a gap changes nothing about
-            # it; a gap while driving restarts them at their next scan, _SideMemory.add)
+            # a gap while held keeps the memories of before the stop (they describe where the car still stands);
+            # a gap while driving clears them: the car has moved on, what it had beside it no longer tells
         sides = {"left": verdict.left_clearance, "right": verdict.right_clearance}
         if verdict.stop:
             if self._state == STATE_CLEAR:

@@ -255,7 +255,7 @@ class RunLog:
     gate_times: list = field(default_factory=list)
     finished_at: float = math.nan
     collided: bool = False
-    contact_speed: float = math.nan  # the car's speed [m/s] at its first contact (nan: none)
+    contact_speed: float = math.nan  # speed [m/s] over the step of the first contact (the faster end; nan: none)
     travelled: float = 0.0
     end_reason: str = ""
     angle_min: float = 0.0
@@ -438,7 +438,8 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
             log.scans.append(obs.ranges if ranges is None else ranges)
         if obs.collision:
             if not log.collided:
-                log.contact_speed = float(st.speed)
+                # the faster end of the step that made the contact (a car braking into something ends it slow)
+                log.contact_speed = float(max(st.speed, log.speed[-2] if len(log.speed) > 1 else st.speed))
             log.collided = True
             if cfg.stop_on_collision:
                 end = "collision"

@@ -13,7 +13,8 @@ controller, so their rows pair up.
 Outcome of a run (`classify`), first that applies:
     finished        the finish gate crossed after min_travel, no collision
     collision       the body touched an obstacle while the car moved
-    struck          the body was touched while the car stood (speed <= REST_SPEED at the first contact): a
+    struck          the body was touched while the car stood (speed <= STRUCK_SPEED at both ends of the step of
+                    the first contact): a
                     person walked into the stopped car (the simulator's people keep to their schedule, they do
                     not yield); counted apart from collisions, never as finished
     circling        the heading turned more than 2 pi beyond what the route needs (`loops` below)
@@ -53,7 +54,7 @@ PLANTS = ("kinematic", "single_track")
 CONTROLLERS = ("mpc", "pd")
 OUTCOMES = ("finished", "collision", "struck", "circling", "held", "stalled", "timeout")
 #: [m/s] a car at most this fast at its first contact stood: it was struck (`classify`)
-REST_SPEED = 0.05
+STRUCK_SPEED = 0.05
 VEHICLES = ("mit_racecar", "f1tenth")
 LIDARS = ("mit_sim", "hokuyo_ust10lx")
 SPEED_RANGE = (0.5, 4.0)          # [m/s]
@@ -230,7 +231,7 @@ def heading_excess(path: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.nda
 def classify(log, scenario, excess: float) -> str:
     """The outcome of a finished RunLog (module doc); the first that applies."""
     if log.collided:
-        return "struck" if log.contact_speed <= REST_SPEED else "collision"
+        return "struck" if log.contact_speed <= STRUCK_SPEED else "collision"
     if log.end_reason == "finished":
         return "finished"
     if excess > LOOP_ANGLE:
@@ -299,6 +300,7 @@ def run_spec(spec: RunSpec) -> dict:
         travelled_m=float(log.travelled),
         route_length_m=float(world.route_length),
         min_clearance_m=float(log.clearance.min()) if log.clearance.size else None,
+        contact_speed_mps=float(log.contact_speed) if log.collided else None,
         safety_stops=int(np.count_nonzero(np.diff(log.safety_stop.astype(int), prepend=0) > 0)),
         stopped_time_s=float(np.count_nonzero(log.safety_stop) * log.dt),
         mean_abs_error_m=float(err[sel].mean()) if sel.any() else None,
@@ -383,7 +385,7 @@ def _mean(values) -> float | None:
 
 
 def summarise(rows: Sequence[dict]) -> dict:
-    """{controller: {runs, finished, collisions, safety_stops, timeouts, not_finished, loops, mean_abs_error_m,
+    """{controller: {runs, finished, collisions, struck, safety_stops, timeouts, not_finished, loops, mean_abs_error_m,
     p95_abs_error_m, outcomes, by_family, by_plant}} over rows of one mode. safety_stops counts runs held by a stop
     (outcome "held"); timeouts the runs that reached their time limit while moving (outcome "timeout"); not_finished
     every run that did not finish. mean_abs_error_m is the mean of the runs' mean |e| (each run counts once),

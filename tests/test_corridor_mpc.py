@@ -360,3 +360,22 @@ def test_at_rest_after_a_stop_the_mpc_commands_only_what_the_monitor_releases(ah
         moved += cmd.speed > 0.0
     assert moved > 0  # room to go round the box: the MPC wants to move
     assert not verdict.stop  # ... and the monitor lets it
+
+
+def test_a_stop_on_a_start_at_speed_is_released_and_the_car_drives_on():
+    """A generated world's random start at 2.3 m/s, 0.45 m from a wall it is heading past: the monitor stops the car
+    at once. The plan from rest wants 2.3 m/s where its own clearance allows it (3.8 m on); judging the release at
+    rest for that speed at the current pose (instead of the command's own) held the car for ever, 1 m from its
+    start. Now it is released for what it is commanded and drives on."""
+    from dataclasses import replace
+
+    from mpc_wall.sim import generalise as gen
+    from mpc_wall.sim.env import run_episode
+
+    spec = next(s for s in gen.plan(80, 0, controllers=("mpc",)) if s.key == "texture-0011/kinematic/0")
+    _, scenario, sim_config, fcfg = gen.build_run(spec)
+    log = run_episode(replace(scenario, max_time=6.0), "mpc", sim_config, follower=WallFollower(fcfg),
+                      measured_speed=True)
+    assert log.safety_stop[:10].any()  # the start's stop
+    assert not log.collided
+    assert log.travelled > 6.0 and not log.safety_stop[-40:].any()

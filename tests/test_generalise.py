@@ -81,6 +81,7 @@ def _log(t, x, y, stop, end="timeout", collided=False, contact_speed=math.nan):
 @pytest.mark.parametrize(("kwargs", "excess", "expected"), [
     ({"collided": True, "end": "collision", "contact_speed": 0.8}, 0.0, "collision"),
     ({"collided": True, "end": "collision", "contact_speed": 0.0}, 0.0, "struck"),
+    ({"collided": True, "end": "collision", "contact_speed": 0.05}, 0.0, "struck"),
     ({"collided": True, "end": "collision", "contact_speed": 0.06}, 0.0, "collision"),
     ({"end": "finished"}, 7.0, "finished"),
     ({}, 7.0, "circling"),
@@ -280,5 +281,5 @@ def test_a_person_walking_into_a_standing_car_struck_it_a_moving_car_collided(sp
     scenario = replace(base, scene=Scene(base.scene.static, (person,)), start_speed=speed)
     log = run_episode(scenario, "pd", follower=_constant_follower(speed), max_time=3.0)
     assert log.collided
-    assert (log.contact_speed > gen.REST_SPEED) == (speed > 0.0)  # (the monitor brakes the moving car a bit)
+    assert (log.contact_speed > gen.STRUCK_SPEED) == (speed > 0.0)  # (the monitor brakes the moving car a bit)
     assert gen.classify(log, scenario, 0.0) == expected

@@ -89,9 +89,9 @@ def test_the_free_arc_ahead_limits_the_speed():
     limited = pursue(line_path(0.0), 3.0, cfg, scan)
     assert free.speed == 3.0
     gap = 1.2 + VEH.lidar_x - VEH.front_overhang
-    # the margin: the monitor's release margin + ARC_MARGIN (a command the monitor's release at rest accepts)
-    assert cfg.safety.stopping.distance(limited.speed) == pytest.approx(gap - cfg.safety.release_margin - 0.05,
-                                                                        abs=0.02)
+    # the margin: the monitor's release margin + arc_margin (a command the monitor's release at rest accepts)
+    margin = cfg.safety.release_margin + cfg.corridor.arc_margin
+    assert cfg.safety.stopping.distance(limited.speed) == pytest.approx(gap - margin, abs=0.02)
     assert limited.speed < 2.0
     # ... so a car held in front of this wall is released for what the pursuit commands
     from mpc_wall.safety.monitor import SafetyMonitor

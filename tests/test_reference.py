@@ -346,6 +346,8 @@ def test_a_path_ending_ahead_leaves_the_car_where_it_stands_room_to_move(heading
         r = np.minimum(wall_scan(angles, 0.7, heading, -1), ray_to_line(angles, math.cos(heading),
                                                                          math.sin(heading), ahead))
         p = path_of(r, a0, inc, -1, 0.6, velocity=3.0)
+        if ahead >= 1.6:
+            assert p.valid, ahead  # a dead end this far ahead leaves room to drive: not rejected
         if not p.valid or not (math.isfinite(p.stop_s) and p.stop_s == pytest.approx(p.s[-1])):
             continue
         seen += 1

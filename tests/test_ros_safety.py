@@ -92,3 +92,40 @@ def test_safety_controller_verdicts_over_dds(start_node, probe):
     assert all(m.drive.speed == 0.0 for m in safety)
     assert node.interrupt() == 0
     assert no_traceback(node.stderr()), node.stderr()
+
+
+def test_a_stop_at_rest_is_released_for_the_autonomys_speed_over_dds(start_node, probe):
+    """The node reads the autonomy's command (autonomy_topic, the mux's navigation input): a car stopped at 2 m/s
+    0.8 m before a wall and now at rest (the motors' command is the stop's 0) is released for a 0.5 m/s command
+    (d(0.5) + 0.1 m = 0.42 m fits), held for a 2 m/s one, and without any autonomy command judged for the speed
+    at the stop (held). Before, the node never passed it: a capped command was held for ever on the car."""
+    start_node("safety_controller", {"scan_timeout": 0.5})
+    scans = probe.publisher(LaserScan, "/scan", qos_profile_sensor_data)
+    motors = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd")
+    autonomy = probe.publisher(AckermannDriveStamped, "/drive")
+    stop = probe.subscribe(Bool, "/safety_controller/stop")
+    corridor = np.minimum(ray_to_line(ANGLES, 0.0, -1.0, 1.0), ray_to_line(ANGLES, 0.0, 1.0, 1.0))
+    wall = np.minimum(corridor, ray_to_line(ANGLES, 1.0, 0.0, 0.975))  # 0.8 m ahead of the bumper
+
+    def drive(speed: float) -> AckermannDriveStamped:
+        m = AckermannDriveStamped()
+        m.drive.speed = speed
+        return m
+
+    def run(motor_speed: float, autonomy_speed: float | None, n: int) -> list[bool]:
+        stop.clear()
+        for _ in range(n):
+            motors.publish(drive(motor_speed))
+            if autonomy_speed is not None:
+                autonomy.publish(drive(autonomy_speed))
+            scans.publish(scan(wall))
+            probe.spin(0.04)
+        return [m.data for m in stop]
+
+    assert probe.spin_until(lambda: run(2.0, None, 1) and stop and stop[-1].data, 30.0)  # stopped at 2 m/s
+    held = run(0.0, None, 20)
+    assert held and all(held[-5:])  # no autonomy command: judged for the speed at the stop
+    held = run(0.0, 2.0, 20)
+    assert held and all(held[-5:])  # 2 m/s needs 1.07 m: held
+    released = run(0.0, 0.5, 30)
+    assert released and not any(released[-5:]), released

@@ -81,3 +81,22 @@ def test_a_scan_gap_keeps_the_side_memory_of_before_the_stop():
                 released = k
                 break
         assert released is not None and released <= 12, (lost, released)
+
+
+def test_a_scan_gap_while_driving_forgets_the_side_memory():
+    """A gap while the car drives clears the memories (it has moved on): a stop on the first scan after the gap is
+    judged against the fixed bar (side_distance + release_margin), not against what was beside the car before."""
+    angles, a0, inc = beam_angles(1081)
+    half = 0.5 * CAR.width
+    wall = ray_to_line(angles, 0.0, -1.0, half + 0.10)
+    close = ray_to_line(angles, 0.0, -1.0, half + 0.02)
+    near = ray_to_line(angles, 0.0, -1.0, half + 0.09)
+    mon = SafetyMonitor(CAR, SafetyConfig())
+    t = 0.0
+    for _ in range(60):
+        assert not mon.check(wall, angles, 1.0, t, scan_time=0.025).stop
+        t += 0.025
+    t += 0.5  # scans lost while driving
+    assert mon.check(close, angles, 0.0, t, scan_time=0.025).stop
+    verdicts = [mon.check(near, angles, 0.0, t + 0.025 * (k + 1), scan_time=0.025).stop for k in range(40)]
+    assert all(verdicts)  # 0.09 m < 0.15 m: held (the wall rule's 2 s patience has not passed)
