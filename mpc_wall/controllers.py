@@ -8,7 +8,17 @@ A positive delta turns left; side +1 = wall on the left, so a wall that is too
 far (e > 0) is steered towards on both sides.
 
 Front turn (report section 2.4): a point within +-half_angle of the heading,
-closer than c_v v + c_d d, commands delta = -side max_steering_angle.
+closer than the trigger distance D_ft, commands delta = -side max_steering_angle:
+    D_ft    = max(c_v v + c_d d,  D_out + v t_steer)                  [m]
+    D_out   = hypot(b, R_min + w_z) - lidar_x,  R_min = L / tan(delta_max)
+    t_steer = delta_max / max_steering_rate + steering_time_constant  [s]
+D_out: the LiDAR range ahead from which a full-lock turn away from a wall across the
+heading keeps the safety monitor's swept band (half-width w_z = width/2 +
+lateral_margin, bumper b = front_overhang; its outer radius about the turning
+centre) off that wall; v t_steer: the distance driven while the wheels reach full
+lock. The seed's c_v v + c_d d is shorter at low speed and small d (0.725 m at
+0.5 m/s and d = 0.25 m against ~1 m): a turn started there runs the band into the
+wall, and the car ends nose-in in the corner with no forward arc free.
 
 Seeking: no wall on the followed side -> delta = side atan(L kappa_seek) at a
 reduced speed, so the car curves back towards where the wall should be.
@@ -60,15 +70,31 @@ def bounded(steering: float, speed: float, cfg: FollowerConfig) -> tuple[float, 
     return delta, max(0.0, min(cfg.velocity, v))
 
 
+def turn_out_distance(cfg: FollowerConfig) -> float:
+    """D_out [m]: the LiDAR range ahead from which a full-lock turn keeps the safety monitor's swept band off a
+    wall across the heading (module docstring)."""
+    veh = cfg.vehicle
+    zone_w = 0.5 * veh.width + cfg.safety.lateral_margin
+    return math.hypot(veh.front_overhang, veh.min_turning_radius + zone_w) - veh.lidar_x
+
+
+def front_turn_distance(speed: float, cfg: FollowerConfig) -> float:
+    """D_ft [m] at the measured speed [m/s]: the seed's c_v v + c_d d, at least D_out + v t_steer."""
+    veh = cfg.vehicle
+    v = abs(speed) if math.isfinite(speed) else 0.0
+    t_steer = veh.max_steering_angle / veh.max_steering_rate + veh.steering_time_constant
+    return max(cfg.front_turn.trigger_distance(v, cfg.desired_distance), turn_out_distance(cfg) + v * t_steer)
+
+
 def front_turn_triggered(scan: Scan, speed: float, cfg: FollowerConfig) -> bool:
-    """True when a point in the forward cone is closer than the trigger distance."""
+    """True when a point in the forward cone is closer than the trigger distance D_ft."""
     ft = cfg.front_turn
     if not ft.enabled:
         return False
     cone = scan.ranges[sector_slice(scan, -ft.half_angle, ft.half_angle)]
     if cone.shape[0] == 0:
         return False
-    return bool(cone.min() < ft.trigger_distance(speed, cfg.desired_distance))
+    return bool(cone.min() < front_turn_distance(speed, cfg))
 
 
 def front_turn_steering(cfg: FollowerConfig) -> float:

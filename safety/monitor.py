@@ -81,9 +81,9 @@ side (or a contact on it) adds that side, also behind a front stop. Every scan:
     STOPPED_*  --all causes released-->      RELEASING (timer started at this scan)
     RELEASING  --a cause not released-->     STOPPED_* (timer cleared)
     RELEASING  --released for release_time and RELEASE_SCANS scans-->  CLEAR
-    any state  --gap in the scans-->         the timer and the patience restart (no scans are no evidence); held,
-                                             the memories of before the stop are kept (the car still stands
-                                             there); driving, they restart (it has moved on)
+    any state  --gap in the scans-->         the timer and the patience restart (no scans are no evidence); the
+                                             memories of before a stop are kept (a wall the car drove beside
+                                             keeps its clearance; the bar is never below side_distance)
 
 Release conditions:
 
@@ -112,9 +112,10 @@ Release conditions:
 
 Timers named after the scan period T [s]: `scan_time` from the LaserScan when the caller gives it (> 0),
 else the median of the last stamp differences. The release needs release_time [s] and >= RELEASE_SCANS
-clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the patience, and, while
-driving, the side memories (held, the memories of before the stop are kept: the car still stands where they were
-taken; with them cleared a car held 0.10 m from a wall needed 0.15 m after a scan loss); the side
+clear scans; a gap > GAP_PERIODS T between scans restarts the release timer and the patience, not the side
+memories of before a stop (with them cleared, a car held 0.10 m from a wall it drove along needed 0.15 m after a
+scan loss and was held for ever; kept, a gap while driving judges a stop just after it against the clearance of
+up to SIDE_MEMORY + the gap before, never below side_distance); the side
 memory spans max(SIDE_MEMORY, MEMORY_PERIODS T), the patience max(SIDE_PATIENCE, PATIENCE_PERIODS T).
 A 40 Hz LiDAR (T = 25 ms): release after 0.2 s (9 scans), gap 0.1 s; a 5 Hz one (T = 0.2 s): release
 after 0.2 s (2 scans), gap 0.8 s, memory 1 s (5 scans), patience 2 s (10 scans).
@@ -795,11 +796,12 @@ class SafetyMonitor:
         gap_s = GAP_PERIODS * period
         if gap:
             self._hold()  # no scans in between: no evidence that it stayed clear (nor that a wall stayed put)
-            held = self._state != STATE_CLEAR
-            for m in (*self._held.values(), *(() if held else self._before.values())):
+            for m in self._held.values():
                 m.clear()
-            # a gap while held keeps the memories of before the stop (they describe where the car still stands);
-            # a gap while driving clears them: the car has moved on, what it had beside it no longer tells
+            # the memories of before a stop are kept, also across a gap while driving: along a wall the car drove
+            # beside, the clearance it had a moment before is still the wall's (cleared, a car 0.10 m from a wall
+            # was held for ever after a scan loss: the fixed bar side_distance + release_margin, 0.15 m, is out
+            # of its reach); the bar never falls below side_distance, the stop's own threshold
         sides = {"left": verdict.left_clearance, "right": verdict.right_clearance}
         if verdict.stop:
             if self._state == STATE_CLEAR:

@@ -3,6 +3,7 @@ gap keeping the side memories of before a stop (safety.monitor)."""
 
 import math
 
+import numpy as np
 import pytest
 
 from mpc_wall import FollowerConfig, FrontTurnConfig
@@ -83,20 +84,48 @@ def test_a_scan_gap_keeps_the_side_memory_of_before_the_stop():
         assert released is not None and released <= 12, (lost, released)
 
 
-def test_a_scan_gap_while_driving_forgets_the_side_memory():
-    """A gap while the car drives clears the memories (it has moved on): a stop on the first scan after the gap is
-    judged against the fixed bar (side_distance + release_margin), not against what was beside the car before."""
+def test_a_scan_gap_while_driving_keeps_the_side_memory_and_the_bar_never_below_side_distance():
+    """A gap while the car drives 0.10 m from a wall keeps the memory (the wall's clearance): a side stop just after
+    it releases once the wall is back at 0.09 m (bar 0.08 m); an intrusion closer than side_distance (0.04 m) is
+    never released by the memory (the bar is never below the stop's own threshold)."""
     angles, a0, inc = beam_angles(1081)
     half = 0.5 * CAR.width
     wall = ray_to_line(angles, 0.0, -1.0, half + 0.10)
     close = ray_to_line(angles, 0.0, -1.0, half + 0.02)
-    near = ray_to_line(angles, 0.0, -1.0, half + 0.09)
-    mon = SafetyMonitor(CAR, SafetyConfig())
-    t = 0.0
-    for _ in range(60):
-        assert not mon.check(wall, angles, 1.0, t, scan_time=0.025).stop
-        t += 0.025
-    t += 0.5  # scans lost while driving
-    assert mon.check(close, angles, 0.0, t, scan_time=0.025).stop
-    verdicts = [mon.check(near, angles, 0.0, t + 0.025 * (k + 1), scan_time=0.025).stop for k in range(40)]
-    assert all(verdicts)  # 0.09 m < 0.15 m: held (the wall rule's 2 s patience has not passed)
+    for after, released in ((half + 0.09, True), (half + 0.04, False)):
+        mon = SafetyMonitor(CAR, SafetyConfig())
+        t = 0.0
+        for _ in range(60):
+            assert not mon.check(wall, angles, 1.0, t, scan_time=0.025).stop
+            t += 0.025
+        t += 0.5  # scans lost while driving
+        assert mon.check(close, angles, 0.0, t, scan_time=0.025).stop
+        r = ray_to_line(angles, 0.0, -1.0, after)
+        stops = [mon.check(r, angles, 0.0, t + 0.025 * (k + 1), scan_time=0.025).stop for k in range(40)]
+        assert (not stops[-1]) is released, (after, stops)
+
+
+def test_the_front_turn_starts_where_a_full_lock_turn_still_clears_the_zone():
+    """D_out: a wall across the heading at the LiDAR range D_out is just outside the full-lock band; the trigger
+    never falls below D_out + v t_steer, and is the seed's c_v v + c_d d where that is longer."""
+    from mpc_wall.controllers import front_turn_distance, turn_out_distance
+
+    cfg = FollowerConfig(side=-1, velocity=0.5, desired_distance=0.25, controller="pd")
+    d_out = turn_out_distance(cfg)
+    r_min = CAR.wheelbase / math.tan(CAR.max_steering_angle)
+    assert d_out == pytest.approx(math.hypot(CAR.front_overhang, r_min + 0.5 * CAR.width + 0.05) - CAR.lidar_x)
+    # the band of a full-lock left turn just misses a wall (along y) at x = lidar_x + d_out, hits one 5 cm closer
+    ys = np.linspace(-3.0, 3.0, 2001)
+    sc = SafetyConfig()
+    full = CAR.max_steering_angle
+    assert zone_clearance(ys * 0 + CAR.lidar_x + d_out + 0.01, ys, CAR, sc, full) == math.inf
+    assert zone_clearance(ys * 0 + CAR.lidar_x + d_out - 0.05, ys, CAR, sc, full) < 2.0
+    ft = cfg.front_turn
+    assert front_turn_distance(0.5, cfg) >= d_out > ft.trigger_distance(0.5, 0.25)
+    big = FollowerConfig(side=-1, velocity=2.0, desired_distance=1.0, controller="pd")
+    assert front_turn_distance(2.0, big) == pytest.approx(ft.trigger_distance(2.0, 1.0))
+    # at 0.5 m/s, 0.9 m before the wall ahead (the seed's trigger: 0.725 m) the turn has begun
+    scan, _ = _scan(0.25, 0.9)
+    wall = fit_side_wall(scan, -1, 0.25, cfg.perception)
+    _, _, source = seed_law(scan, wall, 0.5, cfg)
+    assert source == "front_turn"
