@@ -401,8 +401,13 @@ def zone_clearance(x: np.ndarray, y: np.ndarray, vehicle: VehicleParams, config:
     ahead = ~Footprint.of(vehicle).alongside(xs)
     xs, ys = xs[ahead], ys[ahead]
     zone_w = 0.5 * vehicle.width + config.lateral_margin
-    return min(front_clearance(xs, ys, math.tan(d) / vehicle.wheelbase, vehicle.front_overhang, zone_w)
-               for d in zone_steerings(steering, steering_now, vehicle))
+    return _zone_min(xs, ys, zone_steerings(steering, steering_now, vehicle), vehicle, zone_w)
+
+
+def _zone_min(x: np.ndarray, y: np.ndarray, deltas: tuple[float, ...], vehicle: VehicleParams,
+              zone_w: float) -> float:
+    """The least front clearance [m] of points ahead of the body (x, y) [m] over the arcs of `deltas` [rad]."""
+    return min(front_clearance(x, y, math.tan(d) / vehicle.wheelbase, vehicle.front_overhang, zone_w) for d in deltas)
 
 
 def beam_spacing(angles: np.ndarray) -> float:
@@ -585,7 +590,7 @@ def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previ
         right = 0.0 if np.any(yi < 0.0) else math.inf
         return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop, left, right), points
     xf, yf = xo[~along_body], yo[~along_body]
-    front_clear = min(front_clearance(xf, yf, math.tan(d) / vehicle.wheelbase, bumper, zone_w) for d in deltas)
+    front_clear = _zone_min(xf, yf, deltas, vehicle, zone_w)
     on_left = along_body & (yo > half_w)
     on_right = along_body & (yo < -half_w)
     left_clear = float(np.min(yo[on_left]) - half_w) if on_left.any() else math.inf
