@@ -1,12 +1,10 @@
-"""Solver timing benchmark: `python -m benchmarks.bench_mpc [--quick] [--mpc-set FIELD=VALUE ...]`.
+"""Solver timing benchmark: `python -m benchmarks.bench_mpc [--mpc-set FIELD=VALUE ...]`.
 
 Prints per-step latency of the full WallFollower.step (perception + reference path + linearise +
 solve) median / p99 / max [ms], median / p99 / max iterations, and the closed-loop cost
 on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the corridor MPC (the default,
-OSQP), the previous MPC (mpc_v1) with OSQP and its QP through casadi.conic (osqp, qpoases; daqp is
-skipped, see main), its ipopt NMPC and the PD law; N in {10, 20, 40}; 100 and
-1081 beams. --mpc-set changes MPCConfig fields of every MPC variant (e.g.
-check_termination=5, adaptive_rho=False).
+OSQP; N in {10, 20, 40}) and the PD law; 100 and 1081 beams. --mpc-set changes MPCConfig fields of the
+MPC (e.g. check_termination=5, adaptive_rho=False).
 """
 
 from __future__ import annotations
@@ -16,59 +14,18 @@ import ast
 import time
 from dataclasses import replace
 
-import casadi as ca
 import numpy as np
 
 from benchmarks.scenarios import closed_loop, inside_corner
 from mpc_wall.config import FollowerConfig
 from mpc_wall.follower import WallFollower
-from mpc_wall.mpc import MPCLaw, QPResult
 from mpc_wall.mpc_config import MPCConfig
-from mpc_wall.nmpc_reference import NMPCLaw
-
-
-class CasadiConicBackend:
-    """The same sparse QP solved by casadi.conic(plugin) (benchmark only)."""
-
-    def __init__(self, plugin: str) -> None:
-        self.plugin = plugin
-
-    def setup(self, P, q, A, lo, hi, cfg: MPCConfig) -> None:
-        Pfull = P + P.T
-        Pfull.setdiag(P.diagonal())
-        self.P = ca.DM(Pfull.tocsc())
-        self.A_pattern = A.tocsc().copy()
-        opts = {"osqp": {"osqp": {"verbose": False, "max_iter": cfg.max_iter, "eps_abs": cfg.eps_abs,
-                                  "eps_rel": cfg.eps_rel}},
-                "qpoases": {"printLevel": "none", "sparse": True}}.get(self.plugin, {})
-        self.solver = ca.conic("qp", self.plugin, {"h": self.P.sparsity(), "a": ca.DM(self.A_pattern).sparsity()},
-                               {"error_on_fail": False, **opts})
-
-    def solve(self, q, Ax, lo, hi, x_warm, y_warm) -> QPResult:
-        self.A_pattern.data = Ax
-        t0 = time.perf_counter()
-        kw = {"h": self.P, "g": q, "a": ca.DM(self.A_pattern), "lba": np.maximum(lo, -1e20), "uba": np.minimum(hi, 1e20)}
-        if x_warm is not None:
-            kw["x0"] = x_warm
-        sol = self.solver(**kw)
-        stats = self.solver.stats()
-        x = np.asarray(sol["x"]).ravel()
-        ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(x)))
-        # casadi.conic reports "iter_count" (qpoases); its osqp and daqp interfaces report -1 (not available)
-        it = stats.get("iter_count", -1)
-        it = int(it) if isinstance(it, (int, float)) and it >= 0 else -1
-        return QPResult(ok, str(stats.get("return_status", "")), x if ok else None,
-                        np.asarray(sol["lam_a"]).ravel() if ok else None, it, time.perf_counter() - t0)
 
 
 def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: dict | None = None) -> dict:
-    ctrl = "pd" if name == "pd" else "mpc" if name == "corridor" else "mpc_v1"
+    ctrl = "pd" if name == "pd" else "mpc"
     cfg = FollowerConfig(controller=ctrl, velocity=1.0, mpc=MPCConfig(horizon_steps=n_steps, **(mpc_set or {})))
     f = WallFollower(cfg)
-    if name == "v1_ipopt":
-        f._mpc = NMPCLaw(cfg)
-    elif name.startswith("v1_conic_"):
-        f._mpc = MPCLaw(cfg, backend=CasadiConicBackend(name[9:]))
     times: list[float] = []
     step = f.step
 
@@ -92,7 +49,8 @@ def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: d
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="fewer variants: casadi.conic and ipopt only at N = 20")
+    ap.add_argument("--quick", action="store_true",
+                    help="no effect (it dropped the deleted mpc_v1's slow variants); kept so existing calls still run")
     ap.add_argument("--mpc-set", action="append", default=[], metavar="FIELD=VALUE",
                     help="an MPCConfig field for every MPC variant (Python literal value), repeatable")
     args = ap.parse_args()
@@ -110,22 +68,11 @@ def main() -> None:
     except (TypeError, ValueError) as exc:
         ap.error(f"--mpc-set: {exc}")
     duration = 9.0  # the whole corner: a shorter run ends on the straight, where every variant's cost is 0
-    # corridor: the corridor MPC (controller "mpc", OSQP); v1_*: the previous wall-line MPC (controller "mpc_v1")
-    # with OSQP, the same QP through casadi.conic, and its ipopt NMPC reference
-    variants = ["corridor", "v1_osqp", "v1_conic_osqp", "v1_conic_qpoases"]
-    # DAQP is a dual active-set method that factors the Hessian and needs it positive definite;
-    # the MPC's Hessian is only semidefinite (positions x, y, the initial state and the speed
-    # without modulation carry no quadratic cost), so every solve fails. Not run.
-    print("v1_conic_daqp: skipped (DAQP needs a positive definite Hessian; the MPC QP's is semidefinite)")
-    variants.append("v1_ipopt")
     rows = []
     for beams in (100, 1081):
         rows.append(run_variant("pd", 20, beams, duration))
         for n in (10, 20, 40):
-            for v in variants:
-                if args.quick and v not in ("corridor", "v1_osqp") and n != 20:
-                    continue
-                rows.append(run_variant(v, n, beams, duration, mpc_set))
+            rows.append(run_variant("corridor", n, beams, duration, mpc_set))  # the corridor MPC (controller "mpc")
     head = f"{'variant':15s} {'N':>3s} {'beams':>5s} {'med ms':>7s} {'p99 ms':>7s} {'max ms':>7s} " \
            f"{'it med':>6s} {'it p99':>6s} {'it max':>6s} {'cost':>9s} {'mean|e|':>8s}  sources"
     print(head)

@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="the benchmark's own executor(s) (default: %(default)s)")
     parser.add_argument("--drive-qos", default="reliable", type=lambda t: _choices(t, tuple(DRIVE_QOS), "--drive-qos"),
                         help="QoS of the benchmark's /drive subscription, comma list (default: %(default)s)")
-    parser.add_argument("--controllers", default="mpc,pd", type=lambda t: _choices(t, ("mpc", "mpc_v1", "pd", "pp"),
+    parser.add_argument("--controllers", default="mpc,pd", type=lambda t: _choices(t, ("mpc", "pd", "pp"),
                                                                                   "--controllers"))
     parser.add_argument("--lidars", default="mit_sim,hokuyo_ust10lx",
                         type=lambda t: _choices(t, ("mit_sim", "hokuyo_ust10lx"), "--lidars"))

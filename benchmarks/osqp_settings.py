@@ -5,12 +5,12 @@ Runs the default MPC and two OSQP variants through the hard cases and prints wha
 * `check_termination=5` (convergence checked every 5 ADMM iterations instead of 10) and
 * `adaptive_rho=False` (OSQP's rho fixed at MPCConfig.rho).
 
-Cases: the 3.5 m/s inside corner of tests/test_mpc.py::test_speed_drops_before_corner_and_recovers
-(benchmarks.scenarios, 271 beams: minimum and final speed [m/s], minimum clearance [m]); the same corner at 1 m/s
-with 1081 beams, the solver benchmark's run (ADMM iterations median / p99 / max); and three simulator scenarios
-(the d = 0.25 m front-turn grid cells at 0.5 and 2 m/s, the inner-wall loop: end, mean |distance error| [m],
-safety stops). "non-MPC steps" counts the steps not answered by a fresh MPC solution (mpc_shifted, pd_fallback,
-front_turn, stop).
+Cases: the 3.5 m/s inside corner (benchmarks.scenarios.inside_corner, 271 beams: minimum and final speed [m/s],
+minimum clearance [m]; where mpc_v1, the previous MPC, since deleted, went wrong with check_termination=5); the
+same corner at 1 m/s with 1081 beams, the solver benchmark's run (ADMM iterations median / p99 / max); and three
+simulator scenarios (the d = 0.25 m front-turn grid cells at 0.5 and 2 m/s, the inner-wall loop: end, mean
+|distance error| [m], safety stops). "non-MPC steps" counts the steps not answered by a fresh MPC solution
+(mpc_shifted, pd_fallback, front_turn, stop).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """What a control law answers (`DriveCommand`) and what it sees of one scan (`Percept`).
 
-Its own module so that the laws (mpc_wall.mpc, mpc_wall.pursuit, ...) and the `WallFollower` that dispatches to
-them can both import it without importing each other (no import circle).
+Its own module so that the laws (mpc_wall.corridor_mpc, mpc_wall.pursuit, ...) and the `WallFollower` that
+dispatches to them can both import it without importing each other (no import circle).
 """
 
 from __future__ import annotations

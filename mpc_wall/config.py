@@ -15,7 +15,7 @@ from mpc_wall.mpc_config import CorridorConfig, MPCConfig
 from mpc_wall.perception import PerceptionConfig
 from mpc_wall.safety import SafetyConfig
 
-CONTROLLERS = ("pd", "mpc", "mpc_v1", "pp")
+CONTROLLERS = ("pd", "mpc", "pp")
 
 
 @dataclass(frozen=True)
@@ -201,8 +201,7 @@ class FollowerConfig:
         side: followed side, +1 left / -1 right.
         velocity: commanded speed [m/s], 0 <= velocity <= vehicle.max_speed.
         desired_distance: LiDAR-to-wall distance to hold [m] (> 0).
-        controller: "mpc" (default: the corridor MPC, mpc_wall.corridor_mpc), "mpc_v1" (the previous wall-line
-            MPC, mpc_wall.mpc, kept until the corridor MPC beats it everywhere), "pd" (the seed) or "pp" (pure
+        controller: "mpc" (default: the corridor MPC, mpc_wall.corridor_mpc), "pd" (the seed) or "pp" (pure
             pursuit on the reference path).
         vehicle: vehicle geometry and limits.
         pd: PD gains (also the MPC's fallback law).

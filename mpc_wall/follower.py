@@ -39,18 +39,14 @@ SPEED_DT_MAX = 0.5
 
 
 #: the controllers with a QP law object (built once per configuration)
-_QP_LAWS = ("mpc", "mpc_v1")
+_QP_LAWS = ("mpc",)
 
 
 def _build_law(config: FollowerConfig, backend: object | None):
-    """The QP law of a configuration: "mpc" the corridor MPC (mpc_wall.corridor_mpc), "mpc_v1" the previous one."""
-    if config.controller == "mpc":
-        from mpc_wall.corridor_mpc import CorridorMPC
+    """The QP law of a configuration: the corridor MPC (mpc_wall.corridor_mpc) for "mpc"."""
+    from mpc_wall.corridor_mpc import CorridorMPC
 
-        return CorridorMPC(config, backend=backend)  # type: ignore[arg-type]
-    from mpc_wall.mpc import MPCLaw
-
-    return MPCLaw(config, backend=backend)  # type: ignore[arg-type]
+    return CorridorMPC(config, backend=backend)  # type: ignore[arg-type]
 
 
 class WallFollower:
@@ -59,7 +55,7 @@ class WallFollower:
     def __init__(self, config: FollowerConfig, *, mpc_backend: object | None = None) -> None:
         """Build the follower (and, for controller="mpc", its QP, once).
 
-        mpc_backend: a QP backend (mpc_wall.mpc.QPBackend) instead of OSQP, e.g. one that injects failures.
+        mpc_backend: a QP backend (mpc_wall.qp.QPBackend) instead of OSQP, e.g. one that injects failures.
         """
         if not isinstance(config, FollowerConfig):
             raise ValueError("WallFollower needs a FollowerConfig")

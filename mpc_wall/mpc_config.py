@@ -1,7 +1,7 @@
-"""MPC settings (a frozen, validated dataclass; kept apart from mpc.py so that
-mpc_wall.config can import it without importing CasADi/OSQP).
+"""MPC settings (frozen, validated dataclasses; kept apart from corridor_mpc.py so that
+mpc_wall.config can import them without importing CasADi/OSQP).
 
-The optimal control problem itself is stated in mpc_wall/mpc.py.
+The optimal control problem itself is stated in mpc_wall/corridor_mpc.py.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def _integer(name: str, value: object, minimum: int) -> None:
 
 @dataclass(frozen=True)
 class MPCConfig:
-    """Settings of the wall-following MPC (mpc_wall.mpc.MPCLaw).
+    """Settings of the MPC (mpc_wall.corridor_mpc.CorridorMPC; its own further settings are CorridorConfig's).
 
     Horizon (non-uniform: short steps first for the steering servo, long steps
     later to see the corner):
@@ -41,10 +41,10 @@ class MPCConfig:
 
     Weights (stage weights are per second of horizon, multiplied by dt_k):
         w_lateral: (LiDAR-to-wall distance - desired)^2 [1/(m^2 s)].
-        w_heading: (heading - wall direction)^2 [1/(rad^2 s)].
         w_steering: steering angle^2 [1/(rad^2 s)].
-        w_steering_rate: steering rate^2 [s/rad^2].
-        w_speed: (speed - commanded velocity)^2 [s/m^2] (speed modulation only).
+        w_steering_rate: steering rate^2 in the benchmarks' closed-loop cost (benchmarks.scenarios.Run.cost)
+            [s/rad^2]; the corridor MPC's own weight is CorridorConfig.w_steering_rate.
+        w_speed: (speed - commanded velocity)^2 [s/m^2].
         w_accel: acceleration^2 [s^3/m^2].
         terminal: "riccati" (the discrete LQR cost-to-go of the lateral dynamics
             at the commanded velocity and the last step; falls back to
@@ -54,8 +54,6 @@ class MPCConfig:
         slack_l2: L2 penalty on soft-constraint violations [1/m^2].
 
     Behaviour:
-        speed_modulation: speed is a state with acceleration as input, and the
-            plan may slow down for corners; off = constant commanded velocity.
         max_decel: largest planned deceleration, positive [m/s^2] (also capped
             by vehicle.max_decel).
         delay: compute + actuation latency; the initial state is propagated by
@@ -67,70 +65,19 @@ class MPCConfig:
         time_limit: wall-clock cap per solve [s].
         eps_abs, eps_rel: OSQP tolerances.
         rho: OSQP's ADMM step size (its default) [-].
-        adaptive_rho: let OSQP adapt rho during a solve. On: with a fixed rho the inside-corner
-            benchmark's p99 iterations halve (174 vs 396), but the hard solves (the d = 0.25 m
-            front-turn corners, the inner-wall loop) fail and fall back (92 steps not from a fresh
-            solve and a safety stop at d = 0.25 m, 0.5 m/s); `python -m benchmarks.osqp_settings`.
+        adaptive_rho: let OSQP adapt rho during a solve. On: measured on mpc_v1 (the previous MPC, since
+            deleted), a fixed rho halved the inside-corner benchmark's p99 iterations (174 vs 396), but the
+            hard solves (the d = 0.25 m front-turn corners, the inner-wall loop) failed and fell back (92 steps
+            not from a fresh solve and a safety stop at d = 0.25 m, 0.5 m/s); `python -m benchmarks.osqp_settings`.
         check_termination: OSQP checks convergence every this many iterations (the least
-            number of iterations of a solve). Stopping earlier leaves iterates whose objectives
-            mislead the turn-candidate comparison: at 5, the 3.5 m/s inside corner of
-            tests/test_mpc.py comes within 0.024 m of the wall and ends at 1.35 m/s instead of
-            recovering to 3.5 m/s (`python -m benchmarks.osqp_settings`).
+            number of iterations of a solve). Measured on mpc_v1 (deleted): at 5 its loose iterates
+            picked the wrong plan at the 3.5 m/s inside corner (0.024 m from the wall, ending at 1.35 m/s
+            instead of 3.5 m/s); `python -m benchmarks.osqp_settings`.
         max_shifted_steps: consecutive failed solves answered from the shifted
             previous plan ("mpc_shifted") before the PD law takes over.
         max_pd_steps: further failed solves answered by the PD law
             ("pd_fallback") before the car stops ("stop").
 
-    Inside corners:
-        turn_candidate_heading: with a wall ahead, a plan that turns away from the
-            followed wall by less than this [rad] while slowing down (or using slack)
-            is compared with a second QP linearised around a full-lock turn, and the
-            plan with the lower objective is used (the real-time iteration cannot
-            discover the turn from a straight rollout) [rad].
-        corner_min_speed: speed floor of the plan while a wall is ahead and a
-            full-lock turn away from the followed wall is still possible (capped by
-            the commanded velocity; reached from the current speed at max_accel).
-            A stopped kinematic car cannot turn: without the floor the horizon-myopic
-            plan slows to 0 in front of the wall instead of turning [m/s].
-        stop_buffer: extra clearance of the stop point (bumper + stopping distance along
-            the arc) to the followed wall beyond width/2 + side_distance, for the
-            actuator lag the plan does not model [m]. Must stay below
-            desired_distance - width/2 - side_distance to keep straight driving feasible.
-        corner_block_tolerance: the front counts as blocked (floor 0, the plan may
-            stop) when that turn's stop point would cross the wall-ahead constraint
-            by more than this [m].
-        obstacle_max_width: a wall ahead whose visible face (the run of consecutive beams on its
-            line around the heading; see mpc.front_face) is narrower than this is an obstacle (a
-            person, a box), not a corner: the plan stops behind a stop line at its nearest point
-            (the front constraint) and waits in its lane; no inside-corner piece in D, no turn
-            candidate, no corner speed floor, no turn-out (swerving around a person's side is not
-            wall following) [m]. Only a face that overlaps the lane (the swept front zone + 0.1 m).
-        obstacle_wait: after standing this long behind an obstacle it counts as a wall (a static
-            object: the car turns out as in a corner instead of waiting for ever) [s].
-        blocked_speed: below this measured speed the car may be stuck in a corner: with a wall
-            ahead (not an obstacle) that blocks the corner turn (speed floor 0) and something
-            inside the front-turn trigger distance, or after stall_time. A stopped kinematic car
-            cannot turn, so the law turns out of the corner at full lock and the corner floor
-            speed (the turn-candidate QP, without the outside-corner exception, else the
-            front-turn law, source "front_turn"): the commanded arc leads out of the corner and
-            the safety stop can release along it [m/s].
-        stall_time: the car also counts as stuck when it has stood still for this long although a
-            speed > 0 was commanded (a safety stop holding it, e.g. before a wall the wall-ahead
-            detector does not report); it then turns to the side whose full-lock arc (the safety
-            monitor's swept front zone) is freer, away from the followed wall on a tie, and picks
-            again if held on that arc [s].
-
-    Outside corners:
-        lost_wall_time: how long a remembered wall end (outside corner) is
-            still followed around after the wall is lost [s].
-        end_jump: range jump beyond the last wall beam that marks the wall's
-            end (an occlusion edge: outside corner or doorway) [m]. 0.6 m: a shallow
-            recess (stata's 0.8 m deep alcove) is not an end to be followed into; a
-            wall lost without a detected end is followed around its last seen point.
-        end_min_extent: a gap is not a wall end when the same wall line continues
-            beyond it (a doorway, a side corridor, dropouts): on-line beams past the
-            gap spanning at least this far along the wall [m]. A remembered end is
-            kept while the fitted wall is the same line and does not continue past it.
     """
 
     horizon_steps: int = 20
@@ -138,7 +85,6 @@ class MPCConfig:
     dt_ratio: float = 4.0
     time_steps: tuple[float, ...] | None = None
     w_lateral: float = 30.0
-    w_heading: float = 3.0
     w_steering: float = 1.0
     w_steering_rate: float = 0.05
     w_speed: float = 2.0
@@ -147,7 +93,6 @@ class MPCConfig:
     terminal_factor: float = 5.0
     slack_l1: float = 30.0
     slack_l2: float = 300.0
-    speed_modulation: bool = True
     max_decel: float = 3.0
     delay: float = 0.02
     integrator_substeps: int = 1
@@ -160,17 +105,6 @@ class MPCConfig:
     check_termination: int = 10
     max_shifted_steps: int = 3
     max_pd_steps: int = 40
-    lost_wall_time: float = 2.0
-    end_jump: float = 0.6
-    end_min_extent: float = 0.3
-    turn_candidate_heading: float = 0.5
-    corner_min_speed: float = 0.5
-    corner_block_tolerance: float = 0.1
-    stop_buffer: float = 0.03
-    obstacle_max_width: float = 0.6
-    obstacle_wait: float = 5.0
-    blocked_speed: float = 0.25
-    stall_time: float = 0.5
 
     def __post_init__(self) -> None:
         _integer("horizon_steps", self.horizon_steps, 2)
@@ -186,20 +120,13 @@ class MPCConfig:
             if len(steps) < 2 or not all(math.isfinite(s) and s > 0.0 for s in steps):
                 raise ValueError("MPCConfig.time_steps must hold >= 2 finite steps > 0 [s]")
             object.__setattr__(self, "time_steps", steps)
-        for name in ("w_lateral", "w_heading", "w_steering", "w_speed", "w_accel", "terminal_factor",
-                     "slack_l1", "slack_l2", "max_decel", "delay", "lost_wall_time", "end_jump", "end_min_extent",
-                     "turn_candidate_heading", "corner_min_speed", "corner_block_tolerance",
-                     "stop_buffer", "obstacle_max_width", "obstacle_wait", "blocked_speed",
-                     "stall_time"):
+        for name in ("w_lateral", "w_steering", "w_speed", "terminal_factor", "slack_l1", "slack_l2", "max_decel",
+                     "delay"):
             _number(name, getattr(self, name), nonnegative=True)
         _number("w_steering_rate", self.w_steering_rate, positive=True)
-        _number("w_accel", self.w_accel, nonnegative=True)
-        if self.speed_modulation and self.w_accel <= 0.0:
-            raise ValueError("MPCConfig.w_accel must be > 0 with speed_modulation")
+        _number("w_accel", self.w_accel, positive=True)
         if self.terminal not in TERMINAL_COSTS:
             raise ValueError(f"MPCConfig.terminal must be one of {TERMINAL_COSTS}, got {self.terminal!r}")
-        if not isinstance(self.speed_modulation, bool):
-            raise ValueError(f"MPCConfig.speed_modulation must be a bool, got {self.speed_modulation!r}")
         if self.delay > 0.5:
             raise ValueError(f"MPCConfig.delay must be <= 0.5 s, got {self.delay!r}")
         _integer("integrator_substeps", self.integrator_substeps, 1)

@@ -1,5 +1,5 @@
-r"""The QP core shared by the MPC laws: the kinematic bicycle in CasADi, its discretisation and Jacobians over a
-horizon, a solved plan, and the sparse-QP backends (set up once, values updated per solve).
+r"""The QP core of the MPC (mpc_wall.corridor_mpc): the kinematic bicycle in CasADi, its discretisation and
+Jacobians over a horizon, a solved plan, and the sparse-QP backends (set up once, values updated per solve).
 
 Model (rear-axle reference, L = wheelbase [m]):
     state s = (x [m], y [m], theta [rad], delta [rad], v [m/s]), input u = (delta_dot [rad/s], a [m/s^2])
@@ -24,7 +24,6 @@ import scipy.sparse as sp
 from mpc_wall.controllers import clip_steering
 from mpc_wall.models.bicycle import arc_step
 from mpc_wall.mpc_config import MPCConfig
-from mpc_wall.safety.stopping import StoppingDistance
 
 NX, NU = 5, 2
 IX, IY, ITH, IDL, IV = range(NX)  # state components
@@ -72,7 +71,6 @@ class Linearisation:
     a_cols: np.ndarray
     b_rows: np.ndarray
     b_cols: np.ndarray
-    rollout: ca.Function | None = None  # [s0, vec(U)] -> vec(S (5, N+1)) (no Jacobians)
 
 
 def build_linearisation(wheelbase: float, substeps: int, steps: np.ndarray) -> Linearisation:
@@ -102,10 +100,9 @@ def build_linearisation(wheelbase: float, substeps: int, steps: np.ndarray) -> L
     Anz, Bnz, C = J.map(n_steps)(S[:, :n_steps], U, D)
     out = ca.vertcat(ca.vec(S), ca.vec(Anz), ca.vec(Bnz), ca.vec(C))
     fun = ca.Function("rollout_and_jacobians", [arg], [out], {"cse": True})
-    roll = ca.Function("rollout", [arg], [ca.vec(S)], {"cse": True})
     ar, ac = a_sp.get_triplet()
     br, bc = b_sp.get_triplet()
-    return Linearisation(F, J, fun, np.asarray(ar), np.asarray(ac), np.asarray(br), np.asarray(bc), roll)
+    return Linearisation(F, J, fun, np.asarray(ar), np.asarray(ac), np.asarray(br), np.asarray(bc))
 
 
 class BufferedCall:
@@ -141,7 +138,7 @@ class MPCPlan:
         slack: largest soft-constraint violation [m].
         iterations: solver iterations. solve_time: solver time [s].
         objective: QP objective including the constant terms of the references [-]
-            (the OCP cost of the linearised problem; compares candidate plans).
+            (the OCP cost of the linearised problem).
     """
 
     times: np.ndarray
@@ -159,16 +156,6 @@ class MPCPlan:
         k = min(k, self.times.shape[0] - 2)
         a = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
         return (1.0 - a) * self.states[k] + a * self.states[k + 1]
-
-
-def stopping_distance_vec(model: StoppingDistance, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """StoppingDistance.distance and .slope, vectorised over speeds [m/s] -> ([m], [s])."""
-    v = np.abs(v)
-    if model.model == "seed":
-        lin = model.time_gain * v
-        return np.maximum(model.min_distance, lin), np.where(lin > model.min_distance, model.time_gain, 0.0)
-    return (model.d0 + v * model.reaction_time + v * v / (2.0 * model.brake_decel),
-            model.reaction_time + v / model.brake_decel)
 
 
 # --------------------------------------------------------------------------- QP backend

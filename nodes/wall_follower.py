@@ -74,7 +74,7 @@ from mpc_wall.nodes.ros_common import (
     stamp_to_sec,
 )
 
-NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",), "mpc_v1": ("mpc",),
+NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",),
            "pp": ("pp", "pp_no_path", "front_turn", "no_wall")}
 DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "invalid_scan", "no_returns", "exception", "stale_scan")
 

@@ -22,7 +22,7 @@ Per scan (40 Hz) the injector, in this order:
   fails starts with probability solver_failure_prob per scan (or over solver_failure_windows); the
   kind ("infeasible": a primal-infeasible status, "exception": the solver raises, "time_limit": a
   time-limit status) is drawn from solver_failure_kinds. Injected through the MPC's QP backend
-  (the same seam tests/test_mpc.py uses), so MPCLaw walks mpc -> mpc_shifted -> pd_fallback -> stop.
+  (the same seam tests/test_corridor_mpc.py uses), so the MPC walks mpc -> mpc_shifted -> pd_fallback -> stop.
 * latency / jitter: the command answering the scan takes effect scan_latency + U(0, scan_jitter) [s]
   later than the nominal actuation latency (a scan delivered late, or a command applied late: the
   same thing to the plant; FIFO, commands are not reordered).
@@ -190,7 +190,7 @@ class FaultBackend:
         mode = self.mode
         if mode is None:
             return self.inner.solve(*args, **kwargs)
-        from mpc_wall.mpc import QPResult
+        from mpc_wall.qp import QPResult
 
         self.failed_solves[mode] += 1
         if mode == "exception":

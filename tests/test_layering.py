@@ -173,7 +173,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 def test_no_import_circles():
     graph = import_graph()
     assert "mpc_wall.follower" in graph["mpc_wall.sim.env"]  # through the lazy `from mpc_wall import WallFollower`
-    assert "mpc_wall.command" in graph["mpc_wall.mpc"]
+    assert "mpc_wall.command" in graph["mpc_wall.corridor_mpc"]
     assert cycles(graph) == []
 
 
