@@ -45,6 +45,13 @@ Constraints (k = 1..N):
     the inverse stopping distance (reference.stop_speed). The plan never drives where the monitor would stop
     it, and a plan that moves again after a stop also releases it (release_margin). The outer max keeps the QP
     feasible: braking at the limit is the most any plan can do.
+  * steering, hard, where that arc bound limits stage k (v_stop(...) below the other terms): c_k is the guess's,
+    for the arcs of \bar delta_{k-1} and \bar delta_k; turning both by +-ARC_PROBE shows which side shortens
+    the free arc (by more than ARC_PROBE_TOL), and on that side delta_k stays at \bar delta_k (delta_k <= \bar
+    delta_k, or >=). Without it the plan's steering left the guess's towards the obstacle, where its speed bound
+    does not hold: a car at rest planned "wait, then go" with the wheels kept turned into the obstacle, the
+    guess of the next scan waited again, and it stood for ever (the suite's "stalled" runs beside a wall). The
+    guess satisfies the box, so the QP stays feasible.
   * free space, soft (one slack sigma_k >= 0 [m] per stage): a safe corridor from the scan points q (the valid
     returns in the rear-axle frame). At stage k's guess pose the point o nearest to the body (safety.footprint)
     within CorridorConfig.reach gives the unit normal a = (nearest body point - o) / |.| and the half-plane
@@ -112,6 +119,10 @@ __all__ = ["CorridorMPC", "CorridorQP", "Corridor", "safe_corridor", "project_on
 
 #: a stage's projection onto the path looks this far along it either side of the guess's travelled length [m]
 PROJECTION_WINDOW = 1.0
+#: the steering box of an arc-limited stage: its arcs turned by this much [rad] to one side ...
+ARC_PROBE = 0.05
+#: ... with a clearance shorter by more than this [m] keep the plan on the guess's steering on that side
+ARC_PROBE_TOL = 0.005
 #: a point closer than this to the body counts as touching it: the half-plane's normal then comes from the
 #: body's centre [m]
 _TOUCH = 1e-6
@@ -430,6 +441,7 @@ class CorridorQP:
         lo[L.g0:L.nz] = 0.0
         self.box_l, self.box_u = lo, hi
         self._r_vbox = L.r_box + L.state(k1, IV)
+        self._r_dbox = L.r_box + L.state(k1, IDL)
 
     # -- per scan ------------------------------------------------------------
     def linearise(self, x0: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -444,25 +456,51 @@ class CorridorQP:
 
     def speed_bound(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray) -> np.ndarray:
         """vbar_k, k = 1..N [m/s] (module docstring)."""
+        return self.arc_bounds(S, ref, s_ref)[0]
+
+    def arc_bounds(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(vbar_k, delta_lo_k, delta_hi_k), k = 1..N: the speed bound [m/s] and the steering box [rad] that keeps
+        the plan where that bound holds (module docstring: the arc clearance is the guess's)."""
         cfg, veh = self.cfg, self.cfg.vehicle
+        n = self.n
+        dmax = veh.max_steering_angle
+        lo_d, hi_d = np.full(n, -dmax), np.full(n, dmax)
         # s_ref is the LiDAR's station; the profile is the rear axle's (reference.py, 6.), lidar_x behind it
         v = np.minimum(cfg.velocity, np.interp(s_ref[1:] - veh.lidar_x, ref.s, ref.v_max))
         # only points within the longest zone of any stage can limit it
         reach = veh.front_overhang + cfg.safety.stopping.distance(cfg.velocity) + self.arc_margin + self.zone_w
         qx, qy = _near(ref.qx, ref.qy, S[:, IX], S[:, IY], reach)
+        floor = S[0, IV] - self.decel * self.times[1:]
         if qx.shape[0]:
             # the monitor's zone covers the arcs between the wheels' angle and the command: at stage k those of
             # the steering at stages k - 1 and k
-            n = self.n
-            kap = np.tan(np.concatenate((S[1:, IDL], S[:-1, IDL]))) / veh.wheelbase
-            c2 = swept_clearances(qx, qy, np.tile(S[1:, IX], 2), np.tile(S[1:, IY], 2),
-                                  np.tile(S[1:, ITH], 2), kap, veh.front_overhang, self.zone_w)
-            c_arc = np.minimum(c2[:n], c2[n:])
+            c_arc = self._arc_clearance(qx, qy, S, 0.0)
             fin = np.isfinite(c_arc)
             if fin.any():
-                v[fin] = np.minimum(v[fin], stop_speed(cfg.safety.stopping, c_arc[fin] - self.arc_margin))
-        floor = S[0, IV] - self.decel * self.times[1:]
-        return np.maximum(np.maximum(v, floor), 0.0)
+                v_arc = np.full(n, math.inf)
+                v_arc[fin] = stop_speed(cfg.safety.stopping, c_arc[fin] - self.arc_margin)
+                limited = v_arc < v
+                v = np.minimum(v, v_arc)
+                if limited.any():
+                    # steering further to one side shortens the free arc there: the plan keeps to the guess's
+                    # steering on that side (else its speed bound, the guess's, would not hold for it)
+                    for sign, box in ((1.0, hi_d), (-1.0, lo_d)):
+                        c_turned = self._arc_clearance(qx, qy, S, sign * ARC_PROBE)
+                        worse = limited & (c_turned < c_arc - ARC_PROBE_TOL)
+                        box[worse] = S[1:, IDL][worse]
+                    np.clip(hi_d, -dmax, dmax, out=hi_d)
+                    np.clip(lo_d, -dmax, hi_d, out=lo_d)
+        return np.maximum(np.maximum(v, floor), 0.0), lo_d, hi_d
+
+    def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float) -> np.ndarray:
+        """c_k, k = 1..N [m]: the monitor's front-zone clearance at the guess's stage-k pose on the arcs of the
+        steering at stages k - 1 and k, each turned by `turn` [rad] (inf: nothing in the zones)."""
+        veh, n = self.cfg.vehicle, self.n
+        kap = np.tan(np.concatenate((S[1:, IDL], S[:-1, IDL])) + turn) / veh.wheelbase
+        c2 = swept_clearances(qx, qy, np.tile(S[1:, IX], 2), np.tile(S[1:, IY], 2),
+                              np.tile(S[1:, ITH], 2), kap, veh.front_overhang, self.zone_w)
+        return np.minimum(c2[:n], c2[n:])
 
     def assemble(self, x0: np.ndarray, S: np.ndarray, Anz: np.ndarray, Bnz: np.ndarray, C: np.ndarray,
                  ref: Reference):
@@ -508,8 +546,9 @@ class CorridorQP:
         # box, with the speed bound
         lo[L.r_box:] = self.box_l
         hi[L.r_box:] = self.box_u
-        vbar = self.speed_bound(S, ref, s_ref)
+        vbar, d_lo, d_hi = self.arc_bounds(S, ref, s_ref)
         hi[self._r_vbox] = vbar
+        lo[self._r_dbox], hi[self._r_dbox] = d_lo, d_hi
         # linear cost: heading and speed references, terminal heading offset
         phi_full = phi
         q = self.q_const.copy()

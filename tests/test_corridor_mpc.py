@@ -362,11 +362,12 @@ def test_at_rest_after_a_stop_the_mpc_commands_only_what_the_monitor_releases(ah
     assert not verdict.stop  # ... and the monitor lets it
 
 
-def test_a_stop_on_a_start_at_speed_is_released_and_the_car_drives_on():
-    """A generated world's random start at 2.3 m/s, 0.45 m from a wall it is heading past: the monitor stops the car
-    at once. The plan from rest wants 2.3 m/s where its own clearance allows it (3.8 m on); judging the release at
-    rest for that speed at the current pose (instead of the command's own) held the car for ever, 1 m from its
-    start. Now it is released for what it is commanded and drives on."""
+def test_a_start_at_speed_beside_a_wall_drives_on():
+    """A generated world's random start at 2.3 m/s, 0.45 m from a wall it is heading past. Once the plan turned
+    into the wall at once (its steering left the guess's, where its speed bound held), the monitor stopped the car,
+    and judging the release at rest for the plan's fastest speed held it for ever, 1 m from its start (the release
+    rule's own test: test_at_rest_after_a_stop_the_mpc_commands_only_what_the_monitor_releases). With the arc
+    bound's steering box the plan no longer turns into the wall: no stop, and the car drives on."""
     from dataclasses import replace
 
     from mpc_wall.sim import generalise as gen
@@ -376,6 +377,93 @@ def test_a_stop_on_a_start_at_speed_is_released_and_the_car_drives_on():
     _, scenario, sim_config, fcfg = gen.build_run(spec)
     log = run_episode(replace(scenario, max_time=6.0), "mpc", sim_config, follower=WallFollower(fcfg),
                       measured_speed=True)
-    assert log.safety_stop[:10].any()  # the start's stop
     assert not log.collided
     assert log.travelled > 6.0 and not log.safety_stop[-40:].any()
+
+
+def _turned_into_a_wall(cfg):
+    """A guess at rest with the wheels turned left (0.30 rad, straightening at 0.6 rad/s) and a wall ahead-left
+    that the left-turned arcs run into within 0.3 m, the straight one not: (qp, S, ref)."""
+    from mpc_wall.corridor_mpc import Reference
+
+    qp = CorridorMPC(cfg).qp
+    S = np.zeros((qp.n + 1, 5))
+    S[:, IDL] = np.maximum(0.30 - 0.6 * qp.times, 0.0)
+    bumper = cfg.vehicle.front_overhang
+    wx = np.linspace(bumper + 0.05, bumper + 2.0, 80)
+    ref = Reference(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([0.0, 10.0]), np.array([0.0]),
+                    np.array([3.0, 3.0]), wx, np.full(wx.shape, 0.5 * cfg.vehicle.width + 0.25))
+    return qp, S, ref
+
+
+def test_where_the_arc_bound_limits_a_stage_the_plan_may_not_steer_further_into_the_obstacle():
+    """The speed bound's arcs are the guess's: a stage whose bound is set by the free arc keeps the guess's steering
+    on the side that shortens that arc (here left: delta_k <= the guess's), and is free to the other side."""
+    cfg = _cfg(velocity=3.0)
+    qp, S, ref = _turned_into_a_wall(cfg)
+    vbar, lo, hi = qp.arc_bounds(S, ref, S[:, 0])
+    dmax = cfg.vehicle.max_steering_angle
+    bumper, zw = cfg.vehicle.front_overhang, qp.zone_w
+    kap = np.tan(S[1:, IDL]) / cfg.vehicle.wheelbase
+    c = swept_clearances(ref.qx, ref.qy, S[1:, 0], S[1:, 1], S[1:, 2], kap, bumper, zw)
+    limited = vbar < 3.0 - 1e-9
+    assert limited[:3].all() and not limited.all()  # the turned wheels are blocked, the straightened ones free
+    np.testing.assert_allclose(hi[limited], S[1:, IDL][limited])  # no further left than the guess ...
+    assert np.all(hi[~limited] == dmax) and np.all(lo == -dmax)  # ... and nothing else is boxed
+    assert np.all(np.isfinite(c[:3]))
+
+
+def test_the_steering_box_holds_in_the_solved_plan():
+    """Solved from rest with the wheels turned into the wall and the path asking for a left turn (it bends left),
+    the plan's steering stays at or below the guess's on every arc-limited stage, where without the box it turns
+    further left (into the obstacle) than the guess whose arcs its speed bound was computed on."""
+    from mpc_wall import corridor_mpc as cm
+    from mpc_wall.corridor_mpc import Reference
+
+    cfg = _cfg(velocity=3.0)
+    qp, S, ref0 = _turned_into_a_wall(cfg)
+    a = np.linspace(0.0, 1.2, 60)
+    xy = np.column_stack((2.0 * np.sin(a), 2.0 * (1.0 - np.cos(a))))  # a left bend of radius 2 m
+    s = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
+    ref = Reference(xy, s, np.unwrap(np.arctan2(*np.diff(xy, axis=0).T[::-1])), np.full(s.shape, 3.0),
+                    ref0.qx, ref0.qy)
+    x0 = S[0].copy()
+    U = np.zeros((qp.n, 2))
+    U[:, 0] = np.diff(S[:, IDL]) / np.diff(qp.times)
+    vbar, _, hi = qp.arc_bounds(S, ref, S[:, 0])
+    limited = vbar < 3.0 - 1e-9
+
+    def plan_delta():
+        res, plan = qp.solve(x0, U, ref, None)
+        assert res.ok, res.status
+        return plan.states[1:, IDL]
+
+    boxed = plan_delta()
+    assert np.all(boxed[limited] <= hi[limited] + 1e-4)
+    saved = cm.ARC_PROBE_TOL
+    try:
+        cm.ARC_PROBE_TOL = 1e9  # no box: the test's oracle that the box is what holds the plan back
+        free = plan_delta()
+    finally:
+        cm.ARC_PROBE_TOL = saved
+    assert np.any(free[limited] > S[1:, IDL][limited] + 1e-3)
+
+
+@pytest.mark.slow
+def test_a_car_at_rest_turned_towards_a_wall_does_not_wait_for_ever():
+    """A generated draw (corridor-0050/kinematic/1, 3.4 m/s, d = 0.28 m) on which the car, at rest with its wheels
+    turned towards the wall, planned "wait, then go" every scan: the plan kept the wheels turned (its speed bound
+    is the guess's, the guess waited again) and it stood from t = 21.2 s to the end. With the steering box it
+    drives on."""
+    from dataclasses import replace
+
+    from mpc_wall.sim import generalise as gen
+    from mpc_wall.sim.env import run_episode
+
+    spec = next(s for s in gen.plan(80, 0, controllers=("mpc",)) if s.key == "corridor-0050/kinematic/1")
+    _, scenario, sim_config, fcfg = gen.build_run(spec)
+    log = run_episode(replace(scenario, max_time=26.0), "mpc", sim_config, follower=WallFollower(fcfg),
+                      measured_speed=True)
+    assert not log.collided
+    late = log.t >= 23.0
+    assert log.end_reason == "finished" or float(np.max(log.speed[late])) > 0.5
