@@ -467,3 +467,39 @@ def test_a_car_at_rest_turned_towards_a_wall_does_not_wait_for_ever():
     assert not log.collided
     late = log.t >= 23.0
     assert log.end_reason == "finished" or float(np.max(log.speed[late])) > 0.5
+
+
+def test_the_terminal_cost_is_the_lqr_cost_to_go_of_the_lateral_dynamics():
+    """Oracle: the Riccati recursion P <- Q + A'PA - A'PB (R + B'PB)^-1 B'PA iterated to convergence (the
+    infinite-horizon LQR's cost-to-go, computed here without a DARE solver) on the lateral dynamics (e, psi,
+    delta) of the kinematic bicycle on a straight path (finite differences of the model's discrete step at the
+    commanded velocity, the LiDAR's offset mapped through e = y + lidar_x sin(psi)), equals the corridor MPC's
+    terminal cost P_T (scipy's DARE on the Jacobians mapped by a matrix)."""
+    from mpc_wall.corridor_mpc import lateral_riccati
+
+    cfg = _cfg(velocity=2.0)
+    qp = CorridorMPC(cfg).qp
+    dt = float(qp.dt[-1])
+    P_T = lateral_riccati(qp.lin, cfg, dt)
+    veh, m, cc = cfg.vehicle, cfg.mpc, cfg.corridor
+    lx = veh.lidar_x
+
+    def step(z, rate):  # z = (e, psi, delta): the LiDAR's lateral offset, heading, steering
+        e, psi, delta = z
+        s1 = np.asarray(qp.lin.step([0.0, e - lx * math.sin(psi), psi, delta, 2.0], [rate, 0.0], dt)).ravel()
+        return np.array([s1[1] + lx * math.sin(s1[2]), s1[2], s1[3]])
+
+    h = 1e-6
+    A = np.column_stack([(step(h * np.eye(3)[i], 0.0) - step(-h * np.eye(3)[i], 0.0)) / (2 * h) for i in range(3)])
+    B = ((step(np.zeros(3), h) - step(np.zeros(3), -h)) / (2 * h)).reshape(3, 1)
+    Q = dt * np.diag([m.w_lateral, cc.w_heading, max(m.w_steering, 1e-9)])
+    R = dt * np.array([[cc.w_steering_rate]])
+    P = Q.copy()
+    for _ in range(20000):
+        K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        P_new = Q + A.T @ P @ (A - B @ K)
+        if np.max(np.abs(P_new - P)) < 1e-12 * np.max(np.abs(P_new)):
+            P = P_new
+            break
+        P = P_new
+    np.testing.assert_allclose(P_T, P, rtol=1e-4, atol=1e-8)
