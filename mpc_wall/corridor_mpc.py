@@ -50,8 +50,13 @@ Constraints (k = 1..N):
     the free arc (by more than ARC_PROBE_TOL), and on that side delta_k stays at \bar delta_k (delta_k <= \bar
     delta_k, or >=). Without it the plan's steering left the guess's towards the obstacle, where its speed bound
     does not hold: a car at rest planned "wait, then go" with the wheels kept turned into the obstacle, the
-    guess of the next scan waited again, and it stood for ever (the suite's "stalled" runs beside a wall). The
-    guess satisfies the box, so the QP stays feasible.
+    guess of the next scan waited again, and it stood for ever (the suite's "stalled" runs beside a wall). This
+    keeps the plan near the guess's arcs on the shortening side, one finite probe and only at stage k's own
+    steering (delta_{k-1} is boxed only where stage k-1 is limited itself, and the plan's poses still differ from
+    the guess's); the command's own speed is what is capped by its actual arcs (controllers.free_speed). The
+    guess's steering with braking at the limit satisfies every hard row, so the QP stays feasible. Known cost:
+    while driving into a sharp inside corner the box also holds the plan to the guess's (the pursuit's) steering
+    on the side the corner needs (suite: 3 runs of an acute corner end nose-in).
   * free space, soft (one slack sigma_k >= 0 [m] per stage): a safe corridor from the scan points q (the valid
     returns in the rear-axle frame). At stage k's guess pose the point o nearest to the body (safety.footprint)
     within CorridorConfig.reach gives the unit normal a = (nearest body point - o) / |.| and the half-plane

@@ -378,30 +378,38 @@ def test_a_start_at_speed_beside_a_wall_drives_on():
     log = run_episode(replace(scenario, max_time=6.0), "mpc", sim_config, follower=WallFollower(fcfg),
                       measured_speed=True)
     assert not log.collided
-    assert log.travelled > 6.0 and not log.safety_stop[-40:].any()
+    assert log.travelled > 6.0 and not log.safety_stop.any()  # without the box the monitor stops it at the start
 
 
-def _turned_into_a_wall(cfg):
+def _turned_into_a_wall(cfg, side=1.0):
     """A guess at rest with the wheels turned left (0.30 rad, straightening at 0.6 rad/s) and a wall ahead-left
     that the left-turned arcs run into within 0.3 m, the straight one not: (qp, S, ref)."""
     from mpc_wall.corridor_mpc import Reference
 
     qp = CorridorMPC(cfg).qp
     S = np.zeros((qp.n + 1, 5))
-    S[:, IDL] = np.maximum(0.30 - 0.6 * qp.times, 0.0)
+    S[:, IDL] = side * np.maximum(0.30 - 0.6 * qp.times, 0.0)
     bumper = cfg.vehicle.front_overhang
     wx = np.linspace(bumper + 0.05, bumper + 2.0, 80)
     ref = Reference(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([0.0, 10.0]), np.array([0.0]),
-                    np.array([3.0, 3.0]), wx, np.full(wx.shape, 0.5 * cfg.vehicle.width + 0.25))
+                    np.array([3.0, 3.0]), wx, np.full(wx.shape, side * (0.5 * cfg.vehicle.width + 0.25)))
     return qp, S, ref
 
 
-def test_where_the_arc_bound_limits_a_stage_the_plan_may_not_steer_further_into_the_obstacle():
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_where_the_arc_bound_limits_a_stage_the_plan_may_not_steer_further_into_the_obstacle(side):
     """The speed bound's arcs are the guess's: a stage whose bound is set by the free arc keeps the guess's steering
-    on the side that shortens that arc (here left: delta_k <= the guess's), and is free to the other side."""
+    on the side that shortens that arc (a wall on the left: delta_k <= the guess's; mirrored: >=), and is free to
+    the other side; the guess lies in the box."""
     cfg = _cfg(velocity=3.0)
-    qp, S, ref = _turned_into_a_wall(cfg)
+    qp, S, ref = _turned_into_a_wall(cfg, side)
     vbar, lo, hi = qp.arc_bounds(S, ref, S[:, 0])
+    assert np.all(lo <= hi) and np.all((lo <= S[1:, IDL] + 1e-12) & (S[1:, IDL] <= hi + 1e-12))
+    if side < 0.0:  # the mirror image: the bounds mirror
+        lo, hi = -hi, -lo
+        S = S.copy()
+        S[:, IDL] *= -1.0
+        ref = type(ref)(ref.xy, ref.s, ref.phi, ref.v_max, ref.qx, -ref.qy)
     dmax = cfg.vehicle.max_steering_angle
     bumper, zw = cfg.vehicle.front_overhang, qp.zone_w
     kap = np.tan(S[1:, IDL]) / cfg.vehicle.wheelbase
