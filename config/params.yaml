@@ -68,7 +68,7 @@ wall_follower:
       horizon_steps: 20  # N, number of steps (>= 2). Ignored when time_steps is given.
       horizon_time: 2.0  # T = sum of the steps [s]. 2.0 s covers, at 4 m/s, the seed stopping distance (2.0 m) plus a 90 de...
       dt_ratio: 4.0  # last step / first step [-] (>= 1); steps grow linearly.
-      w_lateral: 30.0  # (LiDAR-to-wall distance - desired)^2 [1/(m^2 s)].
+      w_lateral: 30.0  # (the LiDAR's lateral offset from the reference path, the path at the desired distance from the wa...
       w_steering: 1.0  # steering angle^2 [1/(rad^2 s)].
       w_steering_rate: 0.05  # steering rate^2 in the benchmarks' closed-loop cost (benchmarks.scenarios.Run.cost) [s/rad^2]; th...
       w_speed: 2.0  # (speed - commanded velocity)^2 [s/m^2].
@@ -121,8 +121,8 @@ wall_follower:
       arc_margin: 0.02  # the front zone's free length kept beyond the stopping distance, on top of the monitor's release m...
       w_progress: 0.0  # reward per metre of path travelled by the horizon's end [1/m] (>= 0); 0 = speed tracking only.
       guess: "pursuit"  # the linearisation trajectory: "pursuit" (the pure-pursuit rollout on this scan's path, every scan...
-      w_heading: 3.0  # w_heading
-      w_steering_rate: 0.5  # w_steering_rate
+      w_heading: 3.0  # (heading - the path's tangent angle, unwrapped along the path)^2 [1/(rad^2 s)] (>= 0).
+      w_steering_rate: 0.5  # steering rate^2 [s/rad^2] (> 0: the Riccati terminal cost needs it).
 
 safety_controller:
   ros__parameters:

@@ -40,7 +40,8 @@ class MPCConfig:
         time_steps: explicit step lengths [s] (overrides the three above).
 
     Weights (stage weights are per second of horizon, multiplied by dt_k):
-        w_lateral: (LiDAR-to-wall distance - desired)^2 [1/(m^2 s)].
+        w_lateral: (the LiDAR's lateral offset from the reference path, the path at the desired distance
+            from the wall)^2 [1/(m^2 s)].
         w_steering: steering angle^2 [1/(rad^2 s)].
         w_steering_rate: steering rate^2 in the benchmarks' closed-loop cost (benchmarks.scenarios.Run.cost)
             [s/rad^2]; the corridor MPC's own weight is CorridorConfig.w_steering_rate.
@@ -170,6 +171,8 @@ class CorridorConfig:
         w_progress: reward per metre of path travelled by the horizon's end [1/m] (>= 0); 0 = speed tracking only.
         guess: the linearisation trajectory: "pursuit" (the pure-pursuit rollout on this scan's path, every
             scan) or "shifted" (the previous plan's inputs shifted, real-time iteration; pursuit without one).
+        w_heading: (heading - the path's tangent angle, unwrapped along the path)^2 [1/(rad^2 s)] (>= 0).
+        w_steering_rate: steering rate^2 [s/rad^2] (> 0: the Riccati terminal cost needs it).
     """
 
     halfplanes: int = 4
