@@ -78,11 +78,8 @@ def main() -> None:
     print(head)
     print("-" * len(head))
     for r in rows:
-        itm = "-" if r["it_max"] < 0 else str(r["it_med"])
-        itx = "-" if r["it_max"] < 0 else str(r["it_max"])
-        itp = "-" if r["it_max"] < 0 else str(r["it_p99"])
         print(f"{r['name']:15s} {str(r['N']):>3s} {r['beams']:5d} {r['median']:7.3f} {r['p99']:7.3f} {r['max']:7.2f} "
-              f"{itm:>6s} {itp:>6s} {itx:>6s} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
+              f"{r['it_med']:6d} {r['it_p99']:6d} {r['it_max']:6d} {r['cost']:9.4f} {r['mean_e']:8.4f}  {r['sources']}")
 
 
 if __name__ == "__main__":

@@ -487,25 +487,31 @@ class CorridorQP:
                 v_arc[fin] = stop_speed(cfg.safety.stopping, c_arc[fin] - self.arc_margin)
                 limited = v_arc < v
                 v = np.minimum(v, v_arc)
-                if limited.any():
+                idx = np.flatnonzero(limited)  # stage k = idx + 1
+                if idx.shape[0]:
                     # steering further to one side shortens the free arc there: the plan keeps to the guess's
-                    # steering on that side (else its speed bound, the guess's, would not hold for it)
+                    # steering on that side (else its speed bound, the guess's, would not hold for it); only the
+                    # limited stages are probed
                     for sign, box in ((1.0, hi_d), (-1.0, lo_d)):
-                        c_turned = self._arc_clearance(qx, qy, S, sign * ARC_PROBE)
-                        worse = limited & (c_turned < c_arc - ARC_PROBE_TOL)
-                        box[worse] = S[1:, IDL][worse]
+                        c_turned = self._arc_clearance(qx, qy, S, sign * ARC_PROBE, idx + 1)
+                        worse = idx[c_turned < c_arc[idx] - ARC_PROBE_TOL]
+                        box[worse] = S[worse + 1, IDL]
                     np.clip(hi_d, -dmax, dmax, out=hi_d)
                     np.clip(lo_d, -dmax, hi_d, out=lo_d)
         return np.maximum(np.maximum(v, floor), 0.0), lo_d, hi_d
 
-    def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float) -> np.ndarray:
-        """c_k, k = 1..N [m]: the monitor's front-zone clearance at the guess's stage-k pose on the arcs of the
-        steering at stages k - 1 and k, each turned by `turn` [rad] (inf: nothing in the zones)."""
-        veh, n = self.cfg.vehicle, self.n
-        kap = np.tan(np.concatenate((S[1:, IDL], S[:-1, IDL])) + turn) / veh.wheelbase
-        c2 = swept_clearances(qx, qy, np.tile(S[1:, IX], 2), np.tile(S[1:, IY], 2),
-                              np.tile(S[1:, ITH], 2), kap, veh.front_overhang, self.zone_w)
-        return np.minimum(c2[:n], c2[n:])
+    def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float,
+                       stages: np.ndarray | None = None) -> np.ndarray:
+        """c_k [m] for the stages k (default 1..N): the monitor's front-zone clearance at the guess's stage-k pose
+        on the arcs of the steering at stages k - 1 and k, each turned by `turn` [rad] (inf: nothing in the
+        zones)."""
+        veh = self.cfg.vehicle
+        k = np.arange(1, self.n + 1) if stages is None else stages
+        m = k.shape[0]
+        kap = np.tan(np.concatenate((S[k, IDL], S[k - 1, IDL])) + turn) / veh.wheelbase
+        c2 = swept_clearances(qx, qy, np.tile(S[k, IX], 2), np.tile(S[k, IY], 2),
+                              np.tile(S[k, ITH], 2), kap, veh.front_overhang, self.zone_w)
+        return np.minimum(c2[:m], c2[m:])
 
     def assemble(self, x0: np.ndarray, S: np.ndarray, Anz: np.ndarray, Bnz: np.ndarray, C: np.ndarray,
                  ref: Reference):
