@@ -9,14 +9,19 @@ far (e > 0) is steered towards on both sides.
 
 Front turn (report section 2.4): a point within +-half_angle of the heading,
 closer than the trigger distance D_ft, commands delta = -side max_steering_angle:
-    D_ft    = max(c_v v + c_d d,  D_out + v t_steer)                  [m]
+    D_ft    = max(c_v v + c_d d,  D_out + s_steer)                    [m]
     D_out   = hypot(b, R_min + w_z) - lidar_x,  R_min = L / tan(delta_max)
     t_steer = delta_max / max_steering_rate + steering_time_constant  [s]
+    s_steer = the distance driven in t_steer from v while the law's speed (the configured
+              velocity V) is reached at max_accel a: v t_a + a t_a^2 / 2 + V' (t_steer - t_a),
+              V' = max(v, V), t_a = min(t_steer, (V' - v) / a)                 [m]
 D_out: the LiDAR range ahead from which a full-lock turn away from a wall across the
 heading keeps the safety monitor's swept band (half-width w_z = width/2 +
 lateral_margin, bumper b = front_overhang; its outer radius about the turning
-centre) off that wall; v t_steer: the distance driven while the wheels reach full
-lock. The seed's c_v v + c_d d is shorter at low speed and small d (0.725 m at
+centre) off that wall; s_steer: the distance driven while the wheels reach full
+lock (v t_steer undercounts it for a car that starts the turn slow, after a stop, and
+speeds up meanwhile: under the fault campaign's steering lag the PD then ended nose-in
+at the d = 0.25 m corners). The seed's c_v v + c_d d is shorter at low speed and small d (0.725 m at
 0.5 m/s and d = 0.25 m against ~1 m): a turn started there runs the band into the
 wall, and the car ends nose-in in the corner with no forward arc free.
 
@@ -35,17 +40,30 @@ law that commands its configured velocity into a shorter clearance (the wall ahe
 after a stop close to it, a full-lock arc along a corner) is held for ever; capped,
 it drives on at the speed the clearance allows, as the MPC's speed bound and the
 pure pursuit's do.
+
+Free arc: where the law's own steering has no free arc (v_free = 0: a car at rest with
+the wheels on an arc into a wall beside or ahead of it stood there for ever, though
+another arc was free), the steering is the nearest of FREE_ARC_CANDIDATES angles over
+the steering range whose own arc has v_free > 0, its speed v_free from the wheels' angle
+now (0 while the band between the two is blocked: the wheels turn first, at rest). The
+command is thus the law's projected onto the arcs the safety monitor lets the car drive
+on. No arc free at all: the law's steering at speed 0 (a forward-only car cannot leave).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from mpc_wall.config import FollowerConfig
 from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import WallEstimate, sector_slice
 from mpc_wall.reference import stop_speed
 from mpc_wall.safety.monitor import zone_clearance
+
+#: steering angles tried, evenly over [-max_steering_angle, max_steering_angle], when the law's has no free arc [-]
+FREE_ARC_CANDIDATES = 17
 
 
 def clip_steering(delta: float, limit: float) -> float:
@@ -83,7 +101,18 @@ def front_turn_distance(speed: float, cfg: FollowerConfig) -> float:
     veh = cfg.vehicle
     v = abs(speed) if math.isfinite(speed) else 0.0
     t_steer = veh.max_steering_angle / veh.max_steering_rate + veh.steering_time_constant
-    return max(cfg.front_turn.trigger_distance(v, cfg.desired_distance), turn_out_distance(cfg) + v * t_steer)
+    return max(cfg.front_turn.trigger_distance(v, cfg.desired_distance),
+               turn_out_distance(cfg) + steer_travel(v, t_steer, cfg))
+
+
+def steer_travel(speed: float, t_steer: float, cfg: FollowerConfig) -> float:
+    """s_steer [m]: the distance driven in t_steer [s] from speed [m/s] while the law's speed command (the
+    configured velocity) is reached at the vehicle's max_accel: a car that starts the turn slow (after a stop)
+    is at speed before its wheels are at full lock (v t_steer would under-count it)."""
+    v_top = max(speed, cfg.velocity)
+    a = cfg.vehicle.max_accel
+    t_acc = min(t_steer, (v_top - speed) / a) if a > 0.0 else 0.0
+    return speed * t_acc + 0.5 * a * t_acc * t_acc + v_top * (t_steer - t_acc)
 
 
 def front_turn_triggered(scan: Scan, speed: float, cfg: FollowerConfig) -> bool:
@@ -137,4 +166,22 @@ def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
     else:
         delta, _ = pd_steering(wall, speed, cfg)
         v, source = cfg.velocity, "pd"
-    return delta, min(v, free_speed(scan, delta, cfg, steering_now)), source
+    v_free = free_speed(scan, delta, cfg, steering_now)
+    if v > 0.0 and not v_free > 0.0:
+        delta, v_free = free_arc(scan, delta, cfg, steering_now)
+    return delta, min(v, v_free), source
+
+
+def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None
+             ) -> tuple[float, float]:
+    """(steering [rad], speed [m/s]) when the law's steering has no free arc (v_free = 0): the candidate nearest
+    to it, of FREE_ARC_CANDIDATES spread over the steering range, whose own arc the safety monitor lets the car
+    drive on (v_free > 0 with the wheels already there), and its speed from the wheels' angle now (0 while the
+    zone between them is blocked: the wheels turn first, the car moves once they are there); none free: the
+    law's steering and 0 (stand)."""
+    dmax = cfg.vehicle.max_steering_angle
+    cands = np.linspace(-dmax, dmax, FREE_ARC_CANDIDATES)
+    for c in cands[np.argsort(np.abs(cands - steering), kind="stable")]:
+        if free_speed(scan, float(c), cfg) > 0.0:
+            return float(c), free_speed(scan, float(c), cfg, steering_now)
+    return steering, 0.0

@@ -129,3 +129,88 @@ def test_the_front_turn_starts_where_a_full_lock_turn_still_clears_the_zone():
     wall = fit_side_wall(scan, -1, 0.25, cfg.perception)
     _, _, source = seed_law(scan, wall, 0.5, cfg)
     assert source == "front_turn"
+
+
+def _segment_ranges(angles, p, q):
+    """Range [m] along each beam from the LiDAR to the segment p-q (laser frame; inf: the beam misses it)."""
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    e = q - p
+    den = -d[:, 0] * e[1] + d[:, 1] * e[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (-p[0] * e[1] + p[1] * e[0]) / den
+        u = (d[:, 0] * p[1] - d[:, 1] * p[0]) / den
+    return np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
+
+
+def test_a_law_whose_arc_is_blocked_takes_the_nearest_free_arc_wheels_first():
+    """A wall 0.25 m on the right and a wall piece across the right half of the lane 0.125 m before the bumper:
+    the PD's arc (straight) is blocked (v_free = 0: it stood there for ever), arcs to the left are free. The law
+    turns to the nearest free candidate, at speed 0 while the zone between the wheels' angle and it is blocked,
+    and drives once the wheels are there."""
+    from mpc_wall.controllers import FREE_ARC_CANDIDATES
+
+    cfg = FollowerConfig(side=-1, velocity=1.0, desired_distance=0.25, controller="pd",
+                         front_turn=FrontTurnConfig(enabled=False))
+    angles, a0, inc = beam_angles(1081)
+    ranges = np.minimum(ray_to_line(angles, 0.0, -1.0, 0.25), _segment_ranges(angles, (0.4, -0.8), (0.4, -0.1)))
+    scan = parse_scan(ranges, a0, inc)
+    wall = fit_side_wall(scan, -1, 0.25, cfg.perception)
+    assert wall.valid
+    from mpc_wall.controllers import pd_steering
+    law, _ = pd_steering(wall, 0.0, cfg)
+    assert free_speed(scan, law, cfg) == 0.0  # the law alone would stand for ever
+    delta, v, source = seed_law(scan, wall, 0.0, cfg, steering_now=law)
+    assert source == "pd"
+    assert delta > law and v == 0.0  # turn the wheels first: the zone between law and delta is blocked
+    assert free_speed(scan, delta, cfg) > 0.0
+    cands = np.linspace(-CAR.max_steering_angle, CAR.max_steering_angle, FREE_ARC_CANDIDATES)
+    nearer = cands[np.abs(cands - law) < abs(delta - law) - 1e-12]
+    assert all(free_speed(scan, float(c), cfg) == 0.0 for c in nearer)  # it is the nearest free one
+    delta2, v2, _ = seed_law(scan, wall, 0.0, cfg, steering_now=delta)  # the next scan, wheels there
+    assert delta2 == delta and v2 > 0.0
+    # the safety monitor, at rest with the wheels at delta, releases that command
+    mon = SafetyMonitor(CAR, cfg.safety)
+    verdicts = [mon.check(ranges, angles, 0.0, 0.025 * k, steering=delta, command_speed=v2, scan_time=0.025)
+                for k in range(20)]
+    assert not verdicts[-1].stop
+
+
+def test_with_no_free_arc_at_all_the_law_stands_on_its_own_steering():
+    cfg = FollowerConfig(side=-1, velocity=1.0, desired_distance=0.25, controller="pd",
+                         front_turn=FrontTurnConfig(enabled=False))
+    scan, _ = _scan(0.25, 0.3)  # a wall across the lane 0.3 m ahead of the LiDAR
+    wall = fit_side_wall(scan, -1, 0.25, cfg.perception)
+    from mpc_wall.controllers import free_arc, pd_steering
+    law, _ = pd_steering(wall, 0.0, cfg)
+    assert free_arc(scan, law, cfg, law) == (law, 0.0)
+    delta, v, _ = seed_law(scan, wall, 0.0, cfg, steering_now=law)
+    assert (delta, v) == (law, 0.0)
+
+
+def test_the_front_turn_counts_the_distance_driven_while_speeding_up():
+    """From rest the trigger adds the distance driven while the wheels reach full lock and the car speeds up to
+    the law's velocity (not 0 t_steer); at the velocity it is v t_steer."""
+    from mpc_wall.controllers import front_turn_distance, steer_travel, turn_out_distance
+
+    cfg = FollowerConfig(side=-1, velocity=2.0, desired_distance=0.25, controller="pd")
+    t_steer = CAR.max_steering_angle / CAR.max_steering_rate + CAR.steering_time_constant
+    a = CAR.max_accel
+    t_acc = min(t_steer, 2.0 / a)
+    assert steer_travel(0.0, t_steer, cfg) == pytest.approx(0.5 * a * t_acc ** 2 + 2.0 * (t_steer - t_acc))
+    assert steer_travel(2.0, t_steer, cfg) == pytest.approx(2.0 * t_steer)
+    assert steer_travel(3.0, t_steer, cfg) == pytest.approx(3.0 * t_steer)  # faster than the law: no slowing counted
+    assert front_turn_distance(0.0, cfg) >= turn_out_distance(cfg) + steer_travel(0.0, t_steer, cfg) - 1e-12
+    assert front_turn_distance(0.0, cfg) > turn_out_distance(cfg)  # v t_steer counted 0 from rest
+
+
+@pytest.mark.parametrize("name", ["grid_d0.25_v1.0", "grid_d0.25_v2.0"])
+def test_the_pd_finishes_the_tight_grid_corners_under_the_fault_campaign(name):
+    """Issue 13's campaign, d = 0.25 m: before, the PD ended nose-in and held (v1.0: its front turn, started after a
+    stop at 0.13 m/s, counted 0.13 t_steer of travel while it sped up to 1 m/s; v2.0: stopped beside the corner with
+    the wheels on an arc the monitor blocks, full lock free)."""
+    from mpc_wall.sim.campaign import run_fault_task
+
+    row = run_fault_task((name, "pd", 0))
+    assert row["end_reason"] == "finished", row.get("timeout_mode")
+    assert not row["collision"] and row["unsafe_commands"] == 0
