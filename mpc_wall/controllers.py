@@ -41,18 +41,26 @@ after a stop close to it, a full-lock arc along a corner) is held for ever; capp
 it drives on at the speed the clearance allows, as the MPC's speed bound and the
 pure pursuit's do.
 
-Free arc: where the law's own steering has no free arc (v_free = 0: a car at rest with
+Free arc, after a wait (the "wait for an obstacle" state): where the law follows a wall
+(PD or front turn) and its own steering has no free arc (v_free = 0: a car at rest with
 the wheels on an arc into a wall beside or ahead of it stood there for ever, though
-another arc was free), the steering is the nearest of FREE_ARC_CANDIDATES angles over
-the steering range whose own arc has v_free > 0, its speed v_free from the wheels' angle
-now (0 while the band between the two is blocked: the wheels turn first, at rest). The
-command is thus the law's projected onto the arcs the safety monitor lets the car drive
-on. No arc free at all: the law's steering at speed 0 (a forward-only car cannot leave).
+another arc was free), the car first waits FREE_ARC_WAIT with the law's steering at
+speed 0 (someone crossing in front has passed by then; taking the free arc at once drove
+the pure pursuit's fallback round people at speed, into some of them: 6 new collisions on
+the generalisation suite). Still blocked, the steering is the nearest of
+FREE_ARC_CANDIDATES angles over the steering range whose own arc has v_free > 0, at
+speed min(V, FREE_ARC_SPEED, v_free from the wheels' angle now) (0 while the band between
+the two is blocked: the wheels turn first, at rest), until the law's own arc is free
+again. The command is thus the law's projected onto the arcs the safety monitor lets the
+car drive on. No arc free at all: the law's steering at speed 0 (a forward-only car
+cannot leave). Seeking ("no_wall") never takes a free arc: round a blocked seek arc it
+drove in circles in the open (7 runs of the suite).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,6 +72,11 @@ from mpc_wall.safety.monitor import zone_clearance
 
 #: steering angles tried, evenly over [-max_steering_angle, max_steering_angle], when the law's has no free arc [-]
 FREE_ARC_CANDIDATES = 17
+#: the law's arc must have been blocked this long before a free arc is taken: someone crossing or stepping out in
+#: front of the car has passed by then, a wall has not [s]
+FREE_ARC_WAIT = 2.0
+#: the speed cap on a free arc: it passes close to what blocked the law's arc (a walking pace) [m/s]
+FREE_ARC_SPEED = 0.5
 
 
 def clip_steering(delta: float, limit: float) -> float:
@@ -149,14 +162,17 @@ def free_speed(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: f
 
 
 def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
-             steering_now: float | None = None) -> tuple[float, float, str]:
+             steering_now: float | None = None, wait: ArcWait | None = None,
+             stamp: float = math.nan) -> tuple[float, float, str]:
     """The seed's wall follower as one law -> (steering [rad], speed [m/s], "pd" | "front_turn" | "no_wall").
 
     No trustworthy wall on the followed side: seek it (the front turn would steer away from it at the
     far wall of a corridor that bends). A wall and a point close ahead: front turn. Else the PD.
     The speed is capped by the safety monitor's front zone on the command's arcs, from steering_now [rad] (the
     last command, when given; the monitor's estimate of the wheels lags it at the servo's rate) (module
-    docstring). The PD controller uses it, and the MPC falls back to it.
+    docstring). With a wall, a law arc blocked for FREE_ARC_WAIT (timed by `wait` at the scan's `stamp` [s];
+    without `wait` it never is) takes the nearest free arc at up to FREE_ARC_SPEED (module docstring). The PD
+    controller uses it, the pure pursuit without a path, and the MPC falls back to it.
     """
     if not wall.valid:
         delta, v = seek_command(cfg)
@@ -167,9 +183,34 @@ def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
         delta, _ = pd_steering(wall, speed, cfg)
         v, source = cfg.velocity, "pd"
     v_free = free_speed(scan, delta, cfg, steering_now)
-    if v > 0.0 and not v_free > 0.0:
+    blocked = source != "no_wall" and v > 0.0 and not v_free > 0.0
+    waited = wait.update(stamp, blocked) if wait is not None else 0.0
+    if blocked and waited >= FREE_ARC_WAIT:
         delta, v_free = free_arc(scan, delta, cfg, steering_now)
+        v = min(v, FREE_ARC_SPEED)
     return delta, min(v, v_free), source
+
+
+@dataclass
+class ArcWait:
+    """The "wait for an obstacle" timer of the seed's law: since when [s] (a scan stamp) the law's own arc has
+    been blocked (nan: it is not). Owned by the caller of `seed_law` (one per follower / law), cleared when
+    another law answers."""
+
+    since: float = math.nan
+
+    def update(self, stamp: float, blocked: bool) -> float:
+        """How long [s] the arc has been blocked, with this scan; 0 when it is not, on the first blocked scan, or
+        when the stamp is not a finite time that moved forwards (the wait then starts again)."""
+        if not blocked or not math.isfinite(stamp):
+            self.since = math.nan
+            return 0.0
+        if not math.isfinite(self.since) or stamp < self.since:
+            self.since = stamp
+        return stamp - self.since
+
+    def clear(self) -> None:
+        self.since = math.nan
 
 
 def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None

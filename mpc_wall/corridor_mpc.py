@@ -86,7 +86,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg
@@ -94,7 +94,7 @@ import scipy.sparse as sp
 
 from mpc_wall.command import DriveCommand, Percept
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import bounded, clip_steering, free_speed, seed_law
+from mpc_wall.controllers import ArcWait, bounded, clip_steering, free_speed, seed_law
 from mpc_wall.qp import (
     IACC,
     IDL,
@@ -608,6 +608,7 @@ class _Memory:
     lost: int = 0  # consecutive scans without a usable path
     fallback_plan: MPCPlan | None = None
     fallback_age: float = 0.0
+    arc_wait: ArcWait = field(default_factory=ArcWait)  # the seed law's wait for an obstacle (its fallback)
 
 
 class CorridorMPC:
@@ -675,7 +676,8 @@ class CorridorMPC:
             if held is not None:
                 return self._emit(held)
             mem.fallback_plan = None
-            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering,
+                                        wait=mem.arc_wait, stamp=p.stamp)
             self._forget_plan()
             return self._emit(DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front))
         mem.lost = 0
@@ -689,6 +691,7 @@ class CorridorMPC:
         plan = self._solve_checked(x0, U, ref, y_warm)
         if plan is not None:
             mem.failures = 0
+            mem.arc_wait.clear()
             self.last_plan = mem.plan = mem.fallback_plan = plan
             mem.fallback_age = 0.0
             # the command holds until the next scan: the plan's steering then (the model's initial steering next
@@ -836,7 +839,8 @@ class CorridorMPC:
             return held
         mem.fallback_plan = None
         if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
-            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
+            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering,
+                                   wait=mem.arc_wait, stamp=p.stamp)
             return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
         return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
                             error, p.wall, p.front, st, it)

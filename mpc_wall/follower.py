@@ -25,7 +25,7 @@ import numpy as np
 
 from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-exported (public API)
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import bounded, clip_steering, seed_law
+from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law
 from mpc_wall.models.bicycle import arc_step
 from mpc_wall.models.lidar import ScanError, parse_scan
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
@@ -67,6 +67,7 @@ class WallFollower:
         elif mpc_backend is not None:
             raise ValueError(f"WallFollower: mpc_backend given but controller is not one of {_QP_LAWS}")
         self._last_steering = 0.0
+        self._arc_wait = ArcWait()  # the seed law's wait for an obstacle (PD, and the pure pursuit without a path)
         self._prev_wall: WallEstimate | None = None
         self._prev_stamp = math.nan
         self._v_est = 0.0          # speed estimate [m/s] when step gets no measured speed (a car starts at rest)
@@ -120,6 +121,7 @@ class WallFollower:
     def reset(self) -> None:
         """Forget the controller's memory (warm starts, fallback counters, the speed estimate)."""
         self._last_steering = 0.0
+        self._arc_wait.clear()
         self._prev_wall = None
         self._prev_stamp = math.nan
         self._v_est = 0.0
@@ -202,7 +204,8 @@ class WallFollower:
 
     # -- laws -------------------------------------------------------------
     def _pd_command(self, p: Percept) -> DriveCommand:
-        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config, steering_now=self._last_steering)
+        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config, steering_now=self._last_steering,
+                                    wait=self._arc_wait, stamp=p.stamp)
         error = p.wall.distance - self.config.desired_distance if p.wall.valid else math.nan
         return DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front)
 
@@ -213,9 +216,11 @@ class WallFollower:
         path = reference_path(p.scan, cfg.side, cfg.desired_distance, cfg.vehicle, cfg.reference,
                               stopping=cfg.safety.stopping, velocity=cfg.velocity)
         if not path.valid:
-            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self._last_steering)
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self._last_steering,
+                                        wait=self._arc_wait, stamp=p.stamp)
             return DriveCommand(delta, v, "pp_no_path" if source == "pd" else source, p.stamp, error, p.wall,
                                 p.front)
+        self._arc_wait.clear()
         pc = pursue(path, p.speed, cfg, p.scan)
         veh = cfg.vehicle
         return DriveCommand(pc.steering_angle, pc.speed, "pp", p.stamp, error, p.wall, p.front,

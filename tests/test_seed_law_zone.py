@@ -143,13 +143,9 @@ def _segment_ranges(angles, p, q):
     return np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
 
 
-def test_a_law_whose_arc_is_blocked_takes_the_nearest_free_arc_wheels_first():
-    """A wall 0.25 m on the right and a wall piece across the right half of the lane 0.125 m before the bumper:
-    the PD's arc (straight) is blocked (v_free = 0: it stood there for ever), arcs to the left are free. The law
-    turns to the nearest free candidate, at speed 0 while the zone between the wheels' angle and it is blocked,
-    and drives once the wheels are there."""
-    from mpc_wall.controllers import FREE_ARC_CANDIDATES
-
+def _blocked_lane():
+    """A wall 0.25 m on the right and a wall piece across the right half of the lane 0.125 m before the bumper: the
+    PD's arc (straight on) is blocked, arcs to the left are free."""
     cfg = FollowerConfig(side=-1, velocity=1.0, desired_distance=0.25, controller="pd",
                          front_turn=FrontTurnConfig(enabled=False))
     angles, a0, inc = beam_angles(1081)
@@ -157,35 +153,77 @@ def test_a_law_whose_arc_is_blocked_takes_the_nearest_free_arc_wheels_first():
     scan = parse_scan(ranges, a0, inc)
     wall = fit_side_wall(scan, -1, 0.25, cfg.perception)
     assert wall.valid
-    from mpc_wall.controllers import pd_steering
+    return cfg, scan, wall, ranges, angles
+
+
+def test_a_law_whose_arc_is_blocked_waits_then_takes_the_nearest_free_arc_wheels_first():
+    """The law's arc blocked (v_free = 0: it stood there for ever): it waits FREE_ARC_WAIT at speed 0 on its own
+    steering (someone crossing has passed by then), then turns to the nearest free candidate, at speed 0 while the
+    zone between the wheels' angle and it is blocked, and drives at up to FREE_ARC_SPEED once the wheels are there;
+    the safety monitor releases that command at rest."""
+    from mpc_wall.controllers import FREE_ARC_CANDIDATES, FREE_ARC_SPEED, FREE_ARC_WAIT, ArcWait, pd_steering
+
+    cfg, scan, wall, ranges, angles = _blocked_lane()
     law, _ = pd_steering(wall, 0.0, cfg)
     assert free_speed(scan, law, cfg) == 0.0  # the law alone would stand for ever
-    delta, v, source = seed_law(scan, wall, 0.0, cfg, steering_now=law)
+    wait = ArcWait()
+    for t in (0.0, 1.0, FREE_ARC_WAIT - 0.025):  # waiting: the law's own steering, at rest
+        assert seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=t) == (law, 0.0, "pd")
+    assert seed_law(scan, wall, 0.0, cfg, steering_now=law) == (law, 0.0, "pd")  # without a timer: never
+    delta, v, source = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=FREE_ARC_WAIT)
     assert source == "pd"
     assert delta > law and v == 0.0  # turn the wheels first: the zone between law and delta is blocked
     assert free_speed(scan, delta, cfg) > 0.0
     cands = np.linspace(-CAR.max_steering_angle, CAR.max_steering_angle, FREE_ARC_CANDIDATES)
     nearer = cands[np.abs(cands - law) < abs(delta - law) - 1e-12]
     assert all(free_speed(scan, float(c), cfg) == 0.0 for c in nearer)  # it is the nearest free one
-    delta2, v2, _ = seed_law(scan, wall, 0.0, cfg, steering_now=delta)  # the next scan, wheels there
-    assert delta2 == delta and v2 > 0.0
-    # the safety monitor, at rest with the wheels at delta, releases that command
+    delta2, v2, _ = seed_law(scan, wall, 0.0, cfg, steering_now=delta, wait=wait, stamp=FREE_ARC_WAIT + 0.025)
+    assert delta2 == delta and 0.0 < v2 <= FREE_ARC_SPEED  # the next scan, wheels there: a walking pace
     mon = SafetyMonitor(CAR, cfg.safety)
     verdicts = [mon.check(ranges, angles, 0.0, 0.025 * k, steering=delta, command_speed=v2, scan_time=0.025)
                 for k in range(20)]
     assert not verdicts[-1].stop
 
 
+def test_the_wait_restarts_when_the_arc_frees_or_time_runs_backwards():
+    from mpc_wall.controllers import ArcWait
+
+    w = ArcWait()
+    assert w.update(1.0, True) == 0.0 and w.update(2.5, True) == 1.5
+    assert w.update(3.0, False) == 0.0 and w.update(3.5, True) == 0.0  # freed: the wait starts again
+    assert w.update(3.0, True) == 0.0 and w.update(4.0, True) == 1.0   # stamps backwards: from the new one
+    assert w.update(math.nan, True) == 0.0 and w.update(5.0, True) == 0.0  # no time: no wait counted
+    w.clear()
+    assert math.isnan(w.since)
+
+
+def test_seeking_never_takes_a_free_arc():
+    """Without a wall the law seeks; round a blocked seek arc a free arc drove the car in circles in the open."""
+    from mpc_wall.controllers import FREE_ARC_WAIT, ArcWait, seek_command
+    from mpc_wall.perception import WallEstimate
+
+    cfg, scan, _, _, _ = _blocked_lane()
+    seek, _ = seek_command(cfg)
+    assert free_speed(scan, seek, cfg) == 0.0
+    wait = ArcWait()
+    for t in (0.0, FREE_ARC_WAIT, 2 * FREE_ARC_WAIT):
+        delta, v, source = seed_law(scan, WallEstimate(valid=False, side=-1), 0.0, cfg, steering_now=seek, wait=wait, stamp=t)
+        assert (delta, v, source) == (seek, 0.0, "no_wall")
+
+
 def test_with_no_free_arc_at_all_the_law_stands_on_its_own_steering():
     cfg = FollowerConfig(side=-1, velocity=1.0, desired_distance=0.25, controller="pd",
                          front_turn=FrontTurnConfig(enabled=False))
+    from mpc_wall.controllers import FREE_ARC_WAIT, ArcWait
     scan, _ = _scan(0.25, 0.3)  # a wall across the lane 0.3 m ahead of the LiDAR
     wall = fit_side_wall(scan, -1, 0.25, cfg.perception)
     from mpc_wall.controllers import free_arc, pd_steering
     law, _ = pd_steering(wall, 0.0, cfg)
     assert free_arc(scan, law, cfg, law) == (law, 0.0)
-    delta, v, _ = seed_law(scan, wall, 0.0, cfg, steering_now=law)
-    assert (delta, v) == (law, 0.0)
+    wait = ArcWait()
+    for t in (0.0, FREE_ARC_WAIT, 2 * FREE_ARC_WAIT):
+        delta, v, _ = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=t)
+        assert (delta, v) == (law, 0.0)
 
 
 def test_the_front_turn_counts_the_distance_driven_while_speeding_up():
@@ -204,11 +242,11 @@ def test_the_front_turn_counts_the_distance_driven_while_speeding_up():
     assert front_turn_distance(0.0, cfg) > turn_out_distance(cfg)  # v t_steer counted 0 from rest
 
 
-@pytest.mark.parametrize("name", ["grid_d0.25_v1.0", "grid_d0.25_v2.0"])
+@pytest.mark.parametrize("name", ["grid_d0.25_v0.5", "grid_d0.25_v1.0"])
 def test_the_pd_finishes_the_tight_grid_corners_under_the_fault_campaign(name):
     """Issue 13's campaign, d = 0.25 m: before, the PD ended nose-in and held (v1.0: its front turn, started after a
-    stop at 0.13 m/s, counted 0.13 t_steer of travel while it sped up to 1 m/s; v2.0: stopped beside the corner with
-    the wheels on an arc the monitor blocks, full lock free)."""
+    stop at 0.13 m/s, counted 0.13 t_steer of travel while it sped up to 1 m/s; v0.5: stopped in the corner with
+    the wheels on an arc the monitor blocks, another arc free)."""
     from mpc_wall.sim.campaign import run_fault_task
 
     row = run_fault_task((name, "pd", 0))
