@@ -49,9 +49,13 @@ speed 0 (someone crossing in front has passed by then; taking the free arc at on
 the pure pursuit's fallback round people at speed, into some of them: 6 new collisions on
 the generalisation suite). Still blocked, the steering is the nearest of
 FREE_ARC_CANDIDATES angles over the steering range whose own arc has v_free > 0, at
-speed min(V, FREE_ARC_SPEED, v_free from the wheels' angle now) (0 while the band between
-the two is blocked: the wheels turn first, at rest), until the law's own arc is free
-again. The command is thus the law's projected onto the arcs the safety monitor lets the
+speed min(V, FREE_ARC_SPEED, v_free on the arcs from the last command), until the law's
+own arc is free again. On the first such scan that is 0 (the band between the law's
+steering and the candidate is blocked); the wheels lag the command, and until the safety
+monitor's estimate of them has reached the candidate its zone still spans the blocked
+arcs: the monitor stops (holds) the car at rest, and releases it there, ~0.3 s later on
+the MIT car. The wait is timed on the scans the law sees (ArcWait: a gap or another
+law's answer starts it again). The command is thus the law's projected onto the arcs the safety monitor lets the
 car drive on. No arc free at all: the law's steering at speed 0 (a forward-only car
 cannot leave). Seeking ("no_wall") never takes a free arc: round a blocked seek arc it
 drove in circles in the open (7 runs of the suite).
@@ -77,6 +81,9 @@ FREE_ARC_CANDIDATES = 17
 FREE_ARC_WAIT = 2.0
 #: the speed cap on a free arc: it passes close to what blocked the law's arc (a walking pace) [m/s]
 FREE_ARC_SPEED = 0.5
+#: a scan more than this after the previous one the wait was told of starts the wait again (a 5 Hz LiDAR's period
+#: is 0.2 s; lost scans, another law answering in between, are no evidence that the obstacle stayed) [s]
+ARC_WAIT_GAP = 0.5
 
 
 def clip_steering(delta: float, limit: float) -> float:
@@ -110,7 +117,7 @@ def turn_out_distance(cfg: FollowerConfig) -> float:
 
 
 def front_turn_distance(speed: float, cfg: FollowerConfig) -> float:
-    """D_ft [m] at the measured speed [m/s]: the seed's c_v v + c_d d, at least D_out + v t_steer."""
+    """D_ft [m] at the measured speed [m/s]: the seed's c_v v + c_d d, at least D_out + s_steer (module docstring)."""
     veh = cfg.vehicle
     v = abs(speed) if math.isfinite(speed) else 0.0
     t_steer = veh.max_steering_angle / veh.max_steering_rate + veh.steering_time_constant
@@ -194,32 +201,37 @@ def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
 @dataclass
 class ArcWait:
     """The "wait for an obstacle" timer of the seed's law: since when [s] (a scan stamp) the law's own arc has
-    been blocked (nan: it is not). Owned by the caller of `seed_law` (one per follower / law), cleared when
-    another law answers."""
+    been blocked (nan: it is not), and the stamp of the last scan it was told of [s]. Owned by the caller of
+    `seed_law` (one per follower / law), cleared when another law answers. Scans the law did not see (lost or
+    invalid ones, another law's answers, a jump in the stamps) are no evidence of a wait: a stamp more than
+    ARC_WAIT_GAP after the last one, or before it, starts the wait again."""
 
     since: float = math.nan
+    last: float = math.nan
 
     def update(self, stamp: float, blocked: bool) -> float:
-        """How long [s] the arc has been blocked, with this scan; 0 when it is not, on the first blocked scan, or
-        when the stamp is not a finite time that moved forwards (the wait then starts again)."""
+        """How long [s] the arc has been blocked, with this scan: 0 when it is not, when the stamp is not finite,
+        on the first blocked scan and on one after a gap (> ARC_WAIT_GAP) or backwards in time; a repeated stamp
+        adds nothing."""
+        last, self.last = self.last, stamp
         if not blocked or not math.isfinite(stamp):
             self.since = math.nan
             return 0.0
-        if not math.isfinite(self.since) or stamp < self.since:
+        if not (math.isfinite(self.since) and math.isfinite(last) and 0.0 <= stamp - last <= ARC_WAIT_GAP):
             self.since = stamp
         return stamp - self.since
 
     def clear(self) -> None:
-        self.since = math.nan
+        self.since = self.last = math.nan
 
 
 def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None
              ) -> tuple[float, float]:
     """(steering [rad], speed [m/s]) when the law's steering has no free arc (v_free = 0): the candidate nearest
     to it, of FREE_ARC_CANDIDATES spread over the steering range, whose own arc the safety monitor lets the car
-    drive on (v_free > 0 with the wheels already there), and its speed from the wheels' angle now (0 while the
-    zone between them is blocked: the wheels turn first, the car moves once they are there); none free: the
-    law's steering and 0 (stand)."""
+    drive on (v_free > 0 with the wheels already there), and its speed on the arcs from steering_now [rad] (the
+    last command) to it (0 while the band between them is blocked; the monitor holds the car at rest until its
+    estimate of the wheels is there); none free: the law's steering and 0 (stand)."""
     dmax = cfg.vehicle.max_steering_angle
     cands = np.linspace(-dmax, dmax, FREE_ARC_CANDIDATES)
     for c in cands[np.argsort(np.abs(cands - steering), kind="stable")]:

@@ -167,8 +167,8 @@ def test_a_law_whose_arc_is_blocked_waits_then_takes_the_nearest_free_arc_wheels
     law, _ = pd_steering(wall, 0.0, cfg)
     assert free_speed(scan, law, cfg) == 0.0  # the law alone would stand for ever
     wait = ArcWait()
-    for t in (0.0, 1.0, FREE_ARC_WAIT - 0.025):  # waiting: the law's own steering, at rest
-        assert seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=t) == (law, 0.0, "pd")
+    for k in range(int(round(FREE_ARC_WAIT / 0.025))):  # waiting, 40 Hz scans: the law's own steering, at rest
+        assert seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=0.025 * k) == (law, 0.0, "pd")
     assert seed_law(scan, wall, 0.0, cfg, steering_now=law) == (law, 0.0, "pd")  # without a timer: never
     delta, v, source = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=FREE_ARC_WAIT)
     assert source == "pd"
@@ -185,16 +185,53 @@ def test_a_law_whose_arc_is_blocked_waits_then_takes_the_nearest_free_arc_wheels
     assert not verdicts[-1].stop
 
 
-def test_the_wait_restarts_when_the_arc_frees_or_time_runs_backwards():
-    from mpc_wall.controllers import ArcWait
+def test_the_wait_restarts_when_the_arc_frees_after_a_gap_or_when_time_runs_backwards():
+    from mpc_wall.controllers import ARC_WAIT_GAP, ArcWait
 
     w = ArcWait()
-    assert w.update(1.0, True) == 0.0 and w.update(2.5, True) == 1.5
-    assert w.update(3.0, False) == 0.0 and w.update(3.5, True) == 0.0  # freed: the wait starts again
-    assert w.update(3.0, True) == 0.0 and w.update(4.0, True) == 1.0   # stamps backwards: from the new one
-    assert w.update(math.nan, True) == 0.0 and w.update(5.0, True) == 0.0  # no time: no wait counted
+    t = [0.1 * k for k in range(30)]
+    assert w.update(t[0], True) == 0.0
+    assert [round(w.update(x, True), 6) for x in t[1:16]] == [round(x, 6) for x in t[1:16]]
+    assert w.update(t[15], True) == pytest.approx(1.5)   # a repeated stamp adds nothing
+    assert w.update(t[16], False) == 0.0 and w.update(t[17], True) == 0.0  # freed: the wait starts again
+    assert w.update(t[18], True) == pytest.approx(0.1)
+    assert w.update(t[18] + ARC_WAIT_GAP + 0.05, True) == 0.0  # scans the law did not see: no evidence, again
+    assert w.update(1.5, True) == 0.0 and w.update(1.6, True) == pytest.approx(0.1)  # backwards: from there
+    assert w.update(math.nan, True) == 0.0 and w.update(1.7, True) == 0.0  # no time: no wait counted
     w.clear()
-    assert math.isnan(w.since)
+    assert math.isnan(w.since) and math.isnan(w.last)
+
+
+def test_the_follower_does_not_take_a_free_arc_after_a_scan_outage():
+    """Blocked for 0.2 s, then 2.3 s without usable scans (no returns): the follower's first blocked scan after it
+    waits again (someone may have stepped in front meanwhile), and takes the free arc only FREE_ARC_WAIT later."""
+    from mpc_wall import WallFollower
+    from mpc_wall.controllers import FREE_ARC_WAIT
+
+    cfg, scan, wall, ranges, angles = _blocked_lane()
+    f = WallFollower(cfg)
+    a0, inc = float(angles[0]), float(angles[1] - angles[0])
+    steer = []
+    t = 0.0
+    for _ in range(9):  # 0 .. 0.2 s blocked
+        steer.append(f.step(ranges, a0, inc, t, speed=0.0).steering_angle)
+        t += 0.025
+    law = steer[0]
+    assert all(s == law for s in steer)
+    while t < 2.5:  # no returns: the follower stands, the law does not see these scans
+        assert f.step(np.full_like(ranges, np.inf), a0, inc, t, speed=0.0).source == "no_returns"
+        t += 0.025
+    t0 = t
+    while t < t0 + FREE_ARC_WAIT - 0.05:
+        cmd = f.step(ranges, a0, inc, t, speed=0.0)
+        assert (cmd.steering_angle, cmd.speed) == (law, 0.0), t
+        t += 0.025
+    for _ in range(4):
+        cmd = f.step(ranges, a0, inc, t, speed=0.0)
+        t += 0.025
+    assert cmd.steering_angle > law  # waited again, then the free arc
+    f.reset()
+    assert math.isnan(f._arc_wait.since)
 
 
 def test_seeking_never_takes_a_free_arc():
@@ -206,8 +243,9 @@ def test_seeking_never_takes_a_free_arc():
     seek, _ = seek_command(cfg)
     assert free_speed(scan, seek, cfg) == 0.0
     wait = ArcWait()
-    for t in (0.0, FREE_ARC_WAIT, 2 * FREE_ARC_WAIT):
-        delta, v, source = seed_law(scan, WallEstimate(valid=False, side=-1), 0.0, cfg, steering_now=seek, wait=wait, stamp=t)
+    for k in range(int(round(2 * FREE_ARC_WAIT / 0.025)) + 1):
+        delta, v, source = seed_law(scan, WallEstimate(valid=False, side=-1), 0.0, cfg, steering_now=seek,
+                                    wait=wait, stamp=0.025 * k)
         assert (delta, v, source) == (seek, 0.0, "no_wall")
 
 
@@ -221,8 +259,8 @@ def test_with_no_free_arc_at_all_the_law_stands_on_its_own_steering():
     law, _ = pd_steering(wall, 0.0, cfg)
     assert free_arc(scan, law, cfg, law) == (law, 0.0)
     wait = ArcWait()
-    for t in (0.0, FREE_ARC_WAIT, 2 * FREE_ARC_WAIT):
-        delta, v, _ = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=t)
+    for k in range(int(round(2 * FREE_ARC_WAIT / 0.025)) + 1):
+        delta, v, _ = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=0.025 * k)
         assert (delta, v) == (law, 0.0)
 
 
