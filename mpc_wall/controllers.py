@@ -160,9 +160,16 @@ def seek_command(cfg: FollowerConfig) -> tuple[float, float]:
 def free_speed(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None) -> float:
     """v_free [m/s]: the fastest command on the arcs between steering_now and steering [rad] that the safety
     monitor's front zone neither stops nor holds (module docstring); inf when nothing is in the zone."""
-    veh, sc = cfg.vehicle, cfg.safety
+    veh = cfg.vehicle
     x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
-    c = zone_clearance(x, y, veh, sc, steering, steering_now)
+    return _zone_speed(x, y, steering, cfg, steering_now)
+
+
+def _zone_speed(x: np.ndarray, y: np.ndarray, steering: float, cfg: FollowerConfig,
+                steering_now: float | None = None) -> float:
+    """`free_speed` of rear-axle-frame points (x, y) [m] already taken from the scan."""
+    sc = cfg.safety
+    c = zone_clearance(x, y, cfg.vehicle, sc, steering, steering_now)
     if not math.isfinite(c):
         return math.inf
     return float(stop_speed(sc.stopping, c - sc.release_margin - cfg.corridor.arc_margin))
@@ -232,9 +239,10 @@ def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: flo
     drive on (v_free > 0 with the wheels already there), and its speed on the arcs from steering_now [rad] (the
     last command) to it (0 while the band between them is blocked; the monitor holds the car at rest until its
     estimate of the wheels is there); none free: the law's steering and 0 (stand)."""
-    dmax = cfg.vehicle.max_steering_angle
-    cands = np.linspace(-dmax, dmax, FREE_ARC_CANDIDATES)
+    veh = cfg.vehicle
+    x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)  # once, for every candidate
+    cands = np.linspace(-veh.max_steering_angle, veh.max_steering_angle, FREE_ARC_CANDIDATES)
     for c in cands[np.argsort(np.abs(cands - steering), kind="stable")]:
-        if free_speed(scan, float(c), cfg) > 0.0:
-            return float(c), free_speed(scan, float(c), cfg, steering_now)
+        if _zone_speed(x, y, float(c), cfg) > 0.0:
+            return float(c), _zone_speed(x, y, float(c), cfg, steering_now)
     return steering, 0.0
