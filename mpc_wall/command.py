@@ -15,7 +15,7 @@ from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import FrontWall, WallEstimate
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
-           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path")
+           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc")
 
 
 @dataclass(frozen=True)

@@ -41,24 +41,32 @@ after a stop close to it, a full-lock arc along a corner) is held for ever; capp
 it drives on at the speed the clearance allows, as the MPC's speed bound and the
 pure pursuit's do.
 
-Free arc, after a wait (the "wait for an obstacle" state): where the law follows a wall
-(PD or front turn) and its own steering has no free arc (v_free = 0: a car at rest with
-the wheels on an arc into a wall beside or ahead of it stood there for ever, though
-another arc was free), the car first waits FREE_ARC_WAIT with the law's steering at
-speed 0 (someone crossing in front has passed by then; taking the free arc at once drove
-the pure pursuit's fallback round people at speed, into some of them: 6 new collisions on
-the generalisation suite). Still blocked, the steering is the nearest of
-FREE_ARC_CANDIDATES angles over the steering range whose own arc has v_free > 0, at
-speed min(V, FREE_ARC_SPEED, v_free on the arcs from the last command), until the law's
-own arc is free again. On the first such scan that is 0 (the band between the law's
-steering and the candidate is blocked); the wheels lag the command, and until the safety
-monitor's estimate of them has reached the candidate its zone still spans the blocked
-arcs: the monitor stops (holds) the car at rest, and releases it there, ~0.3 s later on
-the MIT car. The wait is timed on the scans the law sees (ArcWait: a gap or another
-law's answer starts it again). The command is thus the law's projected onto the arcs the safety monitor lets the
-car drive on. No arc free at all: the law's steering at speed 0 (a forward-only car
-cannot leave). Seeking ("no_wall") never takes a free arc: round a blocked seek arc it
-drove in circles in the open (7 runs of the suite).
+Free arc, after a wait (the supervisor's "wait for an obstacle" state, `wait_for_arc`, applied by
+WallFollower to every law's answer: the PD, the front turn, the pure pursuit, the MPC and its fallbacks). A car
+whose law follows a wall or a path and that has driven less than STUCK_DISTANCE in FREE_ARC_WAIT is stuck: it
+stood with the wheels on an arc into a wall beside or ahead of it, though another arc was free (the PD), or its
+plan stood where its path led into a slanted wall, or dithered between stop and go (0.12 m/s one scan, 0 the
+next) without getting anywhere (the MPC). Judged on the commands or their arcs instead ("v_free = 0" on the
+law's own arc), a wait restarted on every scan where the MPC's jittering steering found 0.03 m/s of free arc,
+and the car never left. The wait first (someone crossing in front has passed by then; taking the free arc at once
+drove the pure pursuit's fallback round people at speed, into some of them: 6 new collisions on the
+generalisation suite); then the steering is the nearest of FREE_ARC_CANDIDATES angles over the steering range
+whose own arc lets the car drive at FREE_ARC_SPEED (else the nearest with any free speed), at speed min(V,
+FREE_ARC_SPEED, v_free on the arcs from the last command), reported "free_arc"; on the following scans the
+candidate nearest to the free arc itself (it is kept while it stays free), for FREE_ARC_DISTANCE, or until the
+law's own command moves at that pace on a free arc, or for at most FREE_ARC_WAIT (held on it by a stop: the
+law again, and after another wait a new arc); then the law answers and is watched again. A law that commands a
+walking pace on a free arc is never stuck (a car held at rest by a safety stop, a mux or teleop while its law
+asks to drive is not). On the first free-arc scan the speed is usually 0 (the band between the last command
+and the candidate is blocked); the wheels lag
+the command, and until the safety monitor's estimate of them has reached the candidate its zone still spans the
+blocked arcs: the monitor stops (holds) the car at rest, and releases it there, ~0.3 s later on the MIT car. The
+distance is integrated from the speed the follower plans from (measured, or estimated from what the drive was
+given: without odometry, a caller that does not report the applied speed (WallFollower.applied) makes a car
+held by a stop downstream look as if it moved, and it is then not judged stuck). One state per follower, whichever law answers (kept per law, a path that came and went scan to scan
+reset it); a scan gap (> ARC_WAIT_GAP), a stamp backwards, or a law that does not wait starts it again. No arc
+free at all: the law's command (a forward-only car cannot leave). Seeking ("no_wall") and the MPC's "stop" never
+take a free arc: round a blocked seek arc it drove in circles in the open (7 runs of the suite).
 """
 
 from __future__ import annotations
@@ -74,15 +82,22 @@ from mpc_wall.perception import WallEstimate, sector_slice
 from mpc_wall.reference import stop_speed
 from mpc_wall.safety.monitor import zone_clearance
 
-#: steering angles tried, evenly over [-max_steering_angle, max_steering_angle], when the law's has no free arc [-]
+#: steering angles tried, evenly over [-max_steering_angle, max_steering_angle], when the car is stuck [-]
 FREE_ARC_CANDIDATES = 17
-#: the law's arc must have been blocked this long before a free arc is taken: someone crossing or stepping out in
-#: front of the car has passed by then, a wall has not [s]
+#: the car must have got nowhere (< STUCK_DISTANCE) this long before a free arc is taken: someone crossing or
+#: stepping out in front of the car has passed by then, a wall has not; a free arc held this long ends [s]
 FREE_ARC_WAIT = 2.0
-#: the speed cap on a free arc: it passes close to what blocked the law's arc (a walking pace) [m/s]
+#: the speed cap on a free arc: it passes close to what blocked the law's arc (a walking pace); a law's own arc
+#: with a free speed below it is short [m/s]
 FREE_ARC_SPEED = 0.5
+#: a waiting law's car that has driven less than this in FREE_ARC_WAIT is stuck (it stood, or dithered between
+#: stop and go without getting anywhere) [m]
+STUCK_DISTANCE = 0.1
+#: the free arc is driven this far (one body length), or until the law's own command moves at a walking pace on a
+#: free arc, before the law answers again [m]
+FREE_ARC_DISTANCE = 0.5
 #: a scan more than this after the previous one the wait was told of starts the wait again (a 5 Hz LiDAR's period
-#: is 0.2 s; lost scans, another law answering in between, are no evidence that the obstacle stayed) [s]
+#: is 0.2 s; lost or invalid scans are no evidence that the obstacle stayed) [s]
 ARC_WAIT_GAP = 0.5
 
 
@@ -176,17 +191,15 @@ def _zone_speed(x: np.ndarray, y: np.ndarray, steering: float, cfg: FollowerConf
 
 
 def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
-             steering_now: float | None = None, wait: ArcWait | None = None,
-             stamp: float = math.nan) -> tuple[float, float, str]:
+             steering_now: float | None = None) -> tuple[float, float, str]:
     """The seed's wall follower as one law -> (steering [rad], speed [m/s], "pd" | "front_turn" | "no_wall").
 
     No trustworthy wall on the followed side: seek it (the front turn would steer away from it at the
     far wall of a corridor that bends). A wall and a point close ahead: front turn. Else the PD.
     The speed is capped by the safety monitor's front zone on the command's arcs, from steering_now [rad] (the
     last command, when given; the monitor's estimate of the wheels lags it at the servo's rate) (module
-    docstring). With a wall, a law arc blocked for FREE_ARC_WAIT (timed by `wait` at the scan's `stamp` [s];
-    without `wait` it never is) takes the nearest free arc at up to FREE_ARC_SPEED (module docstring). The PD
-    controller uses it, the pure pursuit without a path, and the MPC falls back to it.
+    docstring); a blocked arc answers speed 0 (WallFollower's `wait_for_arc` then waits, then takes a free arc).
+    The PD controller uses it, the pure pursuit without a path, and the MPC falls back to it.
     """
     if not wall.valid:
         delta, v = seek_command(cfg)
@@ -196,53 +209,107 @@ def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
     else:
         delta, _ = pd_steering(wall, speed, cfg)
         v, source = cfg.velocity, "pd"
-    v_free = free_speed(scan, delta, cfg, steering_now)
-    blocked = source != "no_wall" and v > 0.0 and not v_free > 0.0
-    waited = wait.update(stamp, blocked) if wait is not None else 0.0
-    if blocked and waited >= FREE_ARC_WAIT:
-        delta, v_free = free_arc(scan, delta, cfg, steering_now)
-        v = min(v, FREE_ARC_SPEED)
-    return delta, min(v, v_free), source
+    return delta, min(v, free_speed(scan, delta, cfg, steering_now)), source
+
+
+#: the command sources whose standing on a blocked arc the supervisor times and then steers out of (module
+#: docstring): not seeking ("no_wall") nor the MPC's "stop" (its solver keeps failing: when in doubt, stand)
+WAITING_SOURCES = ("pd", "front_turn", "mpc", "mpc_shifted", "pd_fallback", "pp", "pp_no_path")
+
+
+def wait_for_arc(scan: Scan, steering: float, speed: float, source: str, cfg: FollowerConfig,
+                 steering_now: float, wait: ArcWait, stamp: float, speed_now: float) -> tuple[float, float] | None:
+    """The supervisor's "wait for an obstacle" state (module docstring) for one law's answer (steering [rad],
+    speed [m/s], source), the wheels commanded at steering_now [rad], the car at speed_now [m/s] (measured or
+    estimated), timed by `wait` at the scan's stamp [s]: (steering, speed) of the free arc, or None (the law's
+    answer: it is not a waiting law, it moves on a free arc, the car has moved on, it is still waiting, there is
+    no time to judge by (a stamp that is not finite), or no arc is free at all)."""
+    walk = min(FREE_ARC_SPEED, cfg.velocity)
+    waiting = source in WAITING_SOURCES and walk > 0.0
+    moved = wait.update(stamp, waiting, speed_now)
+    if not (waiting and math.isfinite(wait.since)):
+        return None  # not a waiting law, or no time / speed to judge by: nothing is counted
+    if wait.freeing:
+        if moved >= FREE_ARC_DISTANCE or not stamp - wait.since < FREE_ARC_WAIT or _moves(scan, steering, speed, cfg,
+                                                                                           steering_now, walk):
+            wait.restart(stamp)  # done (or held on it as long as the wait: the law again, a new arc next time)
+            return None
+        delta, v_free = free_arc(scan, steering_now, cfg, steering_now)  # the arc it is on, while still free
+    elif moved >= STUCK_DISTANCE:
+        wait.restart(stamp)  # it is getting somewhere
+        return None
+    elif not stamp - wait.since >= FREE_ARC_WAIT:
+        return None
+    elif _moves(scan, steering, speed, cfg, steering_now, walk):
+        wait.restart(stamp)  # the law moves on a free arc (a car held at rest by a stop or a mux is not stuck)
+        return None
+    else:
+        wait.restart(stamp)
+        wait.freeing = True  # stuck: from here the free arc, for up to FREE_ARC_DISTANCE or FREE_ARC_WAIT
+        delta, v_free = free_arc(scan, steering, cfg, steering_now)  # the nearest to the law's steering
+    if not v_free > 0.0 and _zone_speed(*scan.rear_axle_points(cfg.vehicle.lidar_x, cfg.vehicle.lidar_y),
+                                        delta, cfg) <= 0.0:
+        return None  # no arc free at all: stand (and look again next scan)
+    return delta, min(walk, v_free)
+
+
+def _moves(scan: Scan, steering: float, speed: float, cfg: FollowerConfig, steering_now: float, walk: float) -> bool:
+    """The law's command moves at a walking pace `walk` [m/s] on an arc that lets it (not stuck, whatever holds
+    the car)."""
+    return speed >= walk and free_speed(scan, steering, cfg, steering_now) >= walk
 
 
 @dataclass
 class ArcWait:
-    """The "wait for an obstacle" timer of the seed's law: since when [s] (a scan stamp) the law's own arc has
-    been blocked (nan: it is not), and the stamp of the last scan it was told of [s]. Owned by the caller of
-    `seed_law` (one per follower / law), cleared when another law answers. Scans the law did not see (lost or
-    invalid ones, another law's answers, a jump in the stamps) are no evidence of a wait: a stamp more than
-    ARC_WAIT_GAP after the last one, or before it, starts the wait again."""
+    """The supervisor's "wait for an obstacle" state (`wait_for_arc`), one per WallFollower whichever law
+    answers: since when [s] (a scan stamp) it watches, the distance [m] the car has driven since (|speed_now| dt
+    between the scans), whether it drives the free arc (`freeing`), and the stamp of the last scan [s]. Scans it
+    was not told of (lost or invalid ones, a jump in the stamps) are no evidence of a wait: a stamp more than
+    ARC_WAIT_GAP after the last one, before it, or not finite starts it again (watching, from 0)."""
 
     since: float = math.nan
+    moved: float = 0.0
+    freeing: bool = False
     last: float = math.nan
 
-    def update(self, stamp: float, blocked: bool) -> float:
-        """How long [s] the arc has been blocked, with this scan: 0 when it is not, when the stamp is not finite,
-        on the first blocked scan and on one after a gap (> ARC_WAIT_GAP) or backwards in time; a repeated stamp
+    def update(self, stamp: float, watching: bool, speed_now: float) -> float:
+        """Tell it of a scan: the distance [m] driven since the watch (or the free arc) began, with this scan.
+        Not watching (another law), a non-finite stamp or speed: it stops watching (0). The first watched scan,
+        and one after a gap (> ARC_WAIT_GAP) or backwards in time, starts the watch here (0); a repeated stamp
         adds nothing."""
         last, self.last = self.last, stamp
-        if not blocked or not math.isfinite(stamp):
-            self.since = math.nan
+        if not watching or not math.isfinite(stamp) or not math.isfinite(speed_now):
+            self.since, self.moved, self.freeing = math.nan, 0.0, False
             return 0.0
-        if not (math.isfinite(self.since) and math.isfinite(last) and 0.0 <= stamp - last <= ARC_WAIT_GAP):
-            self.since = stamp
-        return stamp - self.since
+        dt = stamp - last if math.isfinite(last) else math.nan
+        if not (math.isfinite(self.since) and 0.0 <= dt <= ARC_WAIT_GAP):
+            self.restart(stamp)
+            return 0.0
+        self.moved += abs(speed_now) * dt
+        return self.moved
+
+    def restart(self, stamp: float) -> None:
+        """Watch afresh from this scan (nothing driven yet, no free arc)."""
+        self.since, self.moved, self.freeing = stamp, 0.0, False
 
     def clear(self) -> None:
-        self.since = self.last = math.nan
+        self.since, self.moved, self.freeing, self.last = math.nan, 0.0, False, math.nan
 
 
 def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None
              ) -> tuple[float, float]:
-    """(steering [rad], speed [m/s]) when the law's steering has no free arc (v_free = 0): the candidate nearest
-    to it, of FREE_ARC_CANDIDATES spread over the steering range, whose own arc the safety monitor lets the car
-    drive on (v_free > 0 with the wheels already there), and its speed on the arcs from steering_now [rad] (the
-    last command) to it (0 while the band between them is blocked; the monitor holds the car at rest until its
-    estimate of the wheels is there); none free: the law's steering and 0 (stand)."""
+    """(steering [rad], speed [m/s]) when the law stands on a short arc: the candidate nearest to its steering, of
+    FREE_ARC_CANDIDATES spread over the steering range, whose own arc lets the car drive at FREE_ARC_SPEED (v_free
+    with the wheels already there; none such: the nearest with v_free > 0), and its speed on the arcs from
+    steering_now [rad] (the last command) to it (0 while the band between them is blocked; the monitor holds the
+    car at rest until its estimate of the wheels is there); none free at all: the law's steering and 0 (stand)."""
     veh = cfg.vehicle
     x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)  # once, for every candidate
     cands = np.linspace(-veh.max_steering_angle, veh.max_steering_angle, FREE_ARC_CANDIDATES)
-    for c in cands[np.argsort(np.abs(cands - steering), kind="stable")]:
-        if _zone_speed(x, y, float(c), cfg) > 0.0:
-            return float(c), _zone_speed(x, y, float(c), cfg, steering_now)
+    order = cands[np.argsort(np.abs(cands - steering), kind="stable")]
+    own = [_zone_speed(x, y, float(c), cfg) for c in order]
+    for need in (min(FREE_ARC_SPEED, cfg.velocity), math.ulp(0.0)):
+        for c, v in zip(order, own, strict=True):
+            if v >= need:
+                return float(c), _zone_speed(x, y, float(c), cfg, steering_now)
     return steering, 0.0

@@ -78,7 +78,10 @@ Supervisor (one state machine, the command's source says which state answered):
     "pd_fallback"  then the seed's law (seek / front turn / PD) for up to MPCConfig.max_pd_steps scans;
     "stop"         then speed 0 until a solve succeeds;
     "no_wall" / "front_turn" / "pd"  no usable path (no wall on the followed side, a path too short to drive):
-                   the seed's law, warm start forgotten (the next path starts from the pursuit guess).
+                   the seed's law, warm start forgotten (the next path starts from the pursuit guess);
+    "free_arc"     (WallFollower's supervisor, controllers.wait_for_arc) any of these but "stop" and "no_wall"
+                   answering while the car got nowhere for FREE_ARC_WAIT: the nearest free arc at a walking pace
+                   for a body length; the law is told (`overridden`) and forgets the plan that stood.
 """
 
 from __future__ import annotations
@@ -86,7 +89,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.linalg
@@ -94,7 +97,7 @@ import scipy.sparse as sp
 
 from mpc_wall.command import DriveCommand, Percept
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import ArcWait, bounded, clip_steering, free_speed, seed_law
+from mpc_wall.controllers import bounded, clip_steering, free_speed, seed_law
 from mpc_wall.qp import (
     IACC,
     IDL,
@@ -608,7 +611,6 @@ class _Memory:
     lost: int = 0  # consecutive scans without a usable path
     fallback_plan: MPCPlan | None = None
     fallback_age: float = 0.0
-    arc_wait: ArcWait = field(default_factory=ArcWait)  # the seed law's wait for an obstacle (its fallback)
 
 
 class CorridorMPC:
@@ -654,6 +656,14 @@ class CorridorMPC:
             self.mem.plan, self.mem.fallback_plan = mem.plan, mem.fallback_plan
             self.last_plan = other.last_plan
 
+    def overridden(self, steering: float, speed: float) -> None:
+        """The supervisor drove another command than this law's (WallFollower: a free arc, steering [rad] and
+        speed [m/s]): the next plan starts from it, and the plan that stood is forgotten (its shifted inputs
+        would hold the wheels on the blocked arc again; the next guess is the pursuit's on the path)."""
+        self.mem.steering, self.mem.speed = float(steering), float(speed)
+        self._forget_plan()
+        self.mem.fallback_plan = None
+
     def fail_next(self, count: int = 1) -> None:
         """Test seam: treat the next `count` solves as failed."""
         self._fail_next = int(count)
@@ -676,8 +686,7 @@ class CorridorMPC:
             if held is not None:
                 return self._emit(held)
             mem.fallback_plan = None
-            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering,
-                                        wait=mem.arc_wait, stamp=p.stamp)
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
             self._forget_plan()
             return self._emit(DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front))
         mem.lost = 0
@@ -691,7 +700,6 @@ class CorridorMPC:
         plan = self._solve_checked(x0, U, ref, y_warm)
         if plan is not None:
             mem.failures = 0
-            mem.arc_wait.clear()
             self.last_plan = mem.plan = mem.fallback_plan = plan
             mem.fallback_age = 0.0
             # the command holds until the next scan: the plan's steering then (the model's initial steering next
@@ -839,8 +847,7 @@ class CorridorMPC:
             return held
         mem.fallback_plan = None
         if mem.failures <= m.max_shifted_steps + m.max_pd_steps:
-            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering,
-                                   wait=mem.arc_wait, stamp=p.stamp)
+            delta, v, _ = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self.mem.steering)
             return DriveCommand(delta, v, "pd_fallback", p.stamp, error, p.wall, p.front, st, it)
         return DriveCommand(clip_steering(mem.steering, cfg.vehicle.max_steering_angle), 0.0, "stop", p.stamp,
                             error, p.wall, p.front, st, it)

@@ -11,7 +11,9 @@ Per scan:
      ("no_wall") when the followed side has no trustworthy wall. "pp" is pure pursuit
      (mpc_wall.pursuit) on the reference path at the desired distance from the wall
      (mpc_wall.reference), source "pp"; without a valid path it runs the seed's law
-     (seek "no_wall", "front_turn", or its PD on the fitted wall, reported "pp_no_path").
+     (seek "no_wall", "front_turn", or its PD on the fitted wall, reported "pp_no_path");
+  4. supervise: a car whose law (any but seeking) has got nowhere for FREE_ARC_WAIT takes the nearest free arc
+     at a walking pace, source "free_arc" (mpc_wall.controllers.wait_for_arc: one state, whichever law answers).
 `step` never raises on scan content, and the command is always finite and within
 the steering limit and 0 <= speed <= configured velocity.
 """
@@ -25,7 +27,7 @@ import numpy as np
 
 from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-exported (public API)
 from mpc_wall.config import FollowerConfig
-from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law
+from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law, wait_for_arc
 from mpc_wall.models.bicycle import arc_step
 from mpc_wall.models.lidar import ScanError, parse_scan
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
@@ -67,7 +69,7 @@ class WallFollower:
         elif mpc_backend is not None:
             raise ValueError(f"WallFollower: mpc_backend given but controller is not one of {_QP_LAWS}")
         self._last_steering = 0.0
-        self._arc_wait = ArcWait()  # the seed law's wait for an obstacle (PD, and the pure pursuit without a path)
+        self._arc_wait = ArcWait()  # the supervisor's wait for an obstacle (every law's answer)
         self._prev_wall: WallEstimate | None = None
         self._prev_stamp = math.nan
         self._v_est = 0.0          # speed estimate [m/s] when step gets no measured speed (a car starts at rest)
@@ -180,7 +182,20 @@ class WallFollower:
             cmd = self._pp_command(percept)
         else:
             cmd = self._pd_command(percept)
-        return self._bounded(cmd)
+        return self._bounded(self._supervise(cmd, percept))
+
+    def _supervise(self, cmd: DriveCommand, p: Percept) -> DriveCommand:
+        """The wait for an obstacle (controllers.wait_for_arc): the law's answer, or, once the car has got nowhere
+        for FREE_ARC_WAIT, the free arc ("free_arc"; a QP law is told, so that its next plan starts from it)."""
+        out = wait_for_arc(p.scan, cmd.steering_angle, cmd.speed, cmd.source, self.config,
+                           clip_steering(self._last_steering, self.config.vehicle.max_steering_angle),
+                           self._arc_wait, p.stamp, p.speed)
+        if out is None:
+            return cmd
+        delta, v = out
+        if self._mpc is not None:
+            self._mpc.overridden(delta, v)
+        return replace(cmd, steering_angle=delta, speed=v, source="free_arc", predicted_path=None)
 
     def _wall_prior(self, t: float, speed: float) -> WallEstimate | None:
         """The previous scan's wall moved into this scan's laser frame (None if none or too old).
@@ -204,8 +219,7 @@ class WallFollower:
 
     # -- laws -------------------------------------------------------------
     def _pd_command(self, p: Percept) -> DriveCommand:
-        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config, steering_now=self._last_steering,
-                                    wait=self._arc_wait, stamp=p.stamp)
+        delta, v, source = seed_law(p.scan, p.wall, p.speed, self.config, steering_now=self._last_steering)
         error = p.wall.distance - self.config.desired_distance if p.wall.valid else math.nan
         return DriveCommand(delta, v, source, p.stamp, error, p.wall, p.front)
 
@@ -216,11 +230,9 @@ class WallFollower:
         path = reference_path(p.scan, cfg.side, cfg.desired_distance, cfg.vehicle, cfg.reference,
                               stopping=cfg.safety.stopping, velocity=cfg.velocity)
         if not path.valid:
-            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self._last_steering,
-                                        wait=self._arc_wait, stamp=p.stamp)
+            delta, v, source = seed_law(p.scan, p.wall, p.speed, cfg, steering_now=self._last_steering)
             return DriveCommand(delta, v, "pp_no_path" if source == "pd" else source, p.stamp, error, p.wall,
                                 p.front)
-        self._arc_wait.clear()
         pc = pursue(path, p.speed, cfg, p.scan)
         veh = cfg.vehicle
         return DriveCommand(pc.steering_angle, pc.speed, "pp", p.stamp, error, p.wall, p.front,

@@ -76,7 +76,7 @@ from mpc_wall.nodes.ros_common import (
 
 NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",),
            "pp": ("pp", "pp_no_path", "front_turn", "no_wall")}
-DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "invalid_scan", "no_returns", "exception", "stale_scan")
+DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "free_arc", "invalid_scan", "no_returns", "exception", "stale_scan")
 
 # Ranges for the descriptors of the MIT-compatible parameters (the library validates the rest;
 # velocity's range is the vehicle's max_speed, set in the node).

@@ -193,7 +193,7 @@ def run_campaign(names: Sequence[str], controllers: Sequence[str], jobs: int, se
 
 
 SOURCE_ORDER = ("pd", "front_turn", "no_wall", "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path",
-                "invalid_scan",
+                "free_arc", "invalid_scan",
                 "no_returns", "scan_lost", "stale_scan")
 
 

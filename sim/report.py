@@ -364,7 +364,8 @@ def _mpc_vs_pd(by: Mapping, common: Sequence[str], judged: Mapping, suite: Seque
         if pd_heur:
             lines.append("  Why: there the PD's own law is not what steers: " + "; ".join(
                 f"{n}: {_shares_text(o)} of its scans" for n, o in pd_heur)
-                + " (front_turn = full lock away from a wall ahead, no_wall = seeking a lost wall); the MPC plans "
+                + " (front_turn = full lock away from a wall ahead, no_wall = seeking a lost wall, free_arc = the"
+                  " supervisor's way out after the car got nowhere for 2 s); the MPC plans "
                   "through the corner on the wall model instead.")
     # where it is worse: every metric x scenario
     worse = []

@@ -156,6 +156,15 @@ def _blocked_lane():
     return cfg, scan, wall, ranges, angles
 
 
+def _supervised(scan, wall, cfg, steering_now, wait, stamp, speed_now=0.0):
+    """The seed law's answer through the supervisor's wait (what WallFollower does each scan)."""
+    from mpc_wall.controllers import wait_for_arc
+
+    delta, v, source = seed_law(scan, wall, speed_now, cfg, steering_now=steering_now)
+    out = wait_for_arc(scan, delta, v, source, cfg, steering_now, wait, stamp, speed_now)
+    return (delta, v, source) if out is None else (*out, "free_arc")
+
+
 def test_a_law_whose_arc_is_blocked_waits_then_takes_the_nearest_free_arc_wheels_first():
     """The law's arc blocked (v_free = 0: it stood there for ever): it waits FREE_ARC_WAIT at speed 0 on its own
     steering (someone crossing has passed by then), then turns to the nearest free candidate, at speed 0 while the
@@ -168,16 +177,17 @@ def test_a_law_whose_arc_is_blocked_waits_then_takes_the_nearest_free_arc_wheels
     assert free_speed(scan, law, cfg) == 0.0  # the law alone would stand for ever
     wait = ArcWait()
     for k in range(int(round(FREE_ARC_WAIT / 0.025))):  # waiting, 40 Hz scans: the law's own steering, at rest
-        assert seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=0.025 * k) == (law, 0.0, "pd")
-    assert seed_law(scan, wall, 0.0, cfg, steering_now=law) == (law, 0.0, "pd")  # without a timer: never
-    delta, v, source = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=FREE_ARC_WAIT)
-    assert source == "pd"
+        assert _supervised(scan, wall, cfg, law, wait, 0.025 * k) == (law, 0.0, "pd")
+    assert seed_law(scan, wall, 0.0, cfg, steering_now=law) == (law, 0.0, "pd")  # the law alone: never
+    delta, v, source = _supervised(scan, wall, cfg, law, wait, FREE_ARC_WAIT)
+    assert source == "free_arc"
     assert delta > law and v == 0.0  # turn the wheels first: the zone between law and delta is blocked
     assert free_speed(scan, delta, cfg) > 0.0
     cands = np.linspace(-CAR.max_steering_angle, CAR.max_steering_angle, FREE_ARC_CANDIDATES)
     nearer = cands[np.abs(cands - law) < abs(delta - law) - 1e-12]
-    assert all(free_speed(scan, float(c), cfg) == 0.0 for c in nearer)  # it is the nearest free one
-    delta2, v2, _ = seed_law(scan, wall, 0.0, cfg, steering_now=delta, wait=wait, stamp=FREE_ARC_WAIT + 0.025)
+    assert free_speed(scan, delta, cfg) >= FREE_ARC_SPEED  # the nearest whose arc allows a walking pace
+    assert all(free_speed(scan, float(c), cfg) < FREE_ARC_SPEED for c in nearer)
+    delta2, v2, _ = _supervised(scan, wall, cfg, delta, wait, FREE_ARC_WAIT + 0.025)
     assert delta2 == delta and 0.0 < v2 <= FREE_ARC_SPEED  # the next scan, wheels there: a walking pace
     mon = SafetyMonitor(CAR, cfg.safety)
     verdicts = [mon.check(ranges, angles, 0.0, 0.025 * k, steering=delta, command_speed=v2, scan_time=0.025)
@@ -185,21 +195,76 @@ def test_a_law_whose_arc_is_blocked_waits_then_takes_the_nearest_free_arc_wheels
     assert not verdicts[-1].stop
 
 
-def test_the_wait_restarts_when_the_arc_frees_after_a_gap_or_when_time_runs_backwards():
+def test_the_wait_counts_the_distance_driven_and_restarts_after_a_gap_backwards_or_another_law():
     from mpc_wall.controllers import ARC_WAIT_GAP, ArcWait
 
     w = ArcWait()
-    t = [0.1 * k for k in range(30)]
-    assert w.update(t[0], True) == 0.0
-    assert [round(w.update(x, True), 6) for x in t[1:16]] == [round(x, 6) for x in t[1:16]]
-    assert w.update(t[15], True) == pytest.approx(1.5)   # a repeated stamp adds nothing
-    assert w.update(t[16], False) == 0.0 and w.update(t[17], True) == 0.0  # freed: the wait starts again
-    assert w.update(t[18], True) == pytest.approx(0.1)
-    assert w.update(t[18] + ARC_WAIT_GAP + 0.05, True) == 0.0  # scans the law did not see: no evidence, again
-    assert w.update(1.5, True) == 0.0 and w.update(1.6, True) == pytest.approx(0.1)  # backwards: from there
-    assert w.update(math.nan, True) == 0.0 and w.update(1.7, True) == 0.0  # no time: no wait counted
+    assert w.update(0.0, True, 0.0) == 0.0 and w.since == 0.0  # the first watched scan starts the watch
+    assert w.update(0.1, True, 0.5) == pytest.approx(0.05)    # |speed| dt between the scans [m]
+    assert w.update(0.2, True, -0.5) == pytest.approx(0.10)   # (a speed's sign does not matter)
+    assert w.update(0.2, True, 3.0) == pytest.approx(0.10)    # a repeated stamp adds nothing
+    assert w.update(0.3, False, 0.0) == 0.0 and math.isnan(w.since)  # another law: not watched
+    assert w.update(0.4, True, 0.0) == 0.0 and w.since == 0.4
+    assert w.update(0.4 + ARC_WAIT_GAP + 0.05, True, 1.0) == 0.0 and w.since > 0.9  # a gap: no evidence, again
+    assert w.update(0.5, True, 1.0) == 0.0 and w.since == 0.5  # backwards: from there
+    assert w.update(0.6, True, 1.0) == pytest.approx(0.1)
+    w.freeing = True
+    assert w.update(math.nan, True, 1.0) == 0.0 and math.isnan(w.since) and not w.freeing  # no time: none
+    w.update(1.0, True, 0.0)
+    assert w.update(1.1, True, math.nan) == 0.0 and math.isnan(w.since)  # no speed: none
     w.clear()
-    assert math.isnan(w.since) and math.isnan(w.last)
+    assert math.isnan(w.since) and math.isnan(w.last) and w.moved == 0.0 and not w.freeing
+
+
+def test_a_law_that_dithers_without_getting_anywhere_is_stuck_one_that_moves_is_not():
+    """The MPC's stuck plan commanded 0.12 m/s one scan and 0 the next, its steering jittering, and the car never
+    left: judged by the distance driven (< STUCK_DISTANCE in FREE_ARC_WAIT), not by each command, it is stuck and
+    takes the free arc. A car that gets somewhere (STUCK_DISTANCE in the window, at any command) never does."""
+    from mpc_wall.controllers import FREE_ARC_WAIT, STUCK_DISTANCE, ArcWait, wait_for_arc
+
+    cfg, scan, wall, _, _ = _blocked_lane()
+    law = seed_law(scan, wall, 0.0, cfg, steering_now=0.0)[0]
+    n = int(round(FREE_ARC_WAIT / 0.025))
+    wait = ArcWait()
+    creep = 0.9 * STUCK_DISTANCE / FREE_ARC_WAIT  # the car's speed [m/s]: not enough to get anywhere
+    for k in range(n):
+        cmd = 0.12 if k % 2 else 0.0
+        assert wait_for_arc(scan, law + 0.01 * (k % 3), cmd, "mpc", cfg, law, wait, 0.025 * k, creep) is None
+    assert wait_for_arc(scan, law, 0.12, "mpc", cfg, law, wait, 0.025 * n, creep) is not None  # stuck
+    wait = ArcWait()
+    slow = 1.1 * STUCK_DISTANCE / FREE_ARC_WAIT  # just enough to get STUCK_DISTANCE in the wait
+    for k in range(4 * n):  # the same commands, the car slowly getting somewhere
+        assert wait_for_arc(scan, law, 0.0, "mpc", cfg, law, wait, 0.025 * k, slow) is None, k
+
+
+def test_the_free_arc_lasts_a_body_length_or_until_the_law_moves_on_a_free_arc():
+    from mpc_wall.controllers import FREE_ARC_DISTANCE, FREE_ARC_SPEED, FREE_ARC_WAIT, ArcWait, wait_for_arc
+
+    cfg, scan, wall, _, _ = _blocked_lane()
+    law = seed_law(scan, wall, 0.0, cfg, steering_now=0.0)[0]
+    n = int(round(FREE_ARC_WAIT / 0.025))
+
+    def stuck_wait():
+        w = ArcWait()
+        for k in range(n + 1):
+            out = wait_for_arc(scan, law, 0.0, "pp", cfg, law, w, 0.025 * k, 0.0)
+        assert out is not None and w.freeing
+        return w, out[0]
+
+    w, free = stuck_wait()
+    k, t = 0, 0.025 * n
+    for k in range(1, 200):  # driving the free arc at a walking pace: the law (standing) does not answer
+        if wait_for_arc(scan, law, 0.0, "pp", cfg, free, w, t + 0.025 * k, FREE_ARC_SPEED) is None:
+            break
+    assert k * 0.025 * FREE_ARC_SPEED == pytest.approx(FREE_ARC_DISTANCE, abs=0.025 * FREE_ARC_SPEED + 1e-9)
+    assert not w.freeing  # watched again: the law answers (and another FREE_ARC_WAIT before the next free arc)
+    w, free = stuck_wait()
+    assert free_speed(scan, free, cfg, free) >= FREE_ARC_SPEED
+    # the law now commands a walking pace on an arc that is free: it answers at once
+    assert wait_for_arc(scan, free, FREE_ARC_SPEED, "pp", cfg, free, w, 0.025 * (n + 1), 0.0) is None
+    assert not w.freeing
+    w, free = stuck_wait()  # ... but not while its own arc is short
+    assert wait_for_arc(scan, law, FREE_ARC_SPEED, "pp", cfg, free, w, 0.025 * (n + 1), 0.0) is not None
 
 
 def test_the_follower_does_not_take_a_free_arc_after_a_scan_outage():
@@ -229,7 +294,7 @@ def test_the_follower_does_not_take_a_free_arc_after_a_scan_outage():
     for _ in range(4):
         cmd = f.step(ranges, a0, inc, t, speed=0.0)
         t += 0.025
-    assert cmd.steering_angle > law  # waited again, then the free arc
+    assert cmd.steering_angle > law and cmd.source == "free_arc"  # waited again, then the free arc
     f.reset()
     assert math.isnan(f._arc_wait.since)
 
@@ -244,8 +309,7 @@ def test_seeking_never_takes_a_free_arc():
     assert free_speed(scan, seek, cfg) == 0.0
     wait = ArcWait()
     for k in range(int(round(2 * FREE_ARC_WAIT / 0.025)) + 1):
-        delta, v, source = seed_law(scan, WallEstimate(valid=False, side=-1), 0.0, cfg, steering_now=seek,
-                                    wait=wait, stamp=0.025 * k)
+        delta, v, source = _supervised(scan, WallEstimate(valid=False, side=-1), cfg, seek, wait, 0.025 * k)
         assert (delta, v, source) == (seek, 0.0, "no_wall")
 
 
@@ -260,8 +324,7 @@ def test_with_no_free_arc_at_all_the_law_stands_on_its_own_steering():
     assert free_arc(scan, law, cfg, law) == (law, 0.0)
     wait = ArcWait()
     for k in range(int(round(2 * FREE_ARC_WAIT / 0.025)) + 1):
-        delta, v, _ = seed_law(scan, wall, 0.0, cfg, steering_now=law, wait=wait, stamp=0.025 * k)
-        assert (delta, v) == (law, 0.0)
+        assert _supervised(scan, wall, cfg, law, wait, 0.025 * k) == (law, 0.0, "pd")
 
 
 def test_the_front_turn_counts_the_distance_driven_while_speeding_up():
@@ -290,3 +353,99 @@ def test_the_pd_finishes_the_tight_grid_corners_under_the_fault_campaign(name):
     row = run_fault_task((name, "pd", 0))
     assert row["end_reason"] == "finished", row.get("timeout_mode")
     assert not row["collision"] and row["unsafe_commands"] == 0
+
+
+@pytest.mark.parametrize("controller", ["pd", "pp", "mpc"])
+def test_every_law_that_stands_on_a_blocked_arc_waits_then_takes_the_free_arc(controller):
+    """The supervisor's wait is the follower's, for whichever law answers: the PD, the pure pursuit and the MPC
+    all stand on the blocked lane (their own arcs have no free speed; the MPC's plan and the pursuit stood there
+    for ever before), wait FREE_ARC_WAIT at speed 0, then drive the nearest free arc at a walking pace, reported
+    "free_arc"; the MPC is told, and its plan that stood is forgotten."""
+    from dataclasses import replace
+
+    from mpc_wall import SOURCES, WallFollower
+    from mpc_wall.controllers import FREE_ARC_SPEED, FREE_ARC_WAIT
+
+    cfg, scan, wall, ranges, angles = _blocked_lane()
+    f = WallFollower(replace(cfg, controller=controller))
+    a0, inc = float(angles[0]), float(angles[1] - angles[0])
+    own = {"pd": "pd", "pp": "pp", "mpc": "mpc"}[controller]
+    n = int(round(FREE_ARC_WAIT / 0.025))
+    for k in range(n):  # 40 Hz scans, at rest
+        cmd = f.step(ranges, a0, inc, 0.025 * k, speed=0.0)
+        assert cmd.source == own and cmd.speed == 0.0, (k, cmd.source)
+        assert free_speed(scan, cmd.steering_angle, cfg) == 0.0
+    cmds = [f.step(ranges, a0, inc, 0.025 * k, speed=0.0) for k in range(n, n + 4)]
+    assert all(c.source == "free_arc" and c.predicted_path is None for c in cmds) and "free_arc" in SOURCES
+    assert free_speed(scan, cmds[-1].steering_angle, cfg) > 0.0
+    assert 0.0 < cmds[-1].speed <= FREE_ARC_SPEED
+    if controller == "mpc":
+        assert f._mpc.mem.plan is None and f._mpc.mem.steering == cmds[-1].steering_angle
+
+
+def test_the_wait_is_one_timer_whichever_law_answers_and_seeking_or_stop_restart_it():
+    """Answers from the MPC, its shifted plan and its seed-law fallback add up (a path that came and went scan to
+    scan reset a wait kept per law); seeking and the MPC's "stop" do not wait and start the wait again."""
+    from mpc_wall.controllers import FREE_ARC_WAIT, ArcWait, wait_for_arc
+
+    cfg, scan, wall, _, _ = _blocked_lane()
+    law = seed_law(scan, wall, 0.0, cfg, steering_now=0.0)[0]
+    assert free_speed(scan, law, cfg, law) == 0.0
+    wait = ArcWait()
+    n = int(round(FREE_ARC_WAIT / 0.025))
+    sources = ["mpc", "mpc_shifted", "pd_fallback", "front_turn"]
+    for k in range(n):
+        assert wait_for_arc(scan, law, 0.0, sources[k % 4], cfg, law, wait, 0.025 * k, 0.0) is None
+    out = wait_for_arc(scan, law, 0.0, "mpc", cfg, law, wait, 0.025 * n, 0.0)
+    assert out is not None and free_speed(scan, out[0], cfg) > 0.0
+    for breaker in ("no_wall", "stop"):
+        wait = ArcWait()
+        for k in range(n):
+            assert wait_for_arc(scan, law, 0.0, "pp", cfg, law, wait, 0.025 * k, 0.0) is None
+        assert wait_for_arc(scan, law, 0.0, breaker, cfg, law, wait, 0.025 * n, 0.0) is None
+        assert wait_for_arc(scan, law, 0.0, "pp", cfg, law, wait, 0.025 * (n + 1), 0.0) is None, breaker  # again
+
+
+def test_without_time_stamps_the_wait_never_runs_out():
+    """NaN stamps (a driver without time): nothing can be timed, so the law answers, never a free arc."""
+    from mpc_wall import WallFollower
+    from mpc_wall.controllers import FREE_ARC_WAIT, ArcWait, wait_for_arc
+
+    cfg, scan, wall, ranges, angles = _blocked_lane()
+    f = WallFollower(cfg)
+    a0, inc = float(angles[0]), float(angles[1] - angles[0])
+    for _ in range(int(round(2 * FREE_ARC_WAIT / 0.025))):
+        assert f.step(ranges, a0, inc, math.nan, speed=0.0).source == "pd"
+    law = seed_law(scan, wall, 0.0, cfg, steering_now=0.0)[0]
+    w = ArcWait()
+    assert all(wait_for_arc(scan, law, 0.0, "pp", cfg, law, w, math.nan, 0.0) is None for _ in range(200))
+
+
+def test_a_law_that_asks_to_drive_on_a_free_arc_is_not_stuck_while_something_else_holds_the_car():
+    """A car held at rest (a safety stop, the mux, teleop) while its law asks for a walking pace or more on an arc
+    that is free: the supervisor never overrides it, however long the hold."""
+    from mpc_wall.controllers import FREE_ARC_WAIT, ArcWait, wait_for_arc
+
+    cfg, scan, wall, _, _ = _blocked_lane()
+    free = next(float(c) for c in np.linspace(-CAR.max_steering_angle, CAR.max_steering_angle, 17)
+                if free_speed(scan, float(c), cfg, float(c)) >= 1.0)
+    w = ArcWait()
+    assert all(wait_for_arc(scan, free, 1.0, "pd", cfg, free, w, 0.025 * k, 0.0) is None
+               for k in range(int(round(3 * FREE_ARC_WAIT / 0.025))))
+
+
+def test_a_free_arc_held_as_long_as_the_wait_ends_and_the_law_answers_again():
+    """On the free arc but held (a side stop beside it): after FREE_ARC_WAIT without getting anywhere the law
+    answers again (and, still stuck, another FREE_ARC_WAIT later a new free arc is chosen)."""
+    from mpc_wall.controllers import FREE_ARC_WAIT, ArcWait, wait_for_arc
+
+    cfg, scan, wall, _, _ = _blocked_lane()
+    law = seed_law(scan, wall, 0.0, cfg, steering_now=0.0)[0]
+    n = int(round(FREE_ARC_WAIT / 0.025))
+    w = ArcWait()
+    outs = [wait_for_arc(scan, law, 0.0, "pp", cfg, law, w, 0.025 * k, 0.0) for k in range(n + 1)]
+    assert outs[-1] is not None and w.freeing
+    free = outs[-1][0]
+    held = [wait_for_arc(scan, law, 0.0, "pp", cfg, free, w, 0.025 * k, 0.0) for k in range(n + 1, 2 * n + 2)]
+    assert all(o is not None and o[0] == free for o in held[:n - 1])  # kept on its arc while held ...
+    assert held[-1] is None and not w.freeing  # ... for at most the wait
