@@ -94,7 +94,8 @@ def test_safety_controller_stops_before_an_obstacle_at_2_m_s(start_node, probe):
                                        "start_yaw": 0.0, "time_scale": 1.0})
     assert probe.spin_until(lambda: len(odom) > 0, 30.0), bridge.output()
     nodes = [bridge, start_node("drive_mux"), start_node("safety_controller")]
-    assert probe.spin_until(lambda: len(stops) > 0, 30.0), nodes[2].output()  # the safety controller sees scans
+    # the safety controller answers scans (clear at rest; its stale-scan timer only ever says stop)
+    assert probe.spin_until(lambda: any(not m.data for m in stops), 30.0), nodes[2].output()
     nav = probe.publisher(AckermannDriveStamped, "/drive")
     cmd = AckermannDriveStamped()
     cmd.drive.speed = 2.0

@@ -122,6 +122,9 @@ def test_a_stop_at_rest_is_released_for_the_autonomys_speed_over_dds(start_node,
             probe.spin(0.04)
         return [m.data for m in stop]
 
+    # the monitor answers the scans first (a clear verdict at rest: the stale-scan timer only ever says stop, and
+    # before discovery completes it does, so a stop alone proves nothing; CI once took that stop for the 2 m/s one)
+    assert probe.spin_until(lambda: False in run(0.0, None, 1), 30.0)
     assert probe.spin_until(lambda: run(2.0, None, 1) and stop and stop[-1].data, 30.0)  # stopped at 2 m/s
     held = run(0.0, None, 20)
     assert held and all(held[-5:])  # no autonomy command: judged for the speed at the stop
