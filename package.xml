@@ -36,7 +36,8 @@
   <!-- casadi: the rosdep key casadi-pip installs it with pip; on Ubuntu 24.04 that needs PIP_BREAK_SYSTEM_PACKAGES=1
        (rosdep's "Pip installation after PEP 668"); in the README's venv recipe give rosdep skip-keys casadi-pip -->
   <exec_depend>casadi-pip</exec_depend>
-  <!-- osqp (>= 1.0, the MPC's QP solver): no rosdep key; pip install "osqp>=1.0" into the venv (README).
+  <!-- piqp (>= 0.6, the MPC's default QP solver) and osqp (>= 1.0, the other one, MPCConfig.solver): no rosdep
+       keys; pip install "piqp>=0.6" "osqp>=1.0" into the venv (README).
        numba (optional: the simulator's LiDAR casting in sim_bridge; numpy fallback without it): no rosdep key for
        Ubuntu 24.04 (python3-numba resolves for debian, bionic and focal only); pip install numba into the venv. -->
 

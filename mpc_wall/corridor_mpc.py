@@ -111,7 +111,6 @@ from mpc_wall.qp import (
     NX,
     BufferedCall,
     MPCPlan,
-    OSQPBackend,
     QPBackend,
     QPResult,
     build_linearisation,
@@ -119,6 +118,7 @@ from mpc_wall.qp import (
     elapsed_since,
     shifted_inputs,
 )
+from mpc_wall.qp_backends import make_backend
 from mpc_wall.reference import ReferencePath, reference_path, stop_speed
 from mpc_wall.safety.footprint import Footprint
 from mpc_wall.safety.monitor import swept_clearances
@@ -346,7 +346,7 @@ class CorridorQP:
         self.arc_margin = cfg.safety.release_margin + cc.arc_margin
         self.zone_w = 0.5 * veh.width + cfg.safety.lateral_margin
         self.decel = min(m.max_decel, veh.max_decel)
-        self.backend: QPBackend = backend if backend is not None else OSQPBackend()
+        self.backend: QPBackend = backend if backend is not None else make_backend(m.solver)
         self._build_pattern()
         self._build_cost()
         self._build_box()
@@ -618,7 +618,7 @@ class CorridorMPC:
 
     Args:
         cfg: the follower configuration (cfg.mpc: horizon, weights, solver; cfg.corridor; cfg.reference).
-        backend: the QP solver (default OSQPBackend); tests inject failing ones.
+        backend: the QP solver (default: MPCConfig.solver's, PIQP); tests inject failing ones.
     """
 
     def __init__(self, cfg: FollowerConfig, backend: QPBackend | None = None) -> None:

@@ -14,6 +14,8 @@ import numpy as np
 from mpc_wall.models.validation import require_number
 
 TERMINAL_COSTS = ("riccati", "diagonal")
+#: the QP solvers of `MPCConfig.solver` (mpc_wall.qp_backends.make_backend)
+SOLVERS = ("piqp", "osqp")
 
 
 def _number(name: str, value: object, *, positive: bool = False, nonnegative: bool = False) -> None:
@@ -61,10 +63,16 @@ class MPCConfig:
             it with the current command before solving [s].
         integrator_substeps: RK4 sub-steps per horizon step.
 
-    Solver (OSQP) and fallback:
-        max_iter: ADMM iteration cap per solve.
-        time_limit: wall-clock cap per solve [s].
-        eps_abs, eps_rel: OSQP tolerances.
+    Solver and fallback:
+        solver: the QP solver, "piqp" (default: PIQP's proximal interior point, mpc_wall.qp_backends.PIQPBackend)
+            or "osqp" (OSQP's ADMM, mpc_wall.qp.OSQPBackend). Why PIQP: on the corridor MPC's own QPs
+            (`python -m benchmarks.bench_qp`, 22,829 recorded instances) it needs 11 iterations at the median,
+            17 at p99 and 50 at most, where OSQP needs > 50 on 47 % and hits max_iter on 145; its p99 solve is
+            0.66 ms, OSQP's 20 ms. OSQP's iterations grow with the conditioning of the scan's half-planes, so with
+            its wall-clock cap a loaded CPU changed the car's path (the generalisation suite's real-time pass).
+        max_iter: iteration cap per solve (OSQP's ADMM; PIQP takes min(max_iter, PIQPBackend.MAX_ITER = 100)).
+        time_limit: OSQP's wall-clock cap per solve [s]. PIQP has none: its iteration cap bounds a solve.
+        eps_abs, eps_rel: the solver's tolerances (both solvers').
         rho: OSQP's ADMM step size (its default) [-].
         adaptive_rho: let OSQP adapt rho during a solve. On: measured on mpc_v1 (the previous MPC, since
             deleted), a fixed rho halved the inside-corner benchmark's p99 iterations (174 vs 396), but the
@@ -97,6 +105,7 @@ class MPCConfig:
     max_decel: float = 3.0
     delay: float = 0.02
     integrator_substeps: int = 1
+    solver: str = "piqp"
     max_iter: int = 4000
     time_limit: float = 0.01
     eps_abs: float = 1e-4
@@ -131,6 +140,8 @@ class MPCConfig:
         if self.delay > 0.5:
             raise ValueError(f"MPCConfig.delay must be <= 0.5 s, got {self.delay!r}")
         _integer("integrator_substeps", self.integrator_substeps, 1)
+        if self.solver not in SOLVERS:
+            raise ValueError(f"MPCConfig.solver must be one of {SOLVERS}, got {self.solver!r}")
         _integer("max_iter", self.max_iter, 1)
         _number("time_limit", self.time_limit, positive=True)
         _number("eps_abs", self.eps_abs, positive=True)

@@ -15,10 +15,19 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from mpc_wall.mpc_config import MPCConfig
-from mpc_wall.qp import QPResult
+from mpc_wall.mpc_config import SOLVERS, MPCConfig
+from mpc_wall.qp import OSQPBackend, QPBackend, QPResult
 
-__all__ = ["PIQPBackend", "SplitRows"]
+__all__ = ["PIQPBackend", "SplitRows", "make_backend"]
+
+
+def make_backend(solver: str) -> QPBackend:
+    """The backend of `MPCConfig.solver` ("piqp" or "osqp"), not set up yet."""
+    if solver == "piqp":
+        return PIQPBackend()
+    if solver == "osqp":
+        return OSQPBackend()
+    raise ValueError(f"unknown QP solver {solver!r} (MPCConfig.solver: one of {SOLVERS})")
 
 
 def _submatrix(A: sp.csc_matrix, rows: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
@@ -95,7 +104,11 @@ class PIQPBackend:
         self.rows: SplitRows | None = None
 
     def setup(self, P, q, A, lo, hi, cfg: MPCConfig) -> None:
-        import piqp
+        try:
+            import piqp
+        except ImportError as exc:  # a configuration error, told at construction (the MPC is built once)
+            raise ImportError("MPCConfig.solver 'piqp' needs the piqp package (pip install 'piqp>=0.6'); "
+                              "or set MPCConfig.solver = 'osqp'") from exc
 
         self._piqp = piqp
         A = sp.csc_matrix(A)

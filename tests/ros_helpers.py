@@ -115,7 +115,7 @@ def ros_install(tmp_path_factory) -> RosInstall:
 
 # -- the car's recipe (README, "ROS 2 nodes"): a venv with system site packages ------------------
 #: what the recipe pip-installs into the venv (numba with its llvmlite); the rest comes from apt and ROS
-PIP_ONLY = ("casadi", "osqp", "numba", "llvmlite")
+PIP_ONLY = ("casadi", "piqp", "osqp", "numba", "llvmlite")
 
 
 def _pip_only(entry: str) -> bool:
@@ -132,7 +132,7 @@ class CarVenv:
     * /opt/ros/jazzy (rclpy, the message packages; PYTHONPATH, AMENT_PREFIX_PATH and LD_LIBRARY_PATH once
       setup.bash is sourced) = `ros_layer`: the project venv's site-packages without PIP_ONLY, without .pth files
       and without the editable mpc_wall, put on PYTHONPATH, with the project venv as the ament prefix;
-    * `python -m venv --system-site-packages` + `pip install casadi osqp numba` = `python` and `site`: a venv of
+    * `python -m venv --system-site-packages` + `pip install casadi piqp osqp numba` = `python` and `site`: a venv of
       the same base interpreter whose site-packages holds PIP_ONLY (linked from the project venv: the files pip
       would put there, without a download).
     """
@@ -150,7 +150,7 @@ class CarVenv:
         for entry in sorted(project_site.iterdir()):
             name = entry.name
             if _pip_only(name):
-                (self.site / name).symlink_to(entry)  # "pip install casadi osqp numba" into the venv
+                (self.site / name).symlink_to(entry)  # "pip install casadi piqp osqp numba" into the venv
             elif not (name.endswith(".pth") or name.startswith(("__editable__", "mpc_wall"))):
                 (self.ros_layer / name).symlink_to(entry)
         libs = [str(VENV_PREFIX / "lib")] + sorted(str(p) for p in project_site.glob("ros_*.libs"))

@@ -155,11 +155,33 @@ def test_module_imports_without_the_solver(monkeypatch):
 
     monkeypatch.setattr(builtins, "__import__", no_piqp)
     fresh = importlib.reload(mod)
-    with pytest.raises(ImportError):
+    with pytest.raises(ImportError, match=r"pip install 'piqp>=0.6'.*solver = 'osqp'"):  # says what to do
         fresh.PIQPBackend().setup(sp.eye(1, format="csc"), np.zeros(1), sp.eye(1, format="csc"), np.zeros(1),
                                   np.ones(1), GENEROUS)
+    assert isinstance(fresh.make_backend("osqp"), OSQPBackend)  # the other solver needs no piqp
     monkeypatch.undo()
     importlib.reload(mod)
+
+
+def test_the_configured_solver_is_the_mpcs_backend():
+    """MPCConfig.solver picks the QP backend the follower's MPC is built with (PIQP by default); an unknown
+    solver is a ValueError of the configuration, never a silent default."""
+    from mpc_wall import qp_backends  # the module as it is now (an earlier test reloads it)
+    from mpc_wall.mpc_config import MPCConfig
+
+    assert MPCConfig().solver == "piqp"
+    for solver, cls in (("piqp", qp_backends.PIQPBackend), ("osqp", OSQPBackend)):
+        cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver=solver, time_limit=1.0))
+        f = WallFollower(cfg)
+        assert type(f._mpc.qp.backend) is cls, solver
+        run = closed_loop(cfg, SCENARIOS["straight"](), n_beams=271, follower=f)
+        assert all(c.source == "mpc" for c in run.commands), solver  # every scan solved by it
+        assert max(c.iterations for c in run.commands) > 0
+    for bad in ("qpoases", "PIQP", "", None, 1):
+        with pytest.raises(ValueError, match="MPCConfig.solver"):
+            MPCConfig(solver=bad)
+    with pytest.raises(ValueError, match="unknown QP solver"):
+        qp_backends.make_backend("qpoases")
 
 
 @pytest.mark.parametrize("backend_cls", BACKENDS)

@@ -110,21 +110,22 @@ def car_install(car_venv, tmp_path_factory):
 def test_venv_with_system_site_packages_sees_every_layer(car_venv):
     cfg = (car_venv.prefix / "pyvenv.cfg").read_text()
     assert re.search(r"^include-system-site-packages = true$", cfg, re.M), cfg
-    out = car_venv.run("import sys, json, casadi, osqp, numba, rclpy, sensor_msgs.msg, ackermann_msgs.msg\n"
-                       "print(json.dumps([sys.prefix, sys.path, casadi.__file__, osqp.__file__, numba.__file__,"
-                       " rclpy.__file__]))")
+    out = car_venv.run("import sys, json, casadi, piqp, osqp, numba, rclpy, sensor_msgs.msg, ackermann_msgs.msg\n"
+                       "print(json.dumps([sys.prefix, sys.path, casadi.__file__, piqp.__path__[0], osqp.__file__,"
+                       " numba.__file__, rclpy.__file__]))")
     assert out.returncode == 0, out.stderr
-    prefix, path, casadi, osqp, numba, rclpy = json.loads(out.stdout)
+    prefix, path, casadi, piqp, osqp, numba, rclpy = json.loads(out.stdout)
     assert Path(prefix) == car_venv.prefix  # the venv's own interpreter
     system_site = str(site_packages(Path(sys.base_prefix)))  # apt's dist-packages on the car
     assert system_site in path and str(car_venv.site) in path, path
     assert path.index(str(car_venv.ros_layer)) < path.index(str(car_venv.site))  # setup.bash's PYTHONPATH first
-    for f in (casadi, osqp, numba):  # pip-installed into the venv
+    for f in (casadi, piqp, osqp, numba):  # pip-installed into the venv
         assert f.startswith(str(car_venv.site)), f
     assert rclpy.startswith(str(car_venv.ros_layer)), rclpy  # from "/opt/ros/jazzy"
     # without the venv (the system interpreter, where Ubuntu 24.04's pip refuses to install: PEP 668) the MPC's
     # solvers are missing: the venv is what provides them
-    base_has = car_venv.run("import importlib.util as u; print(bool(u.find_spec('casadi') or u.find_spec('osqp')))",
+    base_has = car_venv.run("import importlib.util as u; "
+                            "print(bool(u.find_spec('casadi') or u.find_spec('piqp') or u.find_spec('osqp')))",
                             python=sys._base_executable)
     if base_has.stdout.strip() == "False":
         bare = car_venv.run("import rclpy, casadi", python=sys._base_executable)
@@ -138,12 +139,12 @@ def test_venv_build_puts_the_venv_interpreter_in_the_executables(car_venv, car_i
         assert path == car_install.prefix / "lib" / PACKAGE / exe
         assert path.read_text().splitlines()[0] == f"#!{car_venv.python}", exe  # not /usr/bin/python3
     # the executables' interpreter imports the installed package, the venv's solvers and ROS from setup.bash
-    out = car_venv.run("import mpc_wall, mpc_wall.nodes.wall_follower, casadi, osqp; "
-                       "print(mpc_wall.__file__, casadi.__file__, osqp.__file__)", env=car_install.env)
+    out = car_venv.run("import mpc_wall, mpc_wall.nodes.wall_follower, casadi, piqp, osqp; "
+                       "print(mpc_wall.__file__, casadi.__file__, piqp.__path__[0], osqp.__file__)", env=car_install.env)
     assert out.returncode == 0, out.stderr
-    pkg, casadi, osqp = out.stdout.split()
+    pkg, casadi, piqp, osqp = out.stdout.split()
     assert pkg.startswith(str(car_install.site)) and casadi.startswith(str(car_venv.site)), out.stdout
-    assert osqp.startswith(str(car_venv.site)), out.stdout
+    assert piqp.startswith(str(car_venv.site)) and osqp.startswith(str(car_venv.site)), out.stdout
 
 
 def test_venv_built_wall_follower_runs_the_mpc(car_install, tmp_path):
@@ -174,7 +175,7 @@ def test_colcon_can_identify_the_package():
 
 #: Python libraries -> their rosdep key (None: no key; package.xml must name them in a comment)
 THIRD_PARTY = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml", "PIL": "python3-pil",
-               "casadi": "casadi-pip", "osqp": None, "numba": None}
+               "casadi": "casadi-pip", "piqp": None, "osqp": None, "numba": None}
 
 
 def _package_dirs() -> dict[str, str]:
@@ -238,7 +239,7 @@ def test_every_package_the_nodes_import_is_a_dependency():
     exec_depends = {e.text for e in root.findall("exec_depend")}
     comments = " ".join(re.findall(r"<!--(.*?)-->", (ROOT / "package.xml").read_text(), re.S))
     found = runtime_imports()
-    assert {"rclpy", "sensor_msgs", "ackermann_msgs", "numpy", "casadi", "osqp", "launch_ros"} <= set(found), found
+    assert {"rclpy", "sensor_msgs", "ackermann_msgs", "numpy", "casadi", "piqp", "osqp", "launch_ros"} <= set(found), found
     for module, users in sorted(found.items()):
         if module in THIRD_PARTY:
             key = THIRD_PARTY[module]
