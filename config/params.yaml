@@ -13,6 +13,7 @@ wall_follower:
     vehicle_preset: "mit_racecar"  # vehicle geometry and limits: mit_racecar or f1tenth (read-only)
     scan_timeout: 0.15  # no scan for this long -> zero speed [s] (6 scans at 40 Hz; 0.6 m at 4 m/s)
     odom_topic: "/odom"  # nav_msgs/Odometry input: the measured speed (MIT car: /vesc/odom) (read-only)
+    applied_topic: "/vesc/low_level/ackermann_cmd"  # the command the drive was given (the mux's output): without odometry the speed estimate follows i...
     odom_timeout: 0.2  # odometry older than this is not used: the follower gets no speed [s]
     marker_length: 3.0  # length of the drawn wall lines [m]
     side: -1  # followed side, +1 left / -1 right.
@@ -80,10 +81,11 @@ wall_follower:
       max_decel: 3.0  # largest planned deceleration, positive [m/s^2] (also capped by vehicle.max_decel).
       delay: 0.02  # compute + actuation latency; the initial state is propagated by it with the current command befor...
       integrator_substeps: 1  # RK4 sub-steps per horizon step.
-      max_iter: 4000  # ADMM iteration cap per solve.
-      time_limit: 0.01  # wall-clock cap per solve [s].
-      eps_abs: 0.0001  # OSQP tolerances.
-      eps_rel: 0.0001  # OSQP tolerances.
+      solver: "piqp"  # the QP solver, "piqp" (default: PIQP's proximal interior point, mpc_wall.qp_backends.PIQPBackend)...
+      max_iter: 4000  # iteration cap per solve (OSQP's ADMM; PIQP takes min(max_iter, PIQPBackend.MAX_ITER = 100)).
+      time_limit: 0.01  # OSQP's wall-clock cap per solve [s]. PIQP has none: its iteration cap bounds a solve.
+      eps_abs: 0.0001  # the solver's tolerances (both solvers').
+      eps_rel: 0.0001  # the solver's tolerances (both solvers').
       rho: 0.1  # OSQP's ADMM step size (its default) [-].
       adaptive_rho: true  # let OSQP adapt rho during a solve. On: measured on mpc_v1 (the previous MPC, since deleted), a fi...
       check_termination: 10  # OSQP checks convergence every this many iterations (the least number of iterations of a solve). M...

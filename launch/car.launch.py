@@ -43,6 +43,7 @@ def _nodes(context):
         "scan_topic": arg["scan_topic"],
         "odom_topic": arg["odom_topic"],
         "drive_topic": arg["drive_topic"],
+        "applied_topic": arg["command_topic"],  # what the motors got: the speed estimate without odometry
     }
     safety = {
         "scan_topic": arg["scan_topic"],

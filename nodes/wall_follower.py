@@ -5,6 +5,10 @@ Topics:
   in   odom_topic (default /odom)   nav_msgs/Odometry (MIT car: /vesc/odom; F1TENTH gym bridge: /odom): the
                                     measured forward speed twist.twist.linear.x [m/s] goes to WallFollower.step;
                                     none newer than odom_timeout [s] -> step gets no speed (the library default)
+  in   applied_topic (default /vesc/low_level/ackermann_cmd)  AckermannDriveStamped, what the drive was given
+                                    (the mux's output: a safety stop or teleop may override this node's
+                                    command): WallFollower.applied(speed), so that without odometry the speed
+                                    estimate follows what the motors got, not this node's own command ('' = none)
   out  drive_topic (default /drive) ackermann_msgs/AckermannDriveStamped, reliable depth 5
   out  ~/distance_error             std_msgs/Float32 (measured - desired [m], NaN without a wall)
   out  ~/markers                    visualization_msgs/MarkerArray in the scan's frame
@@ -103,12 +107,15 @@ def node_specs() -> list[ParamSpec]:
         ParamSpec("scan_timeout", 0.15, "no scan for this long -> zero speed [s] (6 scans at 40 Hz; 0.6 m at 4 m/s)"),
         ParamSpec("odom_topic", "/odom", "nav_msgs/Odometry input: the measured speed (MIT car: /vesc/odom) "
                   "(read-only)"),
+        ParamSpec("applied_topic", "/vesc/low_level/ackermann_cmd",
+                  "the command the drive was given (the mux's output): without odometry the speed estimate follows "
+                  "its speed, not this node's own command; '' = none (read-only)"),
         ParamSpec("odom_timeout", 0.2, "odometry older than this is not used: the follower gets no speed [s]"),
         ParamSpec("marker_length", 3.0, "length of the drawn wall lines [m]"),
     ]
 
 
-READ_ONLY = ("scan_topic", "drive_topic", "drive_frame_id", "vehicle_preset", "odom_topic")
+READ_ONLY = ("scan_topic", "drive_topic", "drive_frame_id", "vehicle_preset", "odom_topic", "applied_topic")
 
 
 def odometry_speed(msg: Odometry) -> float | None:
@@ -153,6 +160,8 @@ class WallFollowerNode(Node):
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(LaserScan, own["scan_topic"], self._on_scan, qos_profile_sensor_data)
         self.create_subscription(Odometry, own["odom_topic"], self._on_odom, qos_profile_sensor_data)
+        if own["applied_topic"]:
+            self.create_subscription(AckermannDriveStamped, own["applied_topic"], self._on_applied, COMMAND_QOS)
         self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
         self.create_timer(1.0, self._publish_diagnostics)
 
@@ -236,6 +245,10 @@ class WallFollowerNode(Node):
                 self.get_logger().warn("odometry without a finite twist.linear.x: ignored")
             return
         self._odom_speed, self._odom_time = v, time.monotonic()
+
+    def _on_applied(self, msg: AckermannDriveStamped) -> None:
+        # the library ignores a speed that is not a finite number >= 0 (a broken mux says nothing)
+        self.follower.applied(msg.drive.speed)
 
     def measured_speed(self) -> float | None:
         """The odometry's speed [m/s] if it is fresher than odom_timeout, else None."""

@@ -239,6 +239,41 @@ def test_invalid_startup_parameters_exit_with_a_message_and_no_traceback(start_n
     assert no_traceback(err), err
 
 
+def test_without_odometry_the_speed_estimate_follows_what_the_drive_was_given(start_node, probe):
+    """No odometry: the follower estimates its speed. While the mux's output (applied_topic) says the drive got
+    0 m/s (a safety stop holding the car), the estimate stays 0 though the node keeps commanding the lane's speed;
+    without that topic the estimate follows the node's own command up. Before, the node never told the library,
+    and a car held downstream looked as if it drove (never judged stuck)."""
+    node = start_node("wall_follower", {"controller": "pd"})
+    feed = ScanFeed(probe)
+    diagnostics = probe.subscribe(DiagnosticArray, "/diagnostics")
+    motors = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd")
+    assert feed.steady(30.0) is not None, node.output()
+    held = AckermannDriveStamped()  # what the mux forwards while the safety input holds the car
+    held.drive.speed = 0.0
+
+    def estimate(applied: AckermannDriveStamped | None, scans: int) -> tuple[float, float]:
+        """(the last diagnostics' speed estimate [m/s], the node's last commanded speed [m/s]) after `scans`."""
+        for _ in range(scans):
+            if applied is not None:
+                motors.publish(applied)
+                probe.spin(0.01)
+            answer = feed.steady()
+            assert answer is not None, node.output()
+        diagnostics.clear()  # the next report is of the state after these scans (no scan changes it meanwhile)
+        assert probe.spin_until(lambda: len(diagnostics) > 0, 5.0)
+        values = {kv.key: kv.value for kv in diagnostics[-1].status[0].values}
+        assert values["speed_source"].startswith("estimate"), values
+        return float(values["speed_estimate [m/s]"]), answer.drive.speed
+
+    est, commanded = estimate(held, 30)
+    assert est == 0.0 and commanded > 0.3, (est, commanded)  # held: the estimate believes the mux, not itself
+    est, commanded = estimate(None, 30)
+    assert est > 0.3 and commanded > 0.3, (est, commanded)  # free: it follows its own command up
+    assert node.interrupt() == 0
+    assert no_traceback(node.stderr()), node.stderr()
+
+
 def test_integer_values_for_double_parameters_are_accepted_at_startup(start_node, probe):
     node = start_node("wall_follower", {"velocity": 2, "desired_distance": 1, "controller": "pd"})
     assert probe.get_parameters("wall_follower", ["velocity", "desired_distance"]) == {
