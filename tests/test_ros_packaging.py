@@ -213,7 +213,11 @@ def _imports(f: Path, module: str) -> set[str]:
 def runtime_imports() -> dict[str, set[str]]:
     """Top-level non-stdlib, non-first-party module -> the modules importing it, over the nodes, the launch
     files and every first-party module the nodes import (transitively)."""
+    import mpc_wall
+
     dirs = _package_dirs()
+    # `from mpc_wall import WallFollower` loads mpc_wall.follower on first use (PEP 562): follow it too
+    lazy = {f"{PACKAGE}.{name}": target for name, target in mpc_wall._EXPORTS.items()}
     found: dict[str, set[str]] = {}
     todo = [(f"mpc_wall.nodes.{p.stem}", p) for p in sorted((ROOT / "nodes").glob("*.py"))]
     todo += [(f"launch.{p.name}", p) for p in sorted((ROOT / "launch").glob("*.launch.py"))]
@@ -223,7 +227,8 @@ def runtime_imports() -> dict[str, set[str]]:
         if module in seen:
             continue
         seen.add(module)
-        for name in _imports(f, module):
+        names = _imports(f, module)
+        for name in names | {lazy[n] for n in names if n in lazy}:
             top = name.split(".")[0]
             if top == PACKAGE:
                 g = _module_file(name, dirs)
