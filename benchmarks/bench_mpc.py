@@ -2,9 +2,9 @@
 
 Prints per-step latency of the full WallFollower.step (perception + reference path + linearise +
 solve) median / p99 / max [ms], median / p99 / max iterations, and the closed-loop cost
-on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the corridor MPC (the default,
-OSQP; N in {10, 20, 40}) and the PD law; 100 and 1081 beams. --mpc-set changes MPCConfig fields of the
-MPC (e.g. check_termination=5, adaptive_rho=False).
+on the same scenario (benchmarks.scenarios.inside_corner at 1 m/s) for: the corridor MPC (the default
+solver, MPCConfig.solver = "piqp"; N in {10, 20, 40}) and the PD law; 100 and 1081 beams. --mpc-set changes
+MPCConfig fields of the MPC (e.g. solver='osqp', or for OSQP check_termination=5, adaptive_rho=False).
 """
 
 from __future__ import annotations
