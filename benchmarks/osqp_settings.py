@@ -1,6 +1,6 @@
 """OSQP settings tried and rejected: `python -m benchmarks.osqp_settings` (about 30 s).
 
-Runs the default MPC and two OSQP variants through the hard cases and prints what each does there:
+Runs the MPC with OSQP (MPCConfig.solver = "osqp", its default settings) and two OSQP variants through the hard cases and prints what each does there:
 
 * `check_termination=5` (convergence checked every 5 ADMM iterations instead of 10) and
 * `adaptive_rho=False` (OSQP's rho fixed at MPCConfig.rho).
@@ -37,7 +37,7 @@ def _non_mpc_steps(sources) -> int:
 
 
 def corner_at_speed(overrides: dict) -> str:
-    cfg = FollowerConfig(controller="mpc", velocity=3.5, mpc=MPCConfig(time_limit=1.0, **overrides))
+    cfg = FollowerConfig(controller="mpc", velocity=3.5, mpc=MPCConfig(solver="osqp", time_limit=1.0, **overrides))
     run = closed_loop(cfg, inside_corner(), n_beams=271)
     speed = np.array(run.speed)
     return (f"inside corner 3.5 m/s: min speed {speed.min():.2f}, final speed {speed[-1]:.2f} m/s, "
@@ -45,7 +45,7 @@ def corner_at_speed(overrides: dict) -> str:
 
 
 def corner_iterations(overrides: dict) -> str:
-    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(time_limit=1.0, **overrides))
+    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver="osqp", time_limit=1.0, **overrides))
     run = closed_loop(cfg, inside_corner())
     it = np.array([c.iterations for c in run.commands if c.source == "mpc"])
     return (f"inside corner 1 m/s, 1081 beams: iterations median {np.median(it):.0f}, "
@@ -55,7 +55,7 @@ def corner_iterations(overrides: dict) -> str:
 def sim_case(name: str, overrides: dict) -> str:
     scenario = make_scenario(name)
     cfg = SimConfig(seed=scenario.seed)
-    mpc = MPCConfig(time_limit=SIM_SOLVER_TIME_LIMIT, **overrides)
+    mpc = MPCConfig(solver="osqp", time_limit=SIM_SOLVER_TIME_LIMIT, **overrides)
     follower = WallFollower(follower_config(scenario, "mpc", cfg.vehicle, mpc=mpc))
     log = run_episode(scenario, "mpc", cfg, follower=follower)
     m = summarise(log, scenario)

@@ -151,11 +151,17 @@ class PIQPBackend:
             return QPResult(False, "not set up")
         t0 = time.perf_counter()
         lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+        q, Ax = np.asarray(q, dtype=float), np.asarray(Ax, dtype=float)
+        # PIQP drops a constraint whose bound is NaN and reports it solved (OSQP fails): NaN data is a failed solve
+        # here, before the solver (+-inf bounds are "no bound", as in OSQP)
+        if np.isnan(lo).any() or np.isnan(hi).any() or not (np.isfinite(q).all() and np.isfinite(Ax).all()):
+            return QPResult(False, "non-finite data (NaN bound, or non-finite q / A)",
+                            solve_time=time.perf_counter() - t0)
         try:
             A_eq, b, G, hl, hu, xl, xu = self._data(Ax, lo, hi)
-            s.update(c=np.asarray(q, dtype=float), A=A_eq, b=b, G=G, h_l=hl, h_u=hu, x_l=xl, x_u=xu)
+            s.update(c=q, A=A_eq, b=b, G=G, h_l=hl, h_u=hu, x_l=xl, x_u=xu)
             status = s.solve()
-        except (ValueError, RuntimeError, TypeError) as exc:  # bad data (NaN, shapes): a failed solve
+        except (ValueError, RuntimeError, TypeError) as exc:  # bad data (shapes): a failed solve
             return QPResult(False, f"piqp error: {exc}", solve_time=time.perf_counter() - t0)
         res = s.result
         info = res.info

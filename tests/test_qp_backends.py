@@ -127,6 +127,17 @@ def test_capped_infeasible_and_bad_solves_are_failures_not_exceptions(recorded, 
     q_nan = q.copy()
     q_nan[3] = math.nan
     assert not be.solve(q_nan, Ax, lo, hi, xw, yw).ok
+    # a NaN bound of any kind of row (box, half-plane, equality) or a NaN in A: failed, never a solution that
+    # silently drops the constraint (PIQP on its own reports such a problem solved)
+    for kind in ("box", "ineq", "eq"):
+        for bound in (lo, hi):
+            bad = bound.copy()
+            bad[getattr(rows, kind)[0]] = math.nan
+            args = (bad, hi) if bound is lo else (lo, bad)
+            assert not be.solve(q, Ax, *args, xw, yw).ok, (kind, "lo" if bound is lo else "hi")
+    Ax_nan = np.array(Ax, dtype=float)
+    Ax_nan[0] = math.nan
+    assert not be.solve(q, Ax_nan, lo, hi, xw, yw).ok
     assert be.solve(q, Ax, lo, hi, xw, yw).ok  # and it recovers
     assert not backend_cls().solve(q, Ax, lo, hi, xw, yw).ok  # not set up
 
@@ -161,6 +172,31 @@ def test_module_imports_without_the_solver(monkeypatch):
     assert isinstance(fresh.make_backend("osqp"), OSQPBackend)  # the other solver needs no piqp
     monkeypatch.undo()
     importlib.reload(mod)
+
+
+def test_reconfigure_to_a_missing_solver_keeps_the_old_law(monkeypatch):
+    """A runtime switch to PIQP where piqp is not installed (the ROS node's `ros2 param set mpc.solver piqp`):
+    ImportError with the install hint, and the follower keeps its configuration and its OSQP law, which still
+    answers scans (the node catches the error and reverts the parameter)."""
+    from mpc_wall.mpc_config import MPCConfig
+
+    cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver="osqp", time_limit=1.0))
+    f = WallFollower(cfg)
+    law = f._mpc
+    real_import = builtins.__import__
+
+    def no_piqp(name, *args, **kwargs):
+        if name == "piqp":
+            raise ImportError("no piqp")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_piqp)
+    with pytest.raises(ImportError, match="pip install"):
+        f.reconfigure(FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver="piqp")))
+    monkeypatch.undo()
+    assert f.config is cfg and f._mpc is law and type(law.qp.backend) is OSQPBackend
+    run = closed_loop(cfg, SCENARIOS["straight"](), n_beams=271, follower=f)
+    assert all(c.source == "mpc" for c in run.commands)
 
 
 def test_the_configured_solver_is_the_mpcs_backend():

@@ -229,6 +229,7 @@ def test_bad_and_stale_scans_give_zero_speed_and_the_node_survives(start_node, p
         ({"side": 0}, "side"),
         ({"controller": "bang_bang"}, "controller"),
         ({"perception.min_points": 1}, "min_points"),
+        ({"mpc.solver": "qpoases"}, "solver"),
     ],
 )
 def test_invalid_startup_parameters_exit_with_a_message_and_no_traceback(start_node, params, needle):
@@ -267,7 +268,9 @@ def test_without_odometry_the_speed_estimate_follows_what_the_drive_was_given(st
         return float(values["speed_estimate [m/s]"]), answer.drive.speed
 
     est, commanded = estimate(held, 30)
-    assert est == 0.0 and commanded > 0.3, (est, commanded)  # held: the estimate believes the mux, not itself
+    # held: the estimate believes the mux, not itself (< 0.1 m/s: a scan re-sent by the feed, or taken before the
+    # held message that preceded it, lets it rise by one 25 ms step at the drive's acceleration; free, it reaches 1)
+    assert est < 0.1 and commanded > 0.3, (est, commanded)
     est, commanded = estimate(None, 30)
     assert est > 0.3 and commanded > 0.3, (est, commanded)  # free: it follows its own command up
     assert node.interrupt() == 0
