@@ -428,7 +428,7 @@ def replay(groups: list[Group], make, name: str, repeat: int) -> Replay:
 def variants(extra: bool = False) -> dict[str, object]:
     """name -> backend factory."""
     out: dict[str, object] = {
-        "osqp (today)": OSQPBackend,
+        "osqp": OSQPBackend,
         "osqp no dualgap": lambda: OSQPVariant(check_dualgap=False),
         "osqp eps 1e-3": lambda: OSQPVariant(eps_abs=1e-3, eps_rel=1e-3),
         "osqp check_term 5": lambda: OSQPVariant(check_termination=5),

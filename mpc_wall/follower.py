@@ -57,7 +57,8 @@ class WallFollower:
     def __init__(self, config: FollowerConfig, *, mpc_backend: object | None = None) -> None:
         """Build the follower (and, for controller="mpc", its QP, once).
 
-        mpc_backend: a QP backend (mpc_wall.qp.QPBackend) instead of OSQP, e.g. one that injects failures.
+        mpc_backend: a QP backend (mpc_wall.qp.QPBackend) instead of MPCConfig.solver's, e.g. one that injects
+            failures.
         """
         if not isinstance(config, FollowerConfig):
             raise ValueError("WallFollower needs a FollowerConfig")

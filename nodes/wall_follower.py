@@ -31,7 +31,7 @@ callback, apply after it):
     `self.follower.reconfigure(config)`. It is the same follower, reconfigured: its speed
     estimate, previous wall (the next fit's prior) and the law's warm start survive; a
     new law is built only when its set-up depends on the change.
-  * Where the cost of a new law goes: building an MPC (CasADi + OSQP set-up) takes about
+  * Where the cost of a new law goes: building an MPC (CasADi + the QP solver's set-up) takes about
     0.1-0.3 s. It is paid in the post-set callback, i.e. on the parameter request, between
     two scan callbacks, never inside one: a scan callback only steps the follower. A scan
     that arrives meanwhile waits in the subscription's queue and is answered right after

@@ -332,8 +332,9 @@ def _add_world_options(p: argparse.ArgumentParser, builtin: bool) -> None:
     g.add_argument("--lidar", type=_lidar, default=None, metavar="PRESET",
                    help="LiDAR preset: mit_sim or hokuyo_ust10lx (default: the scenario's; own worlds mit_sim)")
     g.add_argument("--realtime", action="store_true",
-                   help=f"the MPC's real wall-clock cap per solve ({MPCConfig().time_limit * 1e3:g} ms) instead of "
-                   f"the simulator's {SIM_SOLVER_TIME_LIMIT:g} s (results then depend on the machine's load)")
+                   help=f"the MPC's real wall-clock cap per solve ({MPCConfig().time_limit * 1e3:g} ms, OSQP's: "
+                   f"mpc.solver osqp) instead of the simulator's {SIM_SOLVER_TIME_LIMIT:g} s (results then depend on "
+                   f"the machine's load); PIQP, the default solver, has no wall-clock cap (its iteration cap bounds it)")
 
 
 def _given_world_options(args: argparse.Namespace) -> list[str]:

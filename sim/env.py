@@ -271,9 +271,10 @@ class RunLog:
         return self
 
 
-#: the MPC's wall-clock cap per solve in the simulator [s]. The simulator is not real time: with the car's
-#: 10 ms cap a loaded machine would change the results from run to run. max_iter still bounds every
-#: solve, and the controller latency is measured and reported.
+#: the MPC's wall-clock cap per solve in the simulator [s] (OSQP's; PIQP, the default solver, has none: its
+#: iteration cap bounds a solve). The simulator is not real time: with the car's 10 ms cap a loaded machine would
+#: change OSQP's results from run to run. max_iter still bounds every solve, and the controller latency is
+#: measured and reported.
 SIM_SOLVER_TIME_LIMIT = 1.0
 
 #: [m] run_episode(max_standstill=...): the car counts as standing while it stays this close to one point
@@ -299,8 +300,9 @@ class RunSettings:
         vehicle: vehicle preset name (models.params.PRESETS: "mit_racecar", "f1tenth"); the simulated car and the
             follower's model alike.
         plant: "kinematic" or "single_track" (sim.dynamics.PLANTS).
-        realtime: the MPC keeps its real wall-clock cap per solve (MPCConfig().time_limit [s]) instead of
-            SIM_SOLVER_TIME_LIMIT: what the car does, but results then depend on the machine's load.
+        realtime: the MPC keeps its real wall-clock cap per solve (MPCConfig().time_limit [s], OSQP's) instead of
+            SIM_SOLVER_TIME_LIMIT: what the car does, but OSQP's results then depend on the machine's load (PIQP,
+            the default solver, has no wall-clock cap).
     """
 
     vehicle: str = "mit_racecar"

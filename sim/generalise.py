@@ -33,7 +33,9 @@ mean |e| and the p95 of |e| over all such scans of a controller's runs are repor
 
 Modes: deterministic (default: the solver's wall-clock cap lifted to sim.env.SIM_SOLVER_TIME_LIMIT, max_iter still
 bounds, results repeat exactly) and, with `--realtime`, also a real-time pass: the controller runs with its real caps
-(MPCConfig defaults) while a child process keeps one core busy; the report lists every outcome that changed.
+(MPCConfig defaults) while a child process keeps one core busy; the report lists every outcome that changed. Only
+OSQP (`mpc.solver` "osqp") has a wall-clock cap; PIQP, the default, is bounded by iterations only, so with it the
+real-time pass can differ only where something else in the loop reads the wall clock (nothing does today).
 """
 
 from __future__ import annotations

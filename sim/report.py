@@ -425,7 +425,7 @@ def _why_worse(key: str, by: Mapping, items: Sequence[tuple]) -> str:
         p95 = [(a, b) for a, b in p95 if a is not None and b is not None]
         tail = (f"; p95 MPC {max(a for a, _ in p95):.2f} ms vs PD {max(b for _, b in p95):.2f} ms (worst scenario)"
                 if p95 else "")
-        return f". Why: a QP (linearisation + OSQP) per scan against a closed-form law{tail}."
+        return f". Why: a QP (linearisation + the QP solver) per scan against a closed-form law{tail}."
     if key in ("mean_abs_error", "rms_error", "max_abs_error", "post_corner_error", "settling_time"):
         fbs = []
         for n, _, _ in items:

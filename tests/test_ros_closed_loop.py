@@ -39,7 +39,7 @@ def start_car(start_node, probe, odom: list, controller: str, scenario: str, vel
     return [
         bridge,
         start_node("drive_mux"),
-        # a generous solver cap: four node processes share 2 cores with pytest here; the car keeps 10 ms
+        # a generous solver cap (OSQP's, if mpc.solver is osqp): four node processes share 2 cores with pytest here
         start_node("wall_follower", {"controller": controller, "velocity": velocity, "desired_distance": desired,
                                      "side": -1, "mpc.time_limit": 1.0}),
     ]
