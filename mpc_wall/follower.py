@@ -85,13 +85,15 @@ class WallFollower:
     def applied(self, speed: float) -> None:
         """Tell the follower the speed [m/s] the drive was actually given after its command (a safety stop, a mux
         or teleop may have overridden it). Without odometry the speed estimate follows this, not the follower's own
-        command; a value that is not a finite number >= 0 is ignored."""
+        command. A reverse (negative) speed counts as 0 (the follower's model drives forward only: a car that
+        teleop backs up is not driving forward on the law's command); a value that is not a finite number is
+        ignored."""
         try:
             v = float(speed)
         except (TypeError, ValueError):
             return
-        if math.isfinite(v) and v >= 0.0 and not isinstance(speed, bool):
-            self._v_cmd = min(v, self.config.vehicle.max_speed)
+        if math.isfinite(v) and not isinstance(speed, bool):
+            self._v_cmd = min(max(v, 0.0), self.config.vehicle.max_speed)
 
     def inherit_speed(self, other: WallFollower) -> None:
         """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves
