@@ -91,7 +91,7 @@ def test_the_verdict_leads_with_mpc_wins_losses_and_why():
     # where it is worse, by how much and why
     assert "  - minimum clearance: corner (0.700 m vs 0.850 m). Why: the PD turns away early" in text
     assert ("  - controller latency (mean): corner (2.000 ms vs 0.200 ms), hall (2.000 ms vs 0.200 ms). Why: a QP "
-            "(linearisation + OSQP) per scan against a closed-form law; p95 MPC 6.00 ms vs PD 0.50 ms") in text
+            "(linearisation + the QP solver) per scan against a closed-form law; p95 MPC 6.00 ms vs PD 0.50 ms") in text
     # law shares weighted by run length (both 10 s): MPC 95 % fresh solutions, 5 % shifted plans, on hall
     assert "MPC mpc 95 %, mpc_shifted 5 %; PD pd 95 %, front_turn 5 %" in text
     assert "The MPC answered 95.0 % of its scans with a fresh QP solution; the rest (mpc_shifted 5 %) mostly on hall 10 %" in text
