@@ -154,9 +154,8 @@ def test_split_rows_of_the_corridor_qp(recorded):
     assert np.array_equal(xl, lo[rows.box]) and np.array_equal(xu, hi[rows.box])
 
 
-def test_module_imports_without_the_solver(monkeypatch):
-    import mpc_wall.qp_backends as mod
-
+def _hide_piqp(monkeypatch) -> None:
+    """Make `import piqp` fail until monkeypatch.undo() (a machine without the package)."""
     real_import = builtins.__import__
 
     def no_piqp(name, *args, **kwargs):
@@ -165,6 +164,12 @@ def test_module_imports_without_the_solver(monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_piqp)
+
+
+def test_module_imports_without_the_solver(monkeypatch):
+    import mpc_wall.qp_backends as mod
+
+    _hide_piqp(monkeypatch)
     fresh = importlib.reload(mod)
     with pytest.raises(ImportError, match=r"pip install 'piqp>=0.6'.*solver = 'osqp'"):  # says what to do
         fresh.PIQPBackend().setup(sp.eye(1, format="csc"), np.zeros(1), sp.eye(1, format="csc"), np.zeros(1),
@@ -183,14 +188,7 @@ def test_reconfigure_to_a_missing_solver_keeps_the_old_law(monkeypatch):
     cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver="osqp", time_limit=1.0))
     f = WallFollower(cfg)
     law = f._mpc
-    real_import = builtins.__import__
-
-    def no_piqp(name, *args, **kwargs):
-        if name == "piqp":
-            raise ImportError("no piqp")
-        return real_import(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", no_piqp)
+    _hide_piqp(monkeypatch)
     with pytest.raises(ImportError, match="pip install"):
         f.reconfigure(FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver="piqp")))
     monkeypatch.undo()
