@@ -247,7 +247,7 @@ class WallFollowerNode(Node):
         self._odom_speed, self._odom_time = v, time.monotonic()
 
     def _on_applied(self, msg: AckermannDriveStamped) -> None:
-        # the library ignores a speed that is not a finite number >= 0 (a broken mux says nothing)
+        # the library counts a reverse speed as 0 and ignores a non-finite one (a broken mux says nothing)
         self.follower.applied(msg.drive.speed)
 
     def measured_speed(self) -> float | None:
