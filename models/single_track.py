@@ -12,7 +12,7 @@ conversion is  CoG = rear axle + lr (cos psi, sin psi)  (sim.dynamics.Car does i
 State  s = (x, y, delta, v, psi, r, beta)
     x, y   [m]     CoG position (world frame)
     delta  [rad]   front-wheel steering angle
-    v      [m/s]   CoG speed |velocity| (>= 0)
+    v      [m/s]   CoG speed |velocity| (negative: backing up, in the kinematic branch)
     psi    [rad]   yaw (heading of the body x axis)
     r      [rad/s] yaw rate psi'
     beta   [rad]   slip angle at the CoG: angle from the body x axis to the CoG velocity
@@ -39,7 +39,9 @@ Dynamic branch (v >= v_switch). Normal loads with longitudinal load transfer, li
 (expanded, these are exactly CommonRoad's / the gym's expressions: e.g. the delta term of r' is
 mu m / (I L) lf C_Sf (g lr - a h) delta.)
 
-Kinematic branch (v < v_switch; the tyre terms divide by v): the CommonRoad kinematic single-track model with
+Kinematic branch (v < v_switch, backing up included: the tyre terms divide by v, and the linear tyre model is
+not meant for reversing; f1tenth_gym too runs the kinematic model below its switch speed): the CommonRoad
+kinematic single-track model with
 the CoG reference (vehicle_dynamics_ks_cog), which is consistent with the dynamic branch's state:
 
     beta_k = atan(lr tan(delta) / L)
@@ -175,7 +177,7 @@ def _f(k: tuple, x: float, y: float, d: float, v: float, psi: float, r: float, b
        sr: float, a: float) -> State:
     """The derivative on scalars (k: SingleTrackParams.coefficients)."""
     L, lf, lr, lr_L, kf, kr, glr, glf, h, m_I, v_switch = k
-    if abs(v) < v_switch:
+    if v < v_switch:  # (and backwards: the kinematic model, as f1tenth_gym's below its switch speed)
         td = math.tan(d)
         kb = lr_L * td
         cb = 1.0 / math.sqrt(1.0 + kb * kb)   # cos(beta_k)
@@ -221,7 +223,7 @@ def rk4_scalars(k: tuple, n: int, x: float, y: float, d: float, v: float, psi: f
         psi += h6 * (k1[4] + 2.0 * (k2[4] + k3[4]) + k4[4])
         r += h6 * (k1[5] + 2.0 * (k2[5] + k3[5]) + k4[5])
         b += h6 * (k1[6] + 2.0 * (k2[6] + k3[6]) + k4[6])
-    if abs(v) < k[10]:
+    if v < k[10]:
         td = math.tan(d)
         kb = k[3] * td
         b = math.atan(kb)

@@ -15,7 +15,7 @@ from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import FrontWall, WallEstimate
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
-           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc")
+           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc", "reverse")
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class DriveCommand:
 
     Attributes:
         steering_angle: front wheel angle, positive left [rad].
-        speed: forward speed [m/s].
+        speed: forward speed [m/s] (negative only for source "reverse": the supervisor backs the car up).
         source: which law produced it (see SOURCES).
         stamp: time stamp of the scan it answers [s].
         distance_error: measured distance - desired [m] (nan without a wall).

@@ -64,9 +64,23 @@ blocked arcs: the monitor stops (holds) the car at rest, and releases it there, 
 distance is integrated from the speed the follower plans from (measured, or estimated from what the drive was
 given: without odometry, a caller that does not report the applied speed (WallFollower.applied) makes a car
 held by a stop downstream look as if it moved, and it is then not judged stuck). One state per follower, whichever law answers (kept per law, a path that came and went scan to scan
-reset it); a scan gap (> ARC_WAIT_GAP), a stamp backwards, or a law that does not wait starts it again. No arc
-free at all: the law's command (a forward-only car cannot leave). Seeking ("no_wall") and the MPC's "stop" never
-take a free arc: round a blocked seek arc it drove in circles in the open (7 runs of the suite).
+reset it); a scan gap (> ARC_WAIT_GAP), a stamp backwards, or a law that does not wait starts it again.
+Seeking ("no_wall") and the MPC's "stop" never take a free arc: round a blocked seek arc it drove in circles in
+the open (7 runs of the suite).
+
+Back-up (the supervisor's "recover" state). A stuck car none of whose FREE_ARC_CANDIDATES forward arcs lets it
+drive at the walking pace (nose-in at a wall, in a dead end, in the tip of an acute corner: it stood there for
+ever, the largest group of failed runs on the generalisation suite) backs up, the three-point turn: at full lock
+away from the law's steering (reversing, the yaw rate v tan(delta) / L has the opposite sign, so the nose turns
+towards where the law wanted to go; straight back when the law steered straight on), or the nearest candidate
+whose rear arc is free, at speed -min(REVERSE_SPEED, velocity, the rear zone's free speed), for
+REVERSE_DISTANCE or REVERSE_TIME or until the rear closes, reported "reverse"; then the free arc nearest the
+law's steering (none free: the law again). The rear zone is the safety monitor's (safety.rear: the scan, the
+memory of what the LiDAR no longer sees, capped by how far back the car has seen), so the back-up never drives
+where the monitor stops it; the follower keeps its own memory of its scans (RearMemory), moved by its motion
+estimate. Nothing seen behind yet (just started, after a gap in the scans): no back-up, it stands as before.
+Seeking never backs up either: backing up and seeking again in turn drove the PD in circles (20 runs of the suite
+turned from standing to circling with it).
 """
 
 from __future__ import annotations
@@ -80,7 +94,8 @@ from mpc_wall.config import FollowerConfig
 from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import WallEstimate, sector_slice
 from mpc_wall.reference import stop_speed
-from mpc_wall.safety.monitor import zone_clearance
+from mpc_wall.safety.monitor import zone_clearance, zone_steerings
+from mpc_wall.safety.rear import RearMemory
 
 #: steering angles tried, evenly over [-max_steering_angle, max_steering_angle], when the car is stuck [-]
 FREE_ARC_CANDIDATES = 17
@@ -99,6 +114,13 @@ FREE_ARC_DISTANCE = 0.5
 #: a scan more than this after the previous one the wait was told of starts the wait again (a 5 Hz LiDAR's period
 #: is 0.2 s; lost or invalid scans are no evidence that the obstacle stayed) [s]
 ARC_WAIT_GAP = 0.5
+#: backing up (no forward arc free at a walking pace): at most this speed [m/s] (the blind wedge behind a 270 deg
+#: LiDAR is known only from memory: a walking pace) ...
+REVERSE_SPEED = 0.4
+#: ... for this far [m] (a body length and a bit: at full lock the heading turns by ~0.65 rad on the MIT car) ...
+REVERSE_DISTANCE = 0.6
+#: ... or at most this long (held by a stop meanwhile: the law again) [s]
+REVERSE_TIME = 3.0
 
 
 def clip_steering(delta: float, limit: float) -> float:
@@ -116,10 +138,13 @@ def pd_steering(wall: WallEstimate, speed: float, cfg: FollowerConfig) -> tuple[
     return clip_steering(delta, cfg.vehicle.max_steering_angle), error
 
 
-def bounded(steering: float, speed: float, cfg: FollowerConfig) -> tuple[float, float]:
-    """(steering, speed) made finite and within |steering| <= vehicle limit [rad], 0 <= speed <= velocity [m/s]."""
+def bounded(steering: float, speed: float, cfg: FollowerConfig, reverse: bool = False) -> tuple[float, float]:
+    """(steering, speed) made finite and within |steering| <= vehicle limit [rad], 0 <= speed <= velocity [m/s]
+    (reverse: -min(REVERSE_SPEED, velocity) <= speed <= 0, the supervisor's back-up)."""
     delta = clip_steering(steering, cfg.vehicle.max_steering_angle)
     v = speed if math.isfinite(speed) else 0.0
+    if reverse:
+        return delta, max(-min(REVERSE_SPEED, cfg.velocity), min(0.0, v))
     return delta, max(0.0, min(cfg.velocity, v))
 
 
@@ -218,17 +243,33 @@ WAITING_SOURCES = ("pd", "front_turn", "mpc", "mpc_shifted", "pd_fallback", "pp"
 
 
 def wait_for_arc(scan: Scan, steering: float, speed: float, source: str, cfg: FollowerConfig,
-                 steering_now: float, wait: ArcWait, stamp: float, speed_now: float) -> tuple[float, float] | None:
+                 steering_now: float, wait: ArcWait, stamp: float, speed_now: float,
+                 rear: RearMemory | None = None) -> tuple[float, float] | None:
     """The supervisor's "wait for an obstacle" state (module docstring) for one law's answer (steering [rad],
     speed [m/s], source), the wheels commanded at steering_now [rad], the car at speed_now [m/s] (measured or
     estimated), timed by `wait` at the scan's stamp [s]: (steering, speed) of the free arc, or None (the law's
     answer: it is not a waiting law, it moves on a free arc, the car has moved on, it is still waiting, there is
-    no time to judge by (a stamp that is not finite), or no arc is free at all)."""
+    no time to judge by (a stamp that is not finite), or no arc is free at all). rear: the memory of what the
+    LiDAR no longer sees (safety.rear, advanced to this scan): with it, a car stuck with no forward arc free at a
+    walking pace backs up (a negative speed; module docstring); None: it never does."""
     walk = min(FREE_ARC_SPEED, cfg.velocity)
     waiting = source in WAITING_SOURCES and walk > 0.0
     moved = wait.update(stamp, waiting, speed_now)
     if not (waiting and math.isfinite(wait.since)):
         return None  # not a waiting law, or no time / speed to judge by: nothing is counted
+    if wait.backing:
+        if moved < REVERSE_DISTANCE and stamp - wait.since < REVERSE_TIME and rear is not None:
+            v_back = rear_speed(scan, rear, wait.back_steering, cfg, steering_now)
+            if v_back > 0.0:
+                return wait.back_steering, -min(REVERSE_SPEED, cfg.velocity, v_back)
+        # backed up far enough (or held, or the rear closed): the free arc on the side it turned to, if any
+        wait.restart(stamp)
+        wait.freeing = True
+        delta, v_free = free_arc(scan, wait.target, cfg, steering_now)
+        if not _zone_speed(*scan.rear_axle_points(cfg.vehicle.lidar_x, cfg.vehicle.lidar_y), delta, cfg) > 0.0:
+            wait.restart(stamp)
+            return None  # nothing free ahead either: the law again (and after another wait, another try)
+        return delta, min(walk, v_free)
     if wait.freeing:
         if moved >= FREE_ARC_DISTANCE or not stamp - wait.since < FREE_ARC_WAIT or _moves(scan, steering, speed, cfg,
                                                                                            steering_now, walk):
@@ -245,6 +286,11 @@ def wait_for_arc(scan: Scan, steering: float, speed: float, source: str, cfg: Fo
         return None
     else:
         wait.restart(stamp)
+        back = back_up(scan, rear, cfg, steering, steering_now, walk) if rear is not None else None
+        if back is not None:  # no forward arc free at a walking pace, the rear is: back up first
+            wait.backing = True
+            wait.back_steering, v_back, wait.target = back
+            return wait.back_steering, -v_back
         wait.freeing = True  # stuck: from here the free arc, for up to FREE_ARC_DISTANCE or FREE_ARC_WAIT
         delta, v_free = free_arc(scan, steering, cfg, steering_now)  # the nearest to the law's steering
     if not v_free > 0.0 and _zone_speed(*scan.rear_axle_points(cfg.vehicle.lidar_x, cfg.vehicle.lidar_y),
@@ -271,6 +317,9 @@ class ArcWait:
     moved: float = 0.0
     freeing: bool = False
     last: float = math.nan
+    backing: bool = False
+    back_steering: float = 0.0
+    target: float = 0.0
 
     def update(self, stamp: float, watching: bool, speed_now: float) -> float:
         """Tell it of a scan: the distance [m] driven since the watch (or the free arc) began, with this scan.
@@ -279,7 +328,7 @@ class ArcWait:
         adds nothing."""
         last, self.last = self.last, stamp
         if not watching or not math.isfinite(stamp) or not math.isfinite(speed_now):
-            self.since, self.moved, self.freeing = math.nan, 0.0, False
+            self.since, self.moved, self.freeing, self.backing = math.nan, 0.0, False, False
             return 0.0
         dt = stamp - last if math.isfinite(last) else math.nan
         if not (math.isfinite(self.since) and 0.0 <= dt <= ARC_WAIT_GAP):
@@ -289,11 +338,11 @@ class ArcWait:
         return self.moved
 
     def restart(self, stamp: float) -> None:
-        """Watch afresh from this scan (nothing driven yet, no free arc)."""
-        self.since, self.moved, self.freeing = stamp, 0.0, False
+        """Watch afresh from this scan (nothing driven yet, no free arc, not backing up)."""
+        self.since, self.moved, self.freeing, self.backing = stamp, 0.0, False, False
 
     def clear(self) -> None:
-        self.since, self.moved, self.freeing, self.last = math.nan, 0.0, False, math.nan
+        self.since, self.moved, self.freeing, self.backing, self.last = math.nan, 0.0, False, False, math.nan
 
 
 def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: float | None = None
@@ -313,3 +362,43 @@ def free_arc(scan: Scan, steering: float, cfg: FollowerConfig, steering_now: flo
             if v >= need:
                 return float(c), _zone_speed(x, y, float(c), cfg, steering_now)
     return steering, 0.0
+
+
+def rear_speed(scan: Scan, rear: RearMemory, steering: float, cfg: FollowerConfig,
+               steering_now: float | None = None) -> float:
+    """The fastest speed [m/s] (a magnitude) at which the car may back up on the arcs between steering_now and
+    steering [rad] without the safety monitor's rear zone stopping or holding it (safety.rear: this scan's points
+    with the memory, capped by how far back the car has seen); 0 when blocked or unknown."""
+    veh, sc = cfg.vehicle, cfg.safety
+    x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
+    c = rear.clearance(x, y, 0.5 * veh.width + sc.lateral_margin, zone_steerings(steering, steering_now, veh))
+    if not math.isfinite(c):
+        return math.inf
+    return float(stop_speed(sc.stopping, c - sc.release_margin - cfg.corridor.arc_margin))
+
+
+def back_up(scan: Scan, rear: RearMemory, cfg: FollowerConfig, steering: float, steering_now: float, walk: float
+            ) -> tuple[float, float, float] | None:
+    """(steering [rad], speed [m/s] > 0, target steering [rad]) of the back-up of a law that stands on `steering`
+    [rad] when no forward candidate's own arc lets the car drive at the walking pace `walk` [m/s]; None when one
+    does, or when the rear does not let it back up at all. The target is the law's steering (where its path or
+    its turn goes; a law steering straight on: the turning candidate with the longest free front zone, so that
+    the next try meets the wall at another angle); backing up at full lock the other way turns the nose towards it
+    (yaw rate v tan(delta) / L, v < 0: the three-point turn); the nearest reverse candidate whose rear arc is free
+    is taken."""
+    veh = cfg.vehicle
+    x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
+    cands = np.linspace(-veh.max_steering_angle, veh.max_steering_angle, FREE_ARC_CANDIDATES)
+    if any(_zone_speed(x, y, float(c), cfg) >= walk for c in cands):
+        return None  # a forward arc is free at a walking pace: the free arc, not a back-up
+    target = clip_steering(steering, veh.max_steering_angle)
+    step = cands[1] - cands[0]
+    if abs(target) < 0.5 * step:  # straight on: backing straight and driving straight in again gets nowhere
+        turning = cands[np.abs(cands) >= 0.5 * step]
+        target = float(turning[int(np.argmax([zone_clearance(x, y, veh, cfg.safety, float(c)) for c in turning]))])
+    want = -math.copysign(veh.max_steering_angle, target)
+    for c in cands[np.argsort(np.abs(cands - want), kind="stable")]:
+        v = rear_speed(scan, rear, float(c), cfg, steering_now)
+        if v > 0.0:
+            return float(c), min(REVERSE_SPEED, cfg.velocity, v), target
+    return None

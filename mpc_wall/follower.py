@@ -13,9 +13,12 @@ Per scan:
      (mpc_wall.reference), source "pp"; without a valid path it runs the seed's law
      (seek "no_wall", "front_turn", or its PD on the fitted wall, reported "pp_no_path");
   4. supervise: a car whose law (any but seeking) has got nowhere for FREE_ARC_WAIT takes the nearest free arc
-     at a walking pace, source "free_arc" (mpc_wall.controllers.wait_for_arc: one state, whichever law answers).
+     at a walking pace, source "free_arc"; with no forward arc free at a walking pace it first backs up, source
+     "reverse", as far as its memory of what the LiDAR no longer sees allows
+     (mpc_wall.controllers.wait_for_arc: one state, whichever law answers; safety.rear).
 `step` never raises on scan content, and the command is always finite and within
-the steering limit and 0 <= speed <= configured velocity.
+the steering limit and 0 <= speed <= configured velocity, but for "reverse": -min(REVERSE_SPEED, velocity) <=
+speed < 0.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from mpc_wall.models.lidar import ScanError, parse_scan
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
 from mpc_wall.reference import reference_path
+from mpc_wall.safety.rear import RearMemory
 
 #: [s] the scan period assumed by the speed estimate when the stamps do not give one (a 40 Hz LiDAR)
 NOMINAL_SCAN_PERIOD = 0.025
@@ -71,34 +75,41 @@ class WallFollower:
             raise ValueError(f"WallFollower: mpc_backend given but controller is not one of {_QP_LAWS}")
         self._last_steering = 0.0
         self._arc_wait = ArcWait()  # the supervisor's wait for an obstacle (every law's answer)
+        self._rear = RearMemory(config.vehicle)  # what the LiDAR no longer sees behind the car (the back-up)
         self._prev_wall: WallEstimate | None = None
         self._prev_stamp = math.nan
-        self._v_est = 0.0          # speed estimate [m/s] when step gets no measured speed (a car starts at rest)
-        self._v_cmd = 0.0          # the last commanded speed [m/s]
+        self._v_est = 0.0          # speed estimate [m/s], signed (backwards < 0); a car starts at rest
+        self._v_cmd = 0.0          # the last commanded (or applied) speed [m/s], signed
+        self._drive_sign = 1.0     # the direction of the last command that moved the car (+1 forwards, -1 back)
         self._speed_stamp = math.nan
 
     @property
     def speed_estimate(self) -> float:
-        """The speed [m/s] the last step used: the measured one when given, else the estimate (see `step`)."""
+        """The car's speed [m/s] at the last step, signed (backing up < 0): the measured one when given, else the
+        estimate (see `step`). The laws plan from its magnitude."""
         return self._v_est
 
     def applied(self, speed: float) -> None:
         """Tell the follower the speed [m/s] the drive was actually given after its command (a safety stop, a mux
         or teleop may have overridden it). Without odometry the speed estimate follows this, not the follower's own
-        command. A reverse (negative) speed counts as 0 (the follower's model drives forward only: a car that
-        teleop backs up is not driving forward on the law's command); a value that is not a finite number is
-        ignored."""
+        command. A reverse (negative) speed counts as such (the supervisor's back-up, or teleop backing the car
+        up: the laws then plan from rest, and the memory behind the car moves with it); a value that is not a
+        finite number is ignored."""
         try:
             v = float(speed)
         except (TypeError, ValueError):
             return
         if math.isfinite(v) and not isinstance(speed, bool):
-            self._v_cmd = min(max(v, 0.0), self.config.vehicle.max_speed)
+            vmax = self.config.vehicle.max_speed
+            self._v_cmd = min(max(v, -vmax), vmax)
+            if v != 0.0:
+                self._drive_sign = math.copysign(1.0, v)
 
     def inherit_speed(self, other: WallFollower) -> None:
         """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves
         must not believe it is at rest)."""
         self._v_est, self._v_cmd, self._speed_stamp = other._v_est, other._v_cmd, other._speed_stamp
+        self._drive_sign = other._drive_sign
 
     def reconfigure(self, config: FollowerConfig) -> None:
         """Take new settings without dropping what the follower tracks: the speed estimate, the previous wall
@@ -120,6 +131,8 @@ class WallFollower:
                 inherit(self._mpc)
         if config.controller not in _QP_LAWS:
             law = None
+        if config.vehicle != old.vehicle:
+            self._rear = RearMemory(config.vehicle)  # its geometry (LiDAR position, overhangs) changed: start afresh
         self.config = config
         self._mpc = law
 
@@ -127,10 +140,12 @@ class WallFollower:
         """Forget the controller's memory (warm starts, fallback counters, the speed estimate)."""
         self._last_steering = 0.0
         self._arc_wait.clear()
+        self._rear.clear()
         self._prev_wall = None
         self._prev_stamp = math.nan
         self._v_est = 0.0
         self._v_cmd = 0.0
+        self._drive_sign = 1.0
         self._speed_stamp = math.nan
         if self._mpc is not None:
             self._mpc.reset()
@@ -156,7 +171,8 @@ class WallFollower:
             stamp: scan time [s].
             angle_max: optional, checked for consistency with the count.
             range_min, range_max: sensor limits [m] (range_max defaults to perception.range_max).
-            speed: measured speed [m/s] (odometry). Without it the follower estimates the speed from the commands
+            speed: measured speed [m/s] (odometry; signed, backwards < 0). Without it the follower estimates the
+                speed from the commands
                 (its own, or what `applied` reported went to the drive) through the actuator limits, never from
                 the configured velocity:
                 v <- v + clip(v_cmd - v, -max_decel dt, max_accel dt), dt = the time since the last scan
@@ -165,16 +181,20 @@ class WallFollower:
         """
         cfg = self.config
         t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
-        v = self._update_speed(t, speed)
+        dt_speed = self._speed_dt(t)
+        v_signed = self._update_speed(t, speed)
+        v = abs(v_signed)  # the laws plan from the speed's magnitude (as before backing up existed)
         rmax = cfg.perception.range_max if range_max is None else range_max
         try:
             scan = parse_scan(ranges, angle_min, angle_increment, angle_max=angle_max,
                               range_min=range_min, range_max=min(rmax, cfg.perception.range_max))
         except ScanError:
+            self._rear.clear()  # no evidence of the motion in between
             return self._stopped("invalid_scan", t)
+        self._advance_rear(scan, t, v, dt_speed, float(angle_min), float(angle_increment))
         if scan.n_valid == 0:
             return self._stopped("no_returns", t)
-        wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception, prior=self._wall_prior(t, v))
+        wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception, prior=self._wall_prior(t, v_signed))
         self._prev_wall = wall if wall.valid else None
         self._prev_stamp = t
         front = detect_front_wall(scan, cfg.perception)
@@ -192,13 +212,14 @@ class WallFollower:
         for FREE_ARC_WAIT, the free arc ("free_arc"; a QP law is told, so that its next plan starts from it)."""
         out = wait_for_arc(p.scan, cmd.steering_angle, cmd.speed, cmd.source, self.config,
                            clip_steering(self._last_steering, self.config.vehicle.max_steering_angle),
-                           self._arc_wait, p.stamp, p.speed)
+                           self._arc_wait, p.stamp, abs(self._v_est), self._rear)
         if out is None:
             return cmd
         delta, v = out
         if self._mpc is not None:
-            self._mpc.overridden(delta, v)
-        return replace(cmd, steering_angle=delta, speed=v, source="free_arc", predicted_path=None)
+            self._mpc.overridden(delta, max(0.0, v))
+        return replace(cmd, steering_angle=delta, speed=v, source="reverse" if v < 0.0 else "free_arc",
+                       predicted_path=None)
 
     def _wall_prior(self, t: float, speed: float) -> WallEstimate | None:
         """The previous scan's wall moved into this scan's laser frame (None if none or too old).
@@ -241,22 +262,37 @@ class WallFollower:
         return DriveCommand(pc.steering_angle, pc.speed, "pp", p.stamp, error, p.wall, p.front,
                             predicted_path=path.xy + np.array([veh.lidar_x, veh.lidar_y]))
 
+    def _speed_dt(self, t: float) -> float:
+        """The time [s] since the previous scan the speed estimate integrates over (module docstring of `step`)."""
+        dt = t - self._speed_stamp if math.isfinite(t) and math.isfinite(self._speed_stamp) else math.nan
+        return min(dt, SPEED_DT_MAX) if dt > 0.0 else NOMINAL_SCAN_PERIOD  # no, equal or backward stamps
+
     def _update_speed(self, t: float, speed: object) -> float:
-        """The speed [m/s] this scan is planned from: the measured one, else the estimate from the commands."""
+        """The car's signed speed [m/s] at this scan: the measured one, else the estimate from the commands."""
         veh = self.config.vehicle
         try:
             measured = float(speed) if speed is not None and not isinstance(speed, bool) else math.nan
         except (TypeError, ValueError):
             measured = math.nan
         if math.isfinite(measured):
-            self._v_est = min(abs(measured), veh.max_speed)
+            self._v_est = min(max(measured, -veh.max_speed), veh.max_speed)
         else:
-            dt = t - self._speed_stamp if math.isfinite(t) and math.isfinite(self._speed_stamp) else math.nan
-            dt = min(dt, SPEED_DT_MAX) if dt > 0.0 else NOMINAL_SCAN_PERIOD  # no, equal or backward stamps
+            dt = self._speed_dt(t)
             dv = self._v_cmd - self._v_est
-            self._v_est = min(veh.max_speed, max(0.0, self._v_est + max(-veh.max_decel * dt, min(veh.max_accel * dt, dv))))
+            v = self._v_est + max(-veh.max_decel * dt, min(veh.max_accel * dt, dv))
+            self._v_est = min(veh.max_speed, max(-veh.max_speed, v))
         self._speed_stamp = t
         return self._v_est
+
+    def _advance_rear(self, scan, t: float, speed: float, dt: float, angle_min: float, inc: float) -> None:
+        """Move the memory behind the car by its motion since the last scan (|speed| [m/s] for dt [s] on the arc
+        of the last steering, in the direction of the last drive command that moved it: what makes the car move,
+        whatever sign convention the odometry has) and give it this scan's returns (safety.rear)."""
+        veh = self.config.vehicle
+        a_end = angle_min + (scan.n_beams - 1) * inc
+        kappa = math.tan(self._last_steering) / veh.wheelbase
+        self._rear.advance(t, self._drive_sign * speed * dt, kappa, min(angle_min, a_end), max(angle_min, a_end))
+        self._rear.remember(*scan.rear_axle_points(veh.lidar_x, veh.lidar_y))
 
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
         self._v_cmd = 0.0
@@ -264,10 +300,13 @@ class WallFollower:
                             0.0, source, stamp if math.isfinite(stamp) else 0.0)
 
     def _bounded(self, cmd: DriveCommand) -> DriveCommand:
-        """Last line of defence: finite, within the steering limit and 0 <= speed <= velocity."""
-        delta, speed = bounded(cmd.steering_angle, cmd.speed, self.config)
+        """Last line of defence: finite, within the steering limit and 0 <= speed <= velocity (the back-up,
+        "reverse": -min(REVERSE_SPEED, velocity) <= speed <= 0)."""
+        delta, speed = bounded(cmd.steering_angle, cmd.speed, self.config, reverse=cmd.source == "reverse")
         self._last_steering = delta
         self._v_cmd = speed
+        if speed != 0.0:
+            self._drive_sign = math.copysign(1.0, speed)
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)

@@ -6,7 +6,8 @@
   in   autonomy_topic (/drive)                         the autonomy's command (the mux's navigation
                                                        input): a stop at rest is released for its speed
                                                        ('' or none for AUTONOMY_TIMEOUT s: for the
-                                                       speed at the stop)
+                                                       speed at the stop); its sign says which way the car
+                                                       goes (a reverse command: the rear zone, safety.rear)
   out  safety_topic (/vesc/low_level/input/safety)     zero-speed AckermannDriveStamped while stopped
   out  ~/stop                                          std_msgs/Bool, the verdict of every scan
 

@@ -247,7 +247,7 @@ class WallFollowerNode(Node):
         self._odom_speed, self._odom_time = v, time.monotonic()
 
     def _on_applied(self, msg: AckermannDriveStamped) -> None:
-        # the library counts a reverse speed as 0 and ignores a non-finite one (a broken mux says nothing)
+        # signed (a reverse one: teleop or the supervisor's back-up); the library ignores a non-finite one
         self.follower.applied(msg.drive.speed)
 
     def measured_speed(self) -> float | None:

@@ -18,6 +18,7 @@ speed by the same front zone's free length, so the plan never drives where the m
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,3 +77,64 @@ class Footprint:
         cw = np.clip(w, -self.half_width, self.half_width)
         dist = np.hypot(u - cu, w - cw)
         return dist, x + c * cu - s * cw, y + s * cu + c * cw
+
+
+#: below this path curvature [1/m] the zone is the straight rectangle
+STRAIGHT_CURVATURE = 1e-3
+
+
+def front_clearance(x: np.ndarray, y: np.ndarray, curvature: float, bumper: float, zone_w: float) -> float:
+    """Smallest clearance [m] of rear-axle-frame points in the zone swept by the bumper on a path of
+    curvature [1/m] (positive = left turn); inf when none is in the zone."""
+    if abs(curvature) < STRAIGHT_CURVATURE:
+        front = (x > bumper) & (np.abs(y) <= zone_w)
+        return float(np.min(x[front]) - bumper) if front.any() else math.inf
+    radius = 1.0 / abs(curvature)
+    yl = y if curvature > 0.0 else -y  # mirror a right turn into a left turn
+    dy = yl - radius
+    rho = np.hypot(x, dy)
+    r_in = max(radius - zone_w, 0.0)
+    r_out = math.hypot(bumper, radius + zone_w)
+    in_band = (rho >= r_in) & (rho <= r_out)
+    if not in_band.any():
+        return math.inf
+    # angle about C travelled from the bumper centre to the point (counter-clockwise)
+    bumper_angle = math.atan2(-radius, bumper)
+    ahead = np.mod(np.arctan2(dy[in_band], x[in_band]) - bumper_angle, 2.0 * math.pi)
+    forward = ahead < math.pi
+    if not forward.any():
+        return math.inf
+    return float(np.min(ahead[forward]) * math.hypot(bumper, radius))
+
+
+def swept_clearances(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
+                     curvature: np.ndarray, bumper: float, zone_w: float) -> np.ndarray:
+    """front_clearance of the points q (P,) (a common frame) for the car at K poses (x, y, theta) on arcs of
+    the given curvatures [1/m], vectorised -> (K,) [m] (inf where nothing is in a zone); equal to K calls
+    of front_clearance on the points moved into each pose's rear-axle frame."""
+    x, y, th, kap = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (x, y, theta, curvature))
+    c, s = np.cos(th), np.sin(th)
+    dx, dy = np.asarray(qx, dtype=float)[None, :] - x, np.asarray(qy, dtype=float)[None, :] - y
+    u, w = c * dx + s * dy, -s * dx + c * dy
+    out = np.full(x.shape[0], math.inf)
+    if u.shape[1] == 0:
+        return out
+    straight = np.abs(kap[:, 0]) < STRAIGHT_CURVATURE
+    if straight.any():
+        us, ws = u[straight], w[straight]
+        front = (us > bumper) & (np.abs(ws) <= zone_w)
+        out[straight] = np.min(np.where(front, us - bumper, math.inf), axis=1)
+    turn = ~straight
+    if turn.any():
+        k = kap[turn]
+        radius = 1.0 / np.abs(k)
+        wl = np.where(k > 0.0, w[turn], -w[turn])
+        dyc = wl - radius
+        rho = np.hypot(u[turn], dyc)
+        r_in = np.maximum(radius - zone_w, 0.0)
+        r_out = np.hypot(bumper, radius + zone_w)
+        in_band = (rho >= r_in) & (rho <= r_out)
+        ahead = np.mod(np.arctan2(dyc, u[turn]) - np.arctan2(-radius, bumper), 2.0 * math.pi)
+        ok = in_band & (ahead < math.pi)
+        out[turn] = np.min(np.where(ok, ahead, math.inf), axis=1) * np.hypot(bumper, radius[:, 0])
+    return out

@@ -17,6 +17,11 @@ x = front_overhang, |y| <= width / 2: safety.footprint.Footprint, the MPC's body
 * Side zones, one per side: beside the body, front_overhang >= x >= -rear_overhang.
   Clearances c_l, c_r = min (|y| - width/2) over the points on that side [m]. Stop when
   either < side_distance (a fixed, smaller margin: someone walking towards the car).
+* Rear zone, backing up (`travel_zones`: a reverse command, or the car rolling backwards): the band the rear
+  bumper sweeps along the arc it backs up on, the front zone mirrored (safety.rear), over this scan's points and
+  the memory of what the LiDAR no longer sees, capped by how far back the car has seen; stop ("rear") when its
+  clearance c_r < d(|v|). Backing up, the front zone is not checked; commanded back while still rolling forwards,
+  both are. Without a memory (check_scan without `rear`) nothing behind a 270 deg LiDAR is known: backing up stops.
 * A point inside the footprint is a contact: stop.
 * REP 117 range semantics: +inf = no return (free), -inf = closer than range_min
   (an obstacle at the sensor: stop when the beam points into the front cone),
@@ -74,7 +79,7 @@ The release (SafetyMonitor), an explicit state machine
 ------------------------------------------------------
 States: CLEAR (driving), STOPPED_FRONT (held; the front zone is among the causes), STOPPED_SIDE (held by
 side zones only), RELEASING (every cause's release condition met, the release timer running). Causes are
-"front", "left", "right": a front or contact stop adds "front", a side clearance below side_distance on a
+"front", "left", "right": a front, rear or contact stop adds "front" (the zone the car drives into), a side clearance below side_distance on a
 side (or a contact on it) adds that side, also behind a front stop. Every scan:
 
     any state  --stop verdict-->             STOPPED_FRONT / STOPPED_SIDE (causes added, timer cleared)
@@ -87,7 +92,8 @@ side (or a contact on it) adds that side, also behind a front stop. Every scan:
 
 Release conditions:
 
-* front: clearance along the commanded arc >= d(v_rel) + release_margin. While the car still moves
+* front: clearance along the commanded arc >= d(v_rel) + release_margin (for a reverse command: the rear zone's,
+  v_rel its |speed|). While the car still moves
   (|v| > REST_SPEED) v_rel = the speed at the stop (the car may still be carried towards the obstacle at
   up to that speed). Once it is at rest, v_rel = the speed it will now be driven at: the command's speed
   (`command_speed`, clipped to [0, max_speed]) when the caller gives it, else the speed at the stop.
@@ -134,7 +140,8 @@ import numpy as np
 from mpc_wall.models import VehicleParams
 from mpc_wall.models.lidar import to_rear_axle
 from mpc_wall.models.validation import require_number
-from mpc_wall.safety.footprint import Footprint
+from mpc_wall.safety.footprint import Footprint, front_clearance, swept_clearances  # noqa: F401 - re-exported
+from mpc_wall.safety.rear import RearMemory, arc_motion
 from mpc_wall.safety.stopping import StoppingDistance
 
 CLEAR = "clear"
@@ -283,12 +290,16 @@ class SafetyVerdict:
 
     Attributes:
         stop: True when the car must stop now.
-        reason: "clear", "front", "side", "contact", "too_close", "blind", "invalid_scan" or "hold".
-        front_clearance: free distance ahead of the bumper [m] (inf if nothing seen).
+        reason: "clear", "front", "rear", "side", "contact", "too_close", "blind", "invalid_scan" or "hold".
+        front_clearance: free distance ahead of the bumper [m] (inf if nothing seen, or the car does not drive
+            forwards: `travel_zones`).
         side_clearance: lateral clearance of the body [m], the smaller side (inf if nothing seen).
         stopping_distance: d(v) used for the front zone [m].
         left_clearance: lateral clearance of the body's left side [m] (inf if nothing seen there).
         right_clearance: ... of its right side [m].
+        rear_clearance: free distance behind the rear bumper along the arc the car backs up on [m] (inf when it
+            does not back up; safety.rear: the memory of what the LiDAR no longer sees, capped by how far back it
+            has seen).
     """
 
     stop: bool
@@ -298,10 +309,14 @@ class SafetyVerdict:
     stopping_distance: float
     left_clearance: float = math.inf
     right_clearance: float = math.inf
+    rear_clearance: float = math.inf
+
+    @property
+    def travel_clearance(self) -> float:
+        """The free distance [m] in the direction(s) the car drives: min(front, rear) clearance."""
+        return min(self.front_clearance, self.rear_clearance)
 
 
-# below this path curvature [1/m] the zone is the straight rectangle
-_STRAIGHT_CURVATURE = 1e-3
 # spacing of the steering angles [rad] sampled between the actual and the commanded angle
 _STEERING_SAMPLE = 0.1
 
@@ -315,65 +330,6 @@ def _steering(value: object, vehicle: VehicleParams) -> float:
     if not math.isfinite(delta):
         return 0.0
     return max(-vehicle.max_steering_angle, min(vehicle.max_steering_angle, delta))
-
-
-def front_clearance(x: np.ndarray, y: np.ndarray, curvature: float, bumper: float, zone_w: float) -> float:
-    """Smallest clearance [m] of rear-axle-frame points in the zone swept by the bumper on a path of
-    curvature [1/m] (positive = left turn); inf when none is in the zone."""
-    if abs(curvature) < _STRAIGHT_CURVATURE:
-        front = (x > bumper) & (np.abs(y) <= zone_w)
-        return float(np.min(x[front]) - bumper) if front.any() else math.inf
-    radius = 1.0 / abs(curvature)
-    yl = y if curvature > 0.0 else -y  # mirror a right turn into a left turn
-    dy = yl - radius
-    rho = np.hypot(x, dy)
-    r_in = max(radius - zone_w, 0.0)
-    r_out = math.hypot(bumper, radius + zone_w)
-    in_band = (rho >= r_in) & (rho <= r_out)
-    if not in_band.any():
-        return math.inf
-    # angle about C travelled from the bumper centre to the point (counter-clockwise)
-    bumper_angle = math.atan2(-radius, bumper)
-    ahead = np.mod(np.arctan2(dy[in_band], x[in_band]) - bumper_angle, 2.0 * math.pi)
-    forward = ahead < math.pi
-    if not forward.any():
-        return math.inf
-    return float(np.min(ahead[forward]) * math.hypot(bumper, radius))
-
-
-def swept_clearances(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
-                     curvature: np.ndarray, bumper: float, zone_w: float) -> np.ndarray:
-    """front_clearance of the points q (P,) (a common frame) for the car at K poses (x, y, theta) on arcs of
-    the given curvatures [1/m], vectorised -> (K,) [m] (inf where nothing is in a zone); equal to K calls
-    of front_clearance on the points moved into each pose's rear-axle frame."""
-    x, y, th, kap = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (x, y, theta, curvature))
-    c, s = np.cos(th), np.sin(th)
-    dx, dy = np.asarray(qx, dtype=float)[None, :] - x, np.asarray(qy, dtype=float)[None, :] - y
-    u, w = c * dx + s * dy, -s * dx + c * dy
-    out = np.full(x.shape[0], math.inf)
-    if u.shape[1] == 0:
-        return out
-    straight = np.abs(kap[:, 0]) < _STRAIGHT_CURVATURE
-    if straight.any():
-        us, ws = u[straight], w[straight]
-        front = (us > bumper) & (np.abs(ws) <= zone_w)
-        out[straight] = np.min(np.where(front, us - bumper, math.inf), axis=1)
-    turn = ~straight
-    if turn.any():
-        k = kap[turn]
-        radius = 1.0 / np.abs(k)
-        wl = np.where(k > 0.0, w[turn], -w[turn])
-        dyc = wl - radius
-        rho = np.hypot(u[turn], dyc)
-        r_in = np.maximum(radius - zone_w, 0.0)
-        r_out = np.hypot(bumper, radius + zone_w)
-        in_band = (rho >= r_in) & (rho <= r_out)
-        ahead = np.mod(np.arctan2(dyc, u[turn]) - np.arctan2(-radius, bumper), 2.0 * math.pi)
-        ok = in_band & (ahead < math.pi)
-        out[turn] = np.min(np.where(ok, ahead, math.inf), axis=1) * np.hypot(bumper, radius[:, 0])
-    return out
-
-
 
 
 def zone_steerings(steering: object, steering_now: object, vehicle: VehicleParams) -> tuple[float, ...]:
@@ -504,6 +460,22 @@ class _Points:
 _NO_POINTS = _Points(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
 
 
+def travel_zones(speed: object, command_speed: object = None) -> tuple[bool, bool]:
+    """(ahead, behind): which zones the car's motion sweeps. Ahead unless a reverse command backs it up (and it
+    does not still roll forwards, speed > REST_SPEED); behind for a reverse command, while it rolls backwards
+    (speed < -REST_SPEED), or, without a command, at any negative speed (the safety node's speed is the command
+    going to the motors: exact, a teleop creeping back). Both while it still rolls one way commanded the other.
+    A speed that is not a finite number counts as fast forwards (in doubt; and behind too for a reverse command)."""
+    v = _optional_speed(speed)
+    cmd = _optional_speed(command_speed)
+    reverse_cmd = cmd is not None and cmd < 0.0
+    if v is None:
+        return True, reverse_cmd
+    behind = reverse_cmd or v < -REST_SPEED or (cmd is None and v < 0.0)
+    ahead = v > REST_SPEED or not reverse_cmd
+    return ahead, behind
+
+
 def check_scan(
     ranges: np.ndarray,
     angles: np.ndarray,
@@ -514,6 +486,8 @@ def check_scan(
     steering_now: float | None = None,
     previous: tuple[np.ndarray, np.ndarray] | None = None,
     persist_radius: float = PERSIST_RADIUS,
+    command_speed: float | None = None,
+    rear: RearMemory | None = None,
 ) -> SafetyVerdict:
     """Pure safety check of one scan at speed [m/s]; never raises on scan content.
 
@@ -523,13 +497,19 @@ def check_scan(
     without the support an object of
     config.min_object_width needs counts only if one of them lies within persist_radius [m]. None (no history):
     every return counts (module docstring).
+    speed and command_speed [m/s] are signed (negative: backwards): `travel_zones` says which zones are checked.
+    Backing up, the rear zone is checked with `rear` (the memory of what the LiDAR no longer sees, already
+    advanced to this scan); without it a LiDAR that does not see all round knows nothing behind the car: a car that
+    backs up is stopped ("rear").
     """
-    return _check(ranges, angles, speed, vehicle, config, steering, steering_now, previous, persist_radius)[0]
+    return _check(ranges, angles, speed, vehicle, config, steering, steering_now, previous, persist_radius,
+                  command_speed, rear)[0]
 
 
-def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previous, persist_radius
-           ) -> tuple[SafetyVerdict, _Points]:
+def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previous, persist_radius,
+           command_speed=None, rear=None) -> tuple[SafetyVerdict, _Points]:
     """check_scan, and the points it used."""
+    ahead, behind = travel_zones(speed, command_speed)
     try:
         v = abs(float(speed))
     except (TypeError, ValueError, OverflowError):
@@ -542,24 +522,29 @@ def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previ
         r = np.asarray(ranges, dtype=float).ravel()
         a = np.asarray(angles, dtype=float).ravel()
     except (TypeError, ValueError):
-        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop, 0.0, 0.0), _NO_POINTS
+        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop, 0.0, 0.0, 0.0), _NO_POINTS
     if r.shape != a.shape or r.size == 0 or not np.all(np.isfinite(a)):
-        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop, 0.0, 0.0), _NO_POINTS
+        return SafetyVerdict(True, "invalid_scan", 0.0, 0.0, d_stop, 0.0, 0.0, 0.0), _NO_POINTS
+    fov = (float(np.min(a)), float(np.max(a)))
 
     half_w = 0.5 * vehicle.width
     bumper = vehicle.front_overhang
     zone_w = half_w + config.lateral_margin
-    # beams whose rays cross the front zone within d_stop of the bumper
+    # beams whose rays cross the front zone within d_stop of the bumper (backing up: the rear zone, when the LiDAR
+    # has beams that point there; a 270 deg one has none, the memory stands in for them)
     lidar_to_far = max(bumper + d_stop - vehicle.lidar_x, 1e-3)
-    cone = np.abs(a) <= math.atan2(zone_w, lidar_to_far)
+    cone = (np.abs(a) <= math.atan2(zone_w, lidar_to_far)) & ahead
+    if behind:
+        rear_far = vehicle.lidar_x + vehicle.rear_overhang + d_stop
+        cone |= np.abs(np.mod(a, 2.0 * math.pi) - math.pi) <= math.atan2(zone_w, rear_far)
     with np.errstate(invalid="ignore"):
         if cone.any():
             if np.any(cone & (r == -np.inf)):
-                return SafetyVerdict(True, "too_close", 0.0, math.inf, d_stop), _NO_POINTS
+                return SafetyVerdict(True, "too_close", 0.0, math.inf, d_stop, rear_clearance=0.0), _NO_POINTS
             # unusable: NaN, 0 or negative (+inf > 0 is a valid "no return"; -inf was handled above)
             n_unusable = np.count_nonzero(cone & ~(r > 0.0))
             if n_unusable > config.blind_fraction * np.count_nonzero(cone):
-                return SafetyVerdict(True, "blind", 0.0, math.inf, d_stop), _NO_POINTS
+                return SafetyVerdict(True, "blind", 0.0, math.inf, d_stop, rear_clearance=0.0), _NO_POINTS
         ok = (r > 0.0) & (r <= config.range_max)  # drops NaN, +-inf, <= 0 (range_max is finite)
     # objects have a size: support on this scan, else persistence since the previous one
     spacing = beam_spacing(a)
@@ -588,28 +573,40 @@ def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previ
         yi = yo[inside]
         left = 0.0 if np.any(yi >= 0.0) else math.inf
         right = 0.0 if np.any(yi < 0.0) else math.inf
-        return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop, left, right), points
+        return SafetyVerdict(True, "contact", 0.0, 0.0, d_stop, left, right, 0.0), points
     xf, yf = xo[~along_body], yo[~along_body]
-    front_clear = _zone_min(xf, yf, deltas, vehicle, zone_w)
+    front_clear = _zone_min(xf, yf, deltas, vehicle, zone_w) if ahead else math.inf
+    rear_clear = math.inf
+    if behind:
+        if rear is None:
+            rear = RearMemory(vehicle)  # nothing remembered: only what the scan sees, capped by D = 0 (unknown)
+            rear.advance(0.0, 0.0, 0.0, *fov)
+        rear_clear = rear.clearance(xf, yf, zone_w, deltas)
     on_left = along_body & (yo > half_w)
     on_right = along_body & (yo < -half_w)
     left_clear = float(np.min(yo[on_left]) - half_w) if on_left.any() else math.inf
     right_clear = float(np.min(-yo[on_right]) - half_w) if on_right.any() else math.inf
     side_clear = min(left_clear, right_clear)
 
+    clear = (front_clear, side_clear, d_stop, left_clear, right_clear, rear_clear)
     if front_clear < d_stop:
-        return SafetyVerdict(True, "front", front_clear, side_clear, d_stop, left_clear, right_clear), points
+        return SafetyVerdict(True, "front", *clear), points
+    if rear_clear < d_stop:
+        return SafetyVerdict(True, "rear", *clear), points
     if side_clear < config.side_distance:
-        return SafetyVerdict(True, "side", front_clear, side_clear, d_stop, left_clear, right_clear), points
-    return SafetyVerdict(False, CLEAR, front_clear, side_clear, d_stop, left_clear, right_clear), points
+        return SafetyVerdict(True, "side", *clear), points
+    return SafetyVerdict(False, CLEAR, *clear), points
 
 
-def _arc_motion(ds: float, curvature: float) -> tuple[float, float, float]:
-    """Rear-axle displacement (dx, dy [m], dpsi [rad]) after driving ds [m] on an arc of curvature [1/m]."""
-    dpsi = ds * curvature
-    if abs(dpsi) < 1e-9:
-        return ds, 0.0, dpsi
-    return math.sin(dpsi) / curvature, (1.0 - math.cos(dpsi)) / curvature, dpsi
+def _field_of_view(angles: object) -> tuple[float, float]:
+    """(angle_min, angle_max) [rad] of a scan's beam angles; (nan, nan) when they are not usable."""
+    try:
+        a = np.asarray(angles, dtype=float).ravel()
+    except (TypeError, ValueError):
+        return math.nan, math.nan
+    if a.size == 0 or not np.all(np.isfinite(a)):
+        return math.nan, math.nan
+    return float(np.min(a)), float(np.max(a))
 
 
 class SafetyMonitor:
@@ -639,6 +636,7 @@ class SafetyMonitor:
         self._dts: deque[float] = deque(maxlen=_PERIOD_HISTORY)  # stamp differences [s]
         self._scan_time: float | None = None  # the last scan_time the caller gave [s]
         self._prev: tuple[np.ndarray, np.ndarray, float, float, float] | None = None  # x, y, t, speed, wheels
+        self._rear = RearMemory(vehicle)  # what the LiDAR no longer sees behind the car (safety.rear)
 
     @property
     def stopped(self) -> bool:
@@ -726,20 +724,23 @@ class SafetyMonitor:
         return gap
 
     def _moved_previous(self, t: float | None, speed: float, wheels: float, gap: bool
-                        ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float]:
-        """The previous scan's returns in this scan's rear-axle frame and the persistence radius [m];
-        (None, 0) when there is no usable previous scan."""
+                        ) -> tuple[tuple[np.ndarray, np.ndarray] | None, float, float, float]:
+        """The previous scan's returns in this scan's rear-axle frame, the persistence radius [m], and the motion
+        since (signed ds [m], curvature [1/m]; nan when not known: a speed that is not finite); (None, 0, nan,
+        nan) when there is no usable previous scan."""
         prev = self._prev
         if prev is None or gap or t is None or not t >= prev[2]:
-            return None, 0.0
+            return None, 0.0, math.nan, math.nan
         px, py, t0, v0, w0 = prev
-        v = abs(speed) if math.isfinite(speed) else self.vehicle.max_speed
-        ds = 0.5 * (v0 + v) * (t - t0)
+        known = math.isfinite(speed) and math.isfinite(v0)
+        v = speed if math.isfinite(speed) else self.vehicle.max_speed
+        ds = 0.5 * ((v0 if math.isfinite(v0) else self.vehicle.max_speed) + v) * (t - t0)  # signed: backwards < 0
         kappa = math.tan(0.5 * (w0 + wheels)) / self.vehicle.wheelbase
-        dx, dy, dpsi = _arc_motion(ds, kappa)
+        dx, dy, dpsi = arc_motion(ds, kappa)
         c, s = math.cos(dpsi), math.sin(dpsi)
         qx, qy = px - dx, py - dy
-        return (c * qx + s * qy, -s * qx + c * qy), PERSIST_RADIUS + PERSIST_ODOMETRY * ds
+        return ((c * qx + s * qy, -s * qx + c * qy), PERSIST_RADIUS + PERSIST_ODOMETRY * abs(ds),
+                ds if known else math.nan, kappa)
 
     def _wall_like(self, side: str, clearance: float, points: _Points) -> bool:
         """Is the nearest object on `side` a wall along the car (module docstring: WALL_*)?"""
@@ -790,13 +791,15 @@ class SafetyMonitor:
             v_now = float(speed)
         except (TypeError, ValueError, OverflowError):
             v_now = math.nan
-        previous, radius = self._moved_previous(t, v_now, 0.5 * (wheels_before + wheels), gap)
+        previous, radius, ds, kappa = self._moved_previous(t, v_now, 0.5 * (wheels_before + wheels), gap)
         cfg = self.config
-        verdict, points = _check(ranges, angles, speed, self.vehicle, cfg, steering, wheels, previous, radius)
+        self._rear.advance(t if t is not None else math.nan, ds, kappa, *_field_of_view(angles))
+        verdict, points = _check(ranges, angles, speed, self.vehicle, cfg, steering, wheels, previous, radius,
+                                 command_speed, self._rear)
         # this scan's obstacle points are the next one's history (none after a scan that was not analysed: in doubt)
         self._prev = None if points is _NO_POINTS or t is None else (
-            points.x[points.obstacle], points.y[points.obstacle], t,
-            abs(v_now) if math.isfinite(v_now) else self.vehicle.max_speed, wheels)
+            points.x[points.obstacle], points.y[points.obstacle], t, v_now, wheels)
+        self._rear.remember(points.x[points.obstacle], points.y[points.obstacle])
         period = self.scan_period
         gap_s = GAP_PERIODS * period
         if gap:
@@ -832,8 +835,9 @@ class SafetyMonitor:
             v_rel = self._stop_speed
             cmd = _optional_speed(command_speed)
             if cmd is not None and math.isfinite(v_now) and abs(v_now) <= REST_SPEED:
-                v_rel = min(max(cmd, 0.0), self.vehicle.max_speed)
-            release = verdict.front_clearance >= cfg.stopping.distance(v_rel) + cfg.release_margin
+                v_rel = min(abs(cmd), self.vehicle.max_speed)
+            # the zone the command drives into: ahead, or behind for a reverse one (travel_zones)
+            release = verdict.travel_clearance >= cfg.stopping.distance(v_rel) + cfg.release_margin
         bars: dict[str, float] = {}
         patience_span = max(SIDE_PATIENCE, PATIENCE_PERIODS * period) + period
         for s in SIDES:
@@ -862,4 +866,5 @@ class SafetyMonitor:
         else:
             self._hold()
         return SafetyVerdict(True, "hold", verdict.front_clearance, verdict.side_clearance,
-                             verdict.stopping_distance, verdict.left_clearance, verdict.right_clearance)
+                             verdict.stopping_distance, verdict.left_clearance, verdict.right_clearance,
+                             verdict.rear_clearance)

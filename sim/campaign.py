@@ -25,13 +25,19 @@ from mpc_wall.sim.faults import CAMPAIGN_FAULTS, FaultConfig
 # ============================================================================ unsafe commands
 def unsafe_commands(log, velocity: float, vehicle: VehicleParams | None = None) -> int:
     """Rows of a RunLog whose command is unsafe: non-finite steering or speed, |steering| above the
-    vehicle limit, speed < 0 or above the configured velocity (the follower's and the drive's)."""
+    vehicle limit, speed above the configured velocity, or below 0 (the follower's and the drive's) except for the
+    supervisor's back-up (source "reverse", down to -min(REVERSE_SPEED, velocity))."""
+    from mpc_wall.controllers import REVERSE_SPEED
+
     veh = vehicle or VehicleParams()
     lim = veh.max_steering_angle + 1e-12
-    st, cs, ds = log.cmd_steering, log.cmd_speed, log.drive_speed
+    st, cs, ds = (np.asarray(a, dtype=float) for a in (log.cmd_steering, log.cmd_speed, log.drive_speed))
+    back = np.asarray(log.source) == "reverse" if len(log.source) == len(cs) else np.zeros(cs.shape, bool)
+    floor = np.where(back, -min(REVERSE_SPEED, velocity) - 1e-12, 0.0)
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(st) | ~np.isfinite(cs) | ~np.isfinite(ds) | (np.abs(st) > lim)
-        bad |= (cs < 0.0) | (ds < 0.0) | (cs > velocity + 1e-12) | (ds > velocity + 1e-12)
+        bad |= (cs < floor) | (ds < floor) | (cs > velocity + 1e-12) | (ds > velocity + 1e-12)
+        bad |= back & ((cs > 0.0) | (ds > 0.0))
     return int(np.count_nonzero(bad))
 
 
@@ -169,6 +175,7 @@ class _Rows:
         self.cmd_steering = np.asarray(log.cmd_steering)[keep]
         self.cmd_speed = np.asarray(log.cmd_speed)[keep]
         self.drive_speed = np.asarray(log.drive_speed)[keep]
+        self.source = np.asarray(log.source)[keep]
 
 
 def replace_log(log, keep: np.ndarray) -> _Rows:
@@ -193,7 +200,7 @@ def run_campaign(names: Sequence[str], controllers: Sequence[str], jobs: int, se
 
 
 SOURCE_ORDER = ("pd", "front_turn", "no_wall", "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path",
-                "free_arc", "invalid_scan",
+                "free_arc", "reverse", "invalid_scan",
                 "no_returns", "scan_lost", "stale_scan")
 
 

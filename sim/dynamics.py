@@ -10,7 +10,8 @@ The actuator model below is the same for both plants (DynamicsConfig.plant).
   command, delta* = delta_c + (delta - delta_c) exp(-h / tau)  (tau =
   vehicle.steering_time_constant; tau = 0: delta* = delta_c), then the slew
   limit |delta+ - delta| <= max_steering_rate h.
-* Speed: v+ = v + clip(v_c - v, -max_decel h, max_accel h), 0 <= v <= max_speed.
+* Speed: v+ = v + clip(v_c - v, -max_decel h, max_accel h), -max_speed <= v <= max_speed (negative: backing
+  up; the VESC's speed limits are symmetric by default).
 * Pose: models.bicycle.arc_step_xy (arc_step on scalars), the exact circular arc for the sub-step with v
   and delta held at their sub-step means (exact when they are constant).
 
@@ -25,7 +26,7 @@ The ST state lives at the CoG; CarState stays in the rear-axle frame:
   the same at every point of the centre line, i.e. the rear axle's forward speed; in the kinematic regime the
   rear axle's speed, as for the kinematic plant),  yaw_rate = r,  slip = beta (at the CoG).
 The speed loop thus acts on the forward speed (what wheel odometry measures and the controller's rear-axle
-model means), with 0 <= speed <= max_speed; as the ST model's v' = a is the CoG speed's, it reaches v_c in
+model means), with |speed| <= max_speed (backwards: the kinematic branch); as the ST model's v' = a is the CoG speed's, it reaches v_c in
 one sub-step only up to a factor cos(beta), and converges at once. At constant steering in the kinematic regime
 the two plants coincide (the same rear-axle arc at the same speed).
 """
@@ -154,7 +155,7 @@ class Car:
         veh, cfg = self.vehicle, self.config
         if steering is not None and speed is not None:
             delta_c = max(-veh.max_steering_angle, min(veh.max_steering_angle, float(steering)))
-            v_c = max(0.0, min(veh.max_speed, float(speed)))
+            v_c = max(-veh.max_speed, min(veh.max_speed, float(speed)))
             self._queue.append((self._t + cfg.latency, delta_c, v_c))
         n = max(1, math.ceil(dt / cfg.physics_dt - 1e-9))
         h = dt / n
@@ -172,7 +173,7 @@ class Car:
             d_star = dc + (delta - dc) * lag
             d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
             v_new = v + max(dv_lo, min(dv_hi, vc - v))
-            v_new = max(0.0, min(v_max, v_new))
+            v_new = max(-v_max, min(v_max, v_new))
             x, y, th = arc_step_xy(x, y, th, 0.5 * (v + v_new), 0.5 * (delta + d_new), h, wheelbase)
             delta, v = d_new, v_new
             t += h
@@ -185,7 +186,7 @@ class Car:
         veh, cfg = self.vehicle, self.config
         if steering is not None and speed is not None:
             delta_c = max(-veh.max_steering_angle, min(veh.max_steering_angle, float(steering)))
-            v_c = max(0.0, min(veh.max_speed, float(speed)))
+            v_c = max(-veh.max_speed, min(veh.max_speed, float(speed)))
             self._queue.append((self._t + cfg.latency, delta_c, v_c))
         n = max(1, math.ceil(dt / cfg.physics_dt - 1e-9))
         h = dt / n
@@ -209,10 +210,10 @@ class Car:
             x, y, _, v, psi, r, b = rk4_scalars(k, n_rk, x, y, delta, v, psi, r, b, (d_new - delta) / h, a, h)
             delta = d_new
             cb = math.cos(b)
-            if v < 1e-9:  # stopped (the speed loop's residual v (1 - cos(beta)) would decay to denormals)
+            if abs(v) < 1e-9:  # stopped (the speed loop's residual v (1 - cos(beta)) would decay to denormals)
                 v, r = 0.0, 0.0
-            elif v * cb > v_max:
-                v = v_max / cb
+            elif abs(v * cb) > v_max:
+                v = math.copysign(v_max / cb, v)
             t += h
         self._target = (dc, vc)
         self._st = (x, y, delta, v, psi, r, b)

@@ -311,12 +311,17 @@ def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
     for k in range(81, 121):  # its own commands again: back up to 2 m/s
         f.step(r, a0, inc, 0.025 * k)
     assert f.speed_estimate == pytest.approx(2.0, abs=1e-6)
-    for k in range(121, 161):  # teleop backs the car up: a reverse speed counts as 0, the estimate brakes to rest
+    for k in range(121, 161):  # teleop backs the car up: the estimate follows the drive backwards (signed)
         f.step(r, a0, inc, 0.025 * k)
         f.applied(-1.0)
-    assert f.speed_estimate == 0.0
+    assert f.speed_estimate == pytest.approx(-1.0)
+    f.applied(1.0)
+    for k in range(161, 201):  # and forwards again
+        f.step(r, a0, inc, 0.025 * k)
+        f.applied(1.0)
+    assert f.speed_estimate == pytest.approx(1.0)
     g = WallFollower(cfg)
     f.applied(1.0)
-    f.step(r, a0, inc, 0.025 * 161)
+    f.step(r, a0, inc, 0.025 * 201)
     g.inherit_speed(f)  # a follower rebuilt for new parameters keeps the moving car's speed
     assert g.speed_estimate == f.speed_estimate > 0.0

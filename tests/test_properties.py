@@ -52,7 +52,11 @@ def assert_safe(cmd, cfg):
     assert math.isfinite(cmd.steering_angle)
     assert abs(cmd.steering_angle) <= cfg.vehicle.max_steering_angle
     assert math.isfinite(cmd.speed)
-    assert 0.0 <= cmd.speed <= cfg.velocity
+    if cmd.source == "reverse":  # the supervisor's back-up, at a walking pace
+        from mpc_wall.controllers import REVERSE_SPEED
+        assert -min(REVERSE_SPEED, cfg.velocity) <= cmd.speed <= 0.0
+    else:
+        assert 0.0 <= cmd.speed <= cfg.velocity
     assert math.isfinite(cmd.stamp)
     if cmd.source in ("invalid_scan", "no_returns", "stop"):
         assert cmd.speed == 0.0

@@ -132,3 +132,33 @@ def test_a_stop_at_rest_is_released_for_the_autonomys_speed_over_dds(start_node,
     assert held and all(held[-5:])  # 2 m/s needs 1.07 m: held
     released = run(0.0, 0.5, 30)
     assert released and not any(released[-5:]), released
+
+
+def test_a_reverse_command_is_judged_on_the_rear_zone_over_dds(start_node, probe):
+    """The node passes the command's sign: a car that has not driven (nothing seen behind its 270 deg LiDAR) is
+    stopped for a reverse command (the rear is unknown) and not for a forward one in the same clear corridor."""
+    start_node("safety_controller", {"scan_timeout": 0.5})
+    scans = probe.publisher(LaserScan, "/scan", qos_profile_sensor_data)
+    motors = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd")
+    autonomy = probe.publisher(AckermannDriveStamped, "/drive")
+    stop = probe.subscribe(Bool, "/safety_controller/stop")
+    corridor = np.minimum(ray_to_line(ANGLES, 0.0, -1.0, 1.0), ray_to_line(ANGLES, 0.0, 1.0, 1.0))
+
+    def drive(speed: float) -> AckermannDriveStamped:
+        m = AckermannDriveStamped()
+        m.drive.speed = speed
+        return m
+
+    def run(speed: float, n: int) -> list[bool]:
+        stop.clear()
+        for _ in range(n):
+            motors.publish(drive(0.0))  # at rest: the drive's speed
+            autonomy.publish(drive(speed))
+            scans.publish(scan(corridor))
+            probe.spin(0.04)
+        return [m.data for m in stop]
+
+    assert probe.spin_until(lambda: False in run(0.5, 1), 30.0)  # forwards: clear (the monitor answers)
+    assert probe.spin_until(lambda: (v := run(-0.3, 5)) and all(v[-3:]), 30.0)  # backwards, nothing known: stop
+    released = run(0.5, 30)
+    assert released and not any(released[-5:]), released  # forwards again: released
