@@ -80,7 +80,6 @@ class WallFollower:
         self._prev_stamp = math.nan
         self._v_est = 0.0          # speed estimate [m/s], signed (backwards < 0); a car starts at rest
         self._v_cmd = 0.0          # the last commanded (or applied) speed [m/s], signed
-        self._drive_sign = 1.0     # the direction of the last command that moved the car (+1 forwards, -1 back)
         self._speed_stamp = math.nan
 
     @property
@@ -93,8 +92,8 @@ class WallFollower:
         """Tell the follower the speed [m/s] the drive was actually given after its command (a safety stop, a mux
         or teleop may have overridden it). Without odometry the speed estimate follows this, not the follower's own
         command. A reverse (negative) speed counts as such (the supervisor's back-up, or teleop backing the car
-        up: the laws then plan from rest, and the memory behind the car moves with it); a value that is not a
-        finite number is ignored."""
+        up: the memory behind the car moves with it; the laws plan from the estimate's magnitude); a value that is
+        not a finite number is ignored."""
         try:
             v = float(speed)
         except (TypeError, ValueError):
@@ -102,14 +101,11 @@ class WallFollower:
         if math.isfinite(v) and not isinstance(speed, bool):
             vmax = self.config.vehicle.max_speed
             self._v_cmd = min(max(v, -vmax), vmax)
-            if v != 0.0:
-                self._drive_sign = math.copysign(1.0, v)
 
     def inherit_speed(self, other: WallFollower) -> None:
         """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves
         must not believe it is at rest)."""
         self._v_est, self._v_cmd, self._speed_stamp = other._v_est, other._v_cmd, other._speed_stamp
-        self._drive_sign = other._drive_sign
 
     def reconfigure(self, config: FollowerConfig) -> None:
         """Take new settings without dropping what the follower tracks: the speed estimate, the previous wall
@@ -145,7 +141,6 @@ class WallFollower:
         self._prev_stamp = math.nan
         self._v_est = 0.0
         self._v_cmd = 0.0
-        self._drive_sign = 1.0
         self._speed_stamp = math.nan
         if self._mpc is not None:
             self._mpc.reset()
@@ -191,7 +186,7 @@ class WallFollower:
         except ScanError:
             self._rear.clear()  # no evidence of the motion in between
             return self._stopped("invalid_scan", t)
-        self._advance_rear(scan, t, v, dt_speed, float(angle_min), float(angle_increment))
+        self._advance_rear(scan, t, v_signed, dt_speed, float(angle_min), float(angle_increment))
         if scan.n_valid == 0:
             return self._stopped("no_returns", t)
         wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception, prior=self._wall_prior(t, v_signed))
@@ -285,13 +280,13 @@ class WallFollower:
         return self._v_est
 
     def _advance_rear(self, scan, t: float, speed: float, dt: float, angle_min: float, inc: float) -> None:
-        """Move the memory behind the car by its motion since the last scan (|speed| [m/s] for dt [s] on the arc
-        of the last steering, in the direction of the last drive command that moved it: what makes the car move,
-        whatever sign convention the odometry has) and give it this scan's returns (safety.rear)."""
+        """Move the memory behind the car by its motion since the last scan (speed [m/s], signed: the odometry's
+        (REP 105: forwards > 0), else the estimate from what the drive was given, for dt [s] on the arc of the last
+        steering) and give it this scan's returns (safety.rear)."""
         veh = self.config.vehicle
         a_end = angle_min + (scan.n_beams - 1) * inc
         kappa = math.tan(self._last_steering) / veh.wheelbase
-        self._rear.advance(t, self._drive_sign * speed * dt, kappa, min(angle_min, a_end), max(angle_min, a_end))
+        self._rear.advance(t, speed * dt, kappa, min(angle_min, a_end), max(angle_min, a_end))
         self._rear.remember(*scan.rear_axle_points(veh.lidar_x, veh.lidar_y))
 
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
@@ -305,8 +300,6 @@ class WallFollower:
         delta, speed = bounded(cmd.steering_angle, cmd.speed, self.config, reverse=cmd.source == "reverse")
         self._last_steering = delta
         self._v_cmd = speed
-        if speed != 0.0:
-            self._drive_sign = math.copysign(1.0, speed)
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)

@@ -96,7 +96,7 @@ Release conditions:
   v_rel its |speed|). While the car still moves
   (|v| > REST_SPEED) v_rel = the speed at the stop (the car may still be carried towards the obstacle at
   up to that speed). Once it is at rest, v_rel = the speed it will now be driven at: the command's speed
-  (`command_speed`, clipped to [0, max_speed]) when the caller gives it, else the speed at the stop.
+  (`command_speed`, its magnitude clipped to max_speed) when the caller gives it, else the speed at the stop.
   Why this cannot creep into an obstacle: released at rest, the car accelerates from 0 and every scan
   checks c_f >= d(v) at its actual speed v, which by the stopping model's construction leaves it standing
   >= d0 minus the model's error from the obstacle after a stop; to be released again at rest it needs
@@ -468,9 +468,10 @@ def travel_zones(speed: object, command_speed: object = None) -> tuple[bool, boo
     A speed that is not a finite number counts as fast forwards (in doubt; and behind too for a reverse command)."""
     v = _optional_speed(speed)
     cmd = _optional_speed(command_speed)
-    reverse_cmd = cmd is not None and cmd < 0.0
     if v is None:
-        return True, reverse_cmd
+        return True, cmd is not None and cmd < 0.0
+    # without a command the speed's own sign says where the car goes (beyond the noise of a measured one at rest)
+    reverse_cmd = cmd < 0.0 if cmd is not None else v < -REST_SPEED
     behind = reverse_cmd or v < -REST_SPEED or (cmd is None and v < 0.0)
     ahead = v > REST_SPEED or not reverse_cmd
     return ahead, behind
@@ -581,7 +582,7 @@ def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previ
         if rear is None:
             rear = RearMemory(vehicle)  # nothing remembered: only what the scan sees, capped by D = 0 (unknown)
             rear.advance(0.0, 0.0, 0.0, *fov)
-        rear_clear = rear.clearance(xf, yf, zone_w, deltas)
+        rear_clear = rear.clearance(xo, yo, zone_w, deltas)  # all: those beside the body count for the swing
     on_left = along_body & (yo > half_w)
     on_right = along_body & (yo < -half_w)
     left_clear = float(np.min(yo[on_left]) - half_w) if on_left.any() else math.inf

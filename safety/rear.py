@@ -33,8 +33,9 @@ whose outer side reaches out to r_s = hypot(front_overhang, R + width / 2) from 
 In the car's frame what stands beside that side circles C towards the front, at its own distance from C, so it
 meets the body when that distance is below r_s (up to 0.09 m beyond the body's side at full lock on the MIT car:
 more than the side zone's 0.05 m). A point beside the body (-rear_overhang <= x <= front_overhang, on the outer
-side) within r_s + lateral_margin of C blocks the back-up: c_r = 0. (Beside the inner side, points circle away from
-the body.)
+side) within r_s + lateral_margin of C blocks the back-up: c_r = 0 (beside the inner side, points circle away from
+the body); behind the body the band is widened to reach r_s + lateral_margin (half-width
+sqrt((r_s + lateral_margin)^2 - rear_overhang^2) - R), its clearance the rear bumper's arc length to the point.
 
 A LiDAR whose field of view is the full circle has no blind wedge: no memory, and no cap by D (the monitor checks
 its rear beams as it does the front cone: unusable or -inf ones stop a car that backs up).
@@ -94,14 +95,17 @@ def rear_clearance(x: np.ndarray, y: np.ndarray, vehicle: VehicleParams, zone_w:
     best = math.inf
     for d in steerings:
         kappa = math.tan(d) / vehicle.wheelbase
-        if abs(kappa) >= STRAIGHT_CURVATURE and bx.size:
+        band_w = zone_w
+        if abs(kappa) >= STRAIGHT_CURVATURE:
             radius = 1.0 / abs(kappa)
             side = math.copysign(1.0, kappa)  # the turning centre's side; the outer side is the other one
-            outer = by * side < 0.0
             swing = math.hypot(vehicle.front_overhang, radius + half_w) + (zone_w - half_w)
-            if np.any(outer & (np.hypot(bx, by - side * radius) <= swing)):
+            if bx.size and np.any((by * side < 0.0) & (np.hypot(bx, by - side * radius) <= swing)):
                 return 0.0
-        best = min(best, front_clearance(xs, ys, kappa, vehicle.rear_overhang, zone_w))
+            # behind the body, the band reaches out to the swing too (its clearance: the rear bumper's arc, which
+            # reaches a point before the trailing front corner does)
+            band_w = max(zone_w, math.sqrt(max(swing * swing - vehicle.rear_overhang ** 2, 0.0)) - radius)
+        best = min(best, front_clearance(xs, ys, kappa, vehicle.rear_overhang, band_w))
     return best
 
 

@@ -11,7 +11,8 @@ The actuator model below is the same for both plants (DynamicsConfig.plant).
   vehicle.steering_time_constant; tau = 0: delta* = delta_c), then the slew
   limit |delta+ - delta| <= max_steering_rate h.
 * Speed: v+ = v + clip(v_c - v, -max_decel h, max_accel h), -max_speed <= v <= max_speed (negative: backing
-  up; the VESC's speed limits are symmetric by default).
+  up; the VESC's speed limits are symmetric by default). Backwards (v < 0, or at rest towards a reverse
+  command) the limits are mirrored: speeding up backwards at max_accel, braking at max_decel.
 * Pose: models.bicycle.arc_step_xy (arc_step on scalars), the exact circular arc for the sub-step with v
   and delta held at their sub-step means (exact when they are constant).
 
@@ -46,6 +47,15 @@ from mpc_wall.models.validation import require_number
 
 PLANTS = ("kinematic", "single_track")
 
+
+
+def _speed_limits(v: float, v_c: float, veh) -> tuple[float, float]:
+    """(lower, upper) bound of dv/dt [m/s^2] at speed v [m/s] towards the command v_c [m/s]: speeding up at
+    max_accel and braking at max_decel whichever way the car rolls (backwards: v < 0, or at rest towards a
+    reverse command)."""
+    if v < 0.0 or (v == 0.0 and v_c < 0.0):
+        return -veh.max_accel, veh.max_decel
+    return -veh.max_decel, veh.max_accel
 
 @dataclass(frozen=True)
 class DynamicsConfig:
@@ -162,7 +172,6 @@ class Car:
         tau = veh.steering_time_constant if cfg.steering_lag else 0.0
         lag = math.exp(-h / tau) if tau > 0.0 else 0.0
         max_dd = veh.max_steering_rate * h
-        dv_lo, dv_hi = -veh.max_decel * h, veh.max_accel * h
         v_max, wheelbase = veh.max_speed, veh.wheelbase
         queue = self._queue
         x, y, th, v, delta, t = self._x, self._y, self._th, self._v, self._delta, self._t
@@ -172,7 +181,8 @@ class Car:
                 _, dc, vc = queue.popleft()
             d_star = dc + (delta - dc) * lag
             d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
-            v_new = v + max(dv_lo, min(dv_hi, vc - v))
+            lo, hi = _speed_limits(v, vc, veh)
+            v_new = v + max(lo * h, min(hi * h, vc - v))
             v_new = max(-v_max, min(v_max, v_new))
             x, y, th = arc_step_xy(x, y, th, 0.5 * (v + v_new), 0.5 * (delta + d_new), h, wheelbase)
             delta, v = d_new, v_new
@@ -193,7 +203,6 @@ class Car:
         tau = veh.steering_time_constant if cfg.steering_lag else 0.0
         lag = math.exp(-h / tau) if tau > 0.0 else 0.0
         max_dd = veh.max_steering_rate * h
-        a_lo, a_hi = -veh.max_decel, veh.max_accel
         v_max = veh.max_speed
         st = self.single_track
         k, n_rk = st.coefficients, st.substeps(h)
@@ -206,6 +215,7 @@ class Car:
                 _, dc, vc = queue.popleft()
             d_star = dc + (delta - dc) * lag
             d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
+            a_lo, a_hi = _speed_limits(v, vc, veh)
             a = max(a_lo, min(a_hi, (vc - v * math.cos(b)) / h))
             x, y, _, v, psi, r, b = rk4_scalars(k, n_rk, x, y, delta, v, psi, r, b, (d_new - delta) / h, a, h)
             delta = d_new

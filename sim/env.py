@@ -441,7 +441,7 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
         if obs.collision:
             if not log.collided:
                 # the faster end of the step that made the contact (a car braking into something ends it slow)
-                log.contact_speed = float(max(st.speed, log.speed[-2] if len(log.speed) > 1 else st.speed))
+                log.contact_speed = float(max(abs(st.speed), abs(log.speed[-2]) if len(log.speed) > 1 else 0.0))
             log.collided = True
             if cfg.stop_on_collision:
                 end = "collision"

@@ -146,7 +146,7 @@ def summarise(log: RunLog, scenario: Scenario, vehicle: VehicleParams | None = N
     # an expected stop (someone steps in front) is met by the safety stop or by the controller
     # bringing the car to rest by itself before the safety layer has to (the MPC plans that stop)
     moving = np.flatnonzero(log.speed > 0.5)
-    halted = bool(moving.size and np.any(log.speed[moving[0]:] < 0.05))
+    halted = bool(moving.size and np.any(np.abs(log.speed[moving[0]:]) < 0.05))
     out["planned_stop"] = bool(halted and rising == 0)
     stop_wrong = (rising == 0 and not halted) if scenario.expect_stop else (rising > 0)
     out["failed"] = bool(log.collided or not out["completed"] or stop_wrong)

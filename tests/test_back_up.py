@@ -444,3 +444,42 @@ def test_seeking_never_backs_up():
         delta, v, source = seed_law(scan, no_wall, 0.0, cfg, steering_now=seek)
         assert source == "no_wall" and v == 0.0
         assert wait_for_arc(scan, delta, v, source, cfg, seek, wait, t + k * DT, 0.0, mem) is None
+
+
+def test_the_monitor_sees_the_swing_over_what_its_scan_shows_beside_the_body():
+    """A post 7 cm beside the right side (outside the 5 cm side zone), in view of the LiDAR: backing up at full left
+    lock the front corner swings over it, so the monitor stops the reverse command ("rear"); straight back it does
+    not (the rear known for 1 m: a trail built by driving forwards)."""
+    angles, _, _ = beam_angles(1081, FOV)
+    post = (0.10, -(0.5 * CAR.width + 0.07))  # rear-axle frame
+    ranges = np.full(angles.shape, np.inf)
+    k = int(np.argmin(np.abs(angles - math.atan2(post[1], post[0] - CAR.lidar_x))))
+    ranges[k] = math.hypot(post[0] - CAR.lidar_x, post[1])
+    cfg = FollowerConfig().safety
+    for delta, stop in ((CAR.max_steering_angle, True), (0.0, False)):
+        mem = RearMemory(CAR)
+        for j in range(3):
+            mem.advance(j * DT, 0.5 if j else 0.0, 0.0, -0.5 * FOV, 0.5 * FOV)
+        assert mem.trail == pytest.approx(1.0)
+        v = check_scan(ranges, angles, 0.0, CAR, cfg, steering=delta, steering_now=delta, command_speed=-0.3,
+                       rear=mem)
+        assert v.stop == stop and (v.reason == "rear") == stop
+        assert v.side_clearance > cfg.side_distance  # the side zone alone would not stop it
+
+
+def test_without_a_command_a_reverse_speed_is_judged_behind_only():
+    """The safety node without an autonomy topic: the motors' speed says where the car goes."""
+    assert travel_zones(-0.4, None) == (False, True)
+    assert travel_zones(0.4, None) == (True, False)
+
+
+def test_the_plants_brake_from_reverse_at_max_decel_and_speed_up_backwards_at_max_accel():
+    for plant in ("kinematic", "single_track"):
+        car = Car(CAR, DynamicsConfig(plant=plant, latency=0.0))
+        st = car.step(0.0, -1.0, DT)
+        assert st.speed == pytest.approx(-CAR.max_accel * DT, rel=0.05)
+        for _ in range(40):
+            st = car.step(0.0, -1.0, DT)
+        v0 = st.speed
+        st = car.step(0.0, 0.0, DT)
+        assert st.speed - v0 == pytest.approx(CAR.max_decel * DT, rel=0.05)
