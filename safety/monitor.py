@@ -462,16 +462,19 @@ _NO_POINTS = _Points(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
 
 def travel_zones(speed: object, command_speed: object = None) -> tuple[bool, bool]:
     """(ahead, behind): which zones the car's motion sweeps. Ahead unless a reverse command backs it up (and it
-    does not still roll forwards, speed > REST_SPEED); behind for a reverse command, while it rolls backwards
-    (speed < -REST_SPEED), or, without a command, at any negative speed (the safety node's speed is the command
-    going to the motors: exact, a teleop creeping back). Both while it still rolls one way commanded the other.
+    does not still roll forwards, speed > REST_SPEED); always without a command (the safety node's speed is the
+    command going to the motors, which can switch from forwards to reverse while the car still rolls forwards:
+    a car without an autonomy command that backs up nose-in is held by the front zone; in doubt, stop). Behind for
+    a reverse command, while it rolls backwards (speed < -REST_SPEED), or, without a command, at any negative speed
+    (a teleop creeping back). Both while it still rolls one way commanded the other.
     A speed that is not a finite number counts as fast forwards (in doubt; and behind too for a reverse command)."""
     v = _optional_speed(speed)
     cmd = _optional_speed(command_speed)
     if v is None:
         return True, cmd is not None and cmd < 0.0
-    # without a command the speed's own sign says where the car goes (beyond the noise of a measured one at rest)
-    reverse_cmd = cmd < 0.0 if cmd is not None else v < -REST_SPEED
+    # without a command the front stays checked (the safety node's speed is the motors' command: switched from
+    # forwards to reverse, the car still rolls forwards for a while), and a negative speed adds the rear
+    reverse_cmd = cmd is not None and cmd < 0.0
     behind = reverse_cmd or v < -REST_SPEED or (cmd is None and v < 0.0)
     ahead = v > REST_SPEED or not reverse_cmd
     return ahead, behind

@@ -33,9 +33,11 @@ whose outer side reaches out to r_s = hypot(front_overhang, R + width / 2) from 
 In the car's frame what stands beside that side circles C towards the front, at its own distance from C, so it
 meets the body when that distance is below r_s (up to 0.09 m beyond the body's side at full lock on the MIT car:
 more than the side zone's 0.05 m). A point beside the body (-rear_overhang <= x <= front_overhang, on the outer
-side) within r_s + lateral_margin of C blocks the back-up: c_r = 0 (beside the inner side, points circle away from
-the body); behind the body the band is widened to reach r_s + lateral_margin (half-width
-sqrt((r_s + lateral_margin)^2 - rear_overhang^2) - R), its clearance the rear bumper's arc length to the point.
+side) within r_s + lateral_margin of C blocks the back-up: c_r = 0; behind the body on the outer side the band
+reaches out to r_s + lateral_margin too (its clearance the rear bumper's arc length to the point; 0 for a point
+within that radius not yet ahead of the rear bumper's ray, a strip just behind the bumper's outer corner). Beside
+the inner side the body's rear corner swings in by rear_overhang^2 / (2 (R - width / 2)), ~7 mm at full lock on
+the MIT car: within the side zone's margin, not checked here.
 
 A LiDAR whose field of view is the full circle has no blind wedge: no memory, and no cap by D (the monitor checks
 its rear beams as it does the front cone: unusable or -inf ones stop a car that backs up).
@@ -93,19 +95,30 @@ def rear_clearance(x: np.ndarray, y: np.ndarray, vehicle: VehicleParams, zone_w:
     xs, ys = -xs[~beside], ys[~beside]  # mirrored: backing up is a forward drive on the same curvature
     half_w = 0.5 * vehicle.width
     best = math.inf
+    rb = vehicle.rear_overhang
     for d in steerings:
         kappa = math.tan(d) / vehicle.wheelbase
-        band_w = zone_w
-        if abs(kappa) >= STRAIGHT_CURVATURE:
-            radius = 1.0 / abs(kappa)
-            side = math.copysign(1.0, kappa)  # the turning centre's side; the outer side is the other one
-            swing = math.hypot(vehicle.front_overhang, radius + half_w) + (zone_w - half_w)
-            if bx.size and np.any((by * side < 0.0) & (np.hypot(bx, by - side * radius) <= swing)):
+        best = min(best, front_clearance(xs, ys, kappa, rb, zone_w))
+        if abs(kappa) < STRAIGHT_CURVATURE:
+            continue
+        radius = 1.0 / abs(kappa)
+        side = math.copysign(1.0, kappa)  # the turning centre's side; the outer side is the other one
+        swing = math.hypot(vehicle.front_overhang, radius + half_w) + (zone_w - half_w)
+        rho_b = np.hypot(bx, by - side * radius)
+        if np.any((by * side < 0.0) & (rho_b <= swing)):
+            return 0.0  # beside the outer side, within the front corner's swing
+        # behind the body on the outer side out to the swing: the band widened there only (the inner side keeps
+        # its radius); within the swing but not ahead of the rear bumper's ray (a strip just behind the bumper
+        # the rear band does not reach): 0
+        outer = (ys * side < 0.0) & (xs >= rb)  # behind the body (mirrored x; y unchanged), on the outer side
+        ox, oy = xs[outer], ys[outer]
+        if ox.size:
+            rho = np.hypot(ox, oy - side * radius)
+            near = rho <= swing
+            if np.any(near & (ox <= rb * rho / math.hypot(rb, radius))):
                 return 0.0
-            # behind the body, the band reaches out to the swing too (its clearance: the rear bumper's arc, which
-            # reaches a point before the trailing front corner does)
-            band_w = max(zone_w, math.sqrt(max(swing * swing - vehicle.rear_overhang ** 2, 0.0)) - radius)
-        best = min(best, front_clearance(xs, ys, kappa, vehicle.rear_overhang, band_w))
+            wide = math.sqrt(max(swing * swing - rb * rb, 0.0)) - radius
+            best = min(best, front_clearance(ox[near], oy[near], kappa, rb, max(zone_w, wide)))
     return best
 
 

@@ -467,9 +467,10 @@ def test_the_monitor_sees_the_swing_over_what_its_scan_shows_beside_the_body():
         assert v.side_clearance > cfg.side_distance  # the side zone alone would not stop it
 
 
-def test_without_a_command_a_reverse_speed_is_judged_behind_only():
-    """The safety node without an autonomy topic: the motors' speed says where the car goes."""
-    assert travel_zones(-0.4, None) == (False, True)
+def test_without_a_command_a_reverse_speed_is_judged_behind_and_ahead():
+    """The safety node without an autonomy topic: its speed is the motors' command, which may switch from forwards to
+    reverse while the car still rolls forwards: both zones."""
+    assert travel_zones(-0.4, None) == (True, True)  # (the motors' command switched back: it may still roll on)
     assert travel_zones(0.4, None) == (True, False)
 
 
@@ -483,3 +484,41 @@ def test_the_plants_brake_from_reverse_at_max_decel_and_speed_up_backwards_at_ma
         v0 = st.speed
         st = car.step(0.0, 0.0, DT)
         assert st.speed - v0 == pytest.approx(CAR.max_decel * DT, rel=0.05)
+
+
+def test_behind_the_body_the_band_reaches_the_swing_on_the_outer_side_only():
+    """Full left lock: a point behind the car on the outer (right) side beyond the rear bumper's own band but within
+    the front corner's swing has a finite clearance (the rear bumper's arc; the band alone said inf); one in the
+    strip just behind the bumper's outer corner is blocked (0); on the inner side the band keeps its radius."""
+    d = CAR.max_steering_angle
+    kappa = math.tan(d) / CAR.wheelbase
+    R = 1.0 / kappa
+    zone_w = 0.5 * CAR.width + 0.05
+    swing = math.hypot(CAR.front_overhang, R + 0.5 * CAR.width) + 0.05
+    r_band = math.hypot(CAR.rear_overhang, R + zone_w)
+    # behind, outer side, between the band and the swing, well ahead of the bumper's ray
+    rho, phi = 0.5 * (r_band + swing), 0.6  # polar about C = (0, R), measured from the downward ray
+    p = np.array([[-rho * math.sin(phi)], [R - rho * math.cos(phi)]])
+    assert p[1, 0] < 0.0 and p[0, 0] < -CAR.rear_overhang
+    assert front_clearance(-p[0], p[1], kappa, CAR.rear_overhang, zone_w) == math.inf  # the band alone misses it
+    c = rear_clearance(p[0], p[1], CAR, zone_w, (d,))
+    assert 0.0 < c < math.inf
+    strip = np.array([[-CAR.rear_overhang - 0.005], [-(0.5 * CAR.width + 0.06)]])
+    assert rear_clearance(strip[0], strip[1], CAR, zone_w, (d,)) == 0.0
+    inner = np.array([[-0.3], [0.35]])
+    assert rear_clearance(inner[0], inner[1], CAR, zone_w, (d,)) == pytest.approx(
+        front_clearance(-inner[0], inner[1], kappa, CAR.rear_overhang, zone_w))
+
+
+def test_the_followers_memory_trail_follows_the_signed_odometry():
+    cfg = FollowerConfig(side=-1, velocity=1.0, desired_distance=0.3, controller="pd")
+    f = WallFollower(cfg)
+    angles, a0, inc = beam_angles(1081, FOV)
+    r = _box_scan(angles, 0.3, 0.3, 20.0, 20.0, CAR.lidar_x)
+    for k in range(40):  # 1 s forwards at 1 m/s (odometry)
+        f.step(r, a0, inc, k * DT, speed=1.0)
+    forward = f._rear.trail
+    assert forward == pytest.approx(39 * DT * 1.0, abs=1e-6)
+    for k in range(40, 60):  # 0.5 s backwards at 0.4 m/s
+        f.step(r, a0, inc, k * DT, speed=-0.4)
+    assert f._rear.trail == pytest.approx(forward - 20 * DT * 0.4, abs=1e-6)
