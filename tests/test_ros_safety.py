@@ -32,6 +32,13 @@ def scan(ranges, angle_min=A0, angle_increment=INC, k=[0]) -> LaserScan:  # noqa
     return msg
 
 
+def drive(speed: float) -> AckermannDriveStamped:
+    """A drive command at speed [m/s]."""
+    m = AckermannDriveStamped()
+    m.drive.speed = speed
+    return m
+
+
 def test_safety_controller_verdicts_over_dds(start_node, probe):
     node = start_node("safety_controller", {"scan_timeout": 0.5})
     scans = probe.publisher(LaserScan, "/scan", qos_profile_sensor_data)
@@ -107,11 +114,6 @@ def test_a_stop_at_rest_is_released_for_the_autonomys_speed_over_dds(start_node,
     corridor = np.minimum(ray_to_line(ANGLES, 0.0, -1.0, 1.0), ray_to_line(ANGLES, 0.0, 1.0, 1.0))
     wall = np.minimum(corridor, ray_to_line(ANGLES, 1.0, 0.0, 0.975))  # 0.8 m ahead of the bumper
 
-    def drive(speed: float) -> AckermannDriveStamped:
-        m = AckermannDriveStamped()
-        m.drive.speed = speed
-        return m
-
     def run(motor_speed: float, autonomy_speed: float | None, n: int) -> list[bool]:
         stop.clear()
         for _ in range(n):
@@ -143,11 +145,6 @@ def test_a_reverse_command_is_judged_on_the_rear_zone_over_dds(start_node, probe
     autonomy = probe.publisher(AckermannDriveStamped, "/drive")
     stop = probe.subscribe(Bool, "/safety_controller/stop")
     corridor = np.minimum(ray_to_line(ANGLES, 0.0, -1.0, 1.0), ray_to_line(ANGLES, 0.0, 1.0, 1.0))
-
-    def drive(speed: float) -> AckermannDriveStamped:
-        m = AckermannDriveStamped()
-        m.drive.speed = speed
-        return m
 
     def run(speed: float, n: int) -> list[bool]:
         stop.clear()
