@@ -112,6 +112,7 @@ wall_follower:
       lateral_accel: 3.0  # the speed profile keeps v^2 |kappa| <= this [m/s^2].
       decel: 2.0  # the speed profile slows down at most this hard towards a slower stretch [m/s^2].
       body_margin: 0.05  # a path point closer to a return than half the body width plus this is an obstacle on the path [m].
+      method: "offsets"  # how the path at distance d is traced (mpc_wall.reference): "offsets" (the default), each outline ...
     pursuit:
       lookahead_gain: 0.5  # k_v, lookahead per measured speed [s].
       lookahead_min: 0.6  # L_min, shortest lookahead [m].

@@ -86,6 +86,10 @@ class SeekConfig:
             raise ValueError(f"SeekConfig.speed_factor must be <= 1, got {self.speed_factor!r}")
 
 
+#: ReferenceConfig.method's choices
+REFERENCE_METHODS = ("walk", "offsets")
+
+
 @dataclass(frozen=True)
 class ReferenceConfig:
     """The reference path at the desired distance from the followed wall (mpc_wall.reference).
@@ -121,6 +125,10 @@ class ReferenceConfig:
         decel: the speed profile slows down at most this hard towards a slower stretch [m/s^2].
         body_margin: a path point closer to a return than half the body width plus this is an obstacle on the
             path [m].
+        method: how the path at distance d is traced (mpc_wall.reference): "offsets" (the default), each
+            outline sample moved by d along its normal, cut, linked and joined; "walk", the level set at d from
+            the followed wall's returns, walked from beside the car (measured on the generalisation suite, not
+            yet the default: README).
     """
 
     sector_max: float = math.radians(135.0)
@@ -143,8 +151,11 @@ class ReferenceConfig:
     lateral_accel: float = 3.0
     decel: float = 2.0
     body_margin: float = 0.05
+    method: str = "offsets"
 
     def __post_init__(self) -> None:
+        if self.method not in REFERENCE_METHODS:
+            raise ValueError(f"ReferenceConfig.method must be one of {REFERENCE_METHODS}, got {self.method!r}")
         for name in ("sector_max", "ahead_angle", "max_range", "reliable_range", "point_spacing", "jump_distance",
                      "max_incidence", "clearance_tolerance", "bridge_gap", "fan_angle", "link_distance", "spacing", "smoothing",
                      "min_length", "max_length", "lateral_accel", "decel", "body_margin"):

@@ -16,7 +16,44 @@ tol = min(clearance_tolerance, d / 2).
    Each surface's polyline is resampled at spacing h = min(point_spacing, sqrt(8 (d - tol) 1 cm)) (a
    sparse scan is densified, a dense one thinned; on a smooth wall the samples are then within
    h^2 / (8 (d - tol)) = 1 cm of the polyline, as seen from an offset point).
-2. Offsets. The samples of the followed side (side * bearing in [-ahead_angle, sector_max], range
+2-4 W. The walk (ReferenceConfig.method "walk"; the default is "offsets", 2-4 below): the path is the level set at distance d from
+   the followed wall's returns, traced from the car. The outline here is the returns themselves (the resampled
+   samples cut a sharp corner by up to h / 2) joined by chords: consecutive returns of one surface, and the two
+   sides of a depth jump where the nearer surface goes on (its far side on its line ahead: a wall seen at
+   grazing incidence; not where it ends: a wall end is rounded at d); plus the virtual walls' samples of
+   bridged gaps (below). Each return faces along its surface's normal towards the sensor (the chord between
+   the points FACING_BASE either side along the surface).
+   Start: the followed side's sample p (side * bearing in [0, sector_max], range <= max_range) nearest to the
+   rear axle R among those where the walk leads forward (the surface's tangent there, from the samples either
+   side, oriented with the wall on `side`, has x > 0; none: the nearest), q_0 = p + d (R - p) / |R - p|.
+   Step (h_w = `spacing`): g is the unit vector from the nearest outline point f (on the nearest return's
+   chords) to q, w = -g the direction to the wall; the next point is q + h_w t, t = side (-g_y, g_x) (the
+   wall on `side` of the direction of travel), projected back onto the level set, q <- q + (d - |q - f|) g,
+   up to WALK_PROJECTIONS times, against the returns r on the wall's side of the walk, (r - q) . w >= -h_w / 4,
+   that do not face the followed wall (n_r . w <= FACING_MAX): the far wall of a corridor narrower than 2 d,
+   or the outer wall of a bend rising ahead of the walk, does not push it (the path stays at d from the
+   followed wall); the followed wall, a wall ahead at an inside corner, a pillar or a plate on the wall do.
+   Where the step came closer than d to a feature (an inside corner: the wall ahead), that feature's g sets
+   the next direction (the walk turns along it). While the walk rounds one point (f at a return, not on a
+   chord: a wall end, a corner) w stays that of the surface it came along and the point stays eligible, so
+   that a wall coming into view beyond an occluder counts; a return facing the rounded point itself
+   (n_r . (f - r) / |f - r| > FACING_MAX) is the far wall of the branch beyond it (a corridor turning towards
+   the followed side, narrower than 2 d) and does not count. Outside corners and wall ends are thus rounded at
+   radius d (the level set of a point is a circle), gaps narrower than 2 d are crossed with a shallow dip,
+   protrusions and clutter are walked round: one mechanism, no links or joins.
+   A projection that lands farther than 2 h_w from the last point (the walk went on along one wall's offset
+   into a pocket where another feature, across the walk until then, is closer than d: the tip of a plate at
+   an acute angle to the wall) drops the walked points within d - h_w / 4 of that feature and goes on from
+   there (at most MAX_CUTBACKS times; still a jump: the end).
+   The walk ends: at max_length; where its nearest point is beyond max_range, or is a surface's end that is
+   no wall end, walked past along that surface (it goes on unseen beyond beams without a return or the
+   view) -- both open ends, no stop; after rounding one point by more than fan_angle (nothing seen beyond a
+   wall end); where its direction points backwards (t_x < -BACKWARDS) behind the rear axle (the far wall of a
+   dead end or a box, walked back past the car); after turning by 1.5 pi in all (it would loop); when no
+   return on the wall's side is within 2 d + h_w; when it stops advancing, or turns back on itself (> 150 deg
+   in one step; an acute inside corner turns less). Its first point within `body` of any return cuts it (an
+   obstacle on the path: the end there is no open end). Then 5-6, with the returns as the outline.
+2. Offsets (method "offsets", the default). The samples of the followed side (side * bearing in [-ahead_angle, sector_max], range
    <= max_range), in path order (key -side * bearing ascending: from behind the car forwards), move
    by d along their local normal:  q = p + d n,  n perpendicular to the chord between the samples
    normal_points either side (clipped to the surface; an isolated return: perpendicular to its beam),
@@ -116,6 +153,26 @@ MIN_PATH_SPEED = 0.1
 #: the rear axle's station is looked for on the path's first this many metres (the path starts beside the car; a
 #: path that bends back past the car is not cut short where its returning leg passes it) [m]
 STATION_WINDOW = 2.0
+#: the walk (method "walk") ends where its direction points backwards (x component below -this) behind the
+#: rear axle: the far wall of a dead end or a box, walked back past the car [-]
+BACKWARDS = 0.05
+#: projections of a walk step onto the level set, at most (at an inside kink it alternates between the two
+#: features and converges to where they meet) [-]
+WALK_PROJECTIONS = 8
+#: the walk looks for its samples anew every this many steps (those within its reach meanwhile) [-]
+WALK_BLOCK = 5
+#: a walk step turning back by more than acos(-this) (150 deg) from the previous one ends the walk [-]
+TURN_BACK_STEP = math.cos(math.radians(30.0))
+#: the walk cuts itself back (a jump into a pocket's far side) at most this often [-]
+MAX_CUTBACKS = 4
+#: a return whose surface normal points along the walk's direction to the wall by more than this faces the
+#: followed wall: a far wall, not counted (the followed wall: -1, a wall ahead or a pillar's face: ~0, a plate at
+#: 50 deg to the wall: 0.64; a parallel far wall: +1) [-]
+FACING_MAX = 0.7
+#: a return's facing is taken from the chord between the points this far either side along its surface [m]
+FACING_BASE = 0.1
+#: passes of the push-out after the curvature smoothing (a push moves its neighbours too) [-]
+PUSH_PASSES = 1
 #: a jump whose far side lies ahead on the nearer surface's line, within CONTINUES_OFF + CONTINUES_SLOPE x the
 #: distance along it [m, -], is no wall end
 CONTINUES_OFF = 0.1
@@ -342,6 +399,166 @@ class _Outline:
         return d_side, i_side, d_all, i_all
 
 
+
+
+
+def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarray, face_x: np.ndarray,
+                face_y: np.ndarray, start: tuple[float, float],
+                origin: tuple[float, float], side: int,
+                d: float, step: float, max_length: float, fan_angle: float, max_range: float
+                ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The walk of the method "walk" (module docstring, 2-4 W): the level set at distance d [m] from the outline
+    samples (X, Y) on the followed side of the walk, traced from beside the sample `start` (an index) with the
+    wall on `side`, every `step` [m] -> (x, y, open_end): open_end when the walk ended at max_length or max_range
+    (where the scan stops telling), not at the scene."""
+    n_chords = chord.shape[0]
+    XL, YL, chordL, limitL = X.tolist(), Y.tolist(), chord.tolist(), limit.tolist()  # scalar reads: plain floats
+    px, py = start
+    gx, gy = origin[0] - px, origin[1] - py  # from the wall towards the rear axle
+    gl = math.hypot(gx, gy)
+    gx, gy = (gx / gl, gy / gl) if gl > 1e-9 else (0.0, float(side) * -1.0)
+    qx, qy = px + d * gx, py + d * gy
+    tol = 0.25 * step
+    out_x, out_y = [], []
+    anchor, anchor_head = -1, 0.0
+    prev_near, prev_at = -1, False
+    cutbacks = 0
+    head_prev = None
+    turned = 0.0
+    stuck = 0
+    open_end = False
+    length = 0.0
+    wx, wy = -gx, -gy  # towards the followed wall
+    # the samples within reach of the walk's next WALK_BLOCK steps (each step looks no farther than 2 d + step)
+    reach = 2.0 * d + (WALK_BLOCK + 2) * step
+    sub, Xs, Ys, FXs, FYs = np.zeros(0, dtype=np.intp), X[:0], Y[:0], X[:0], Y[:0]
+    ref_x, ref_y = math.inf, math.inf
+    for _ in range(int(math.ceil(max_length / step)) + 2):
+        if (qx - ref_x) ** 2 + (qy - ref_y) ** 2 > (WALK_BLOCK * step) ** 2:
+            ref_x, ref_y = qx, qy
+            sub = np.flatnonzero((X - qx) ** 2 + (Y - qy) ** 2 <= reach * reach)
+            Xs, Ys, FXs, FYs = X[sub], Y[sub], face_x[sub], face_y[sub]
+        # project onto the level set: the nearest sample on the wall's side of the walk (r - q) . w >= -tol
+        nearest = -1
+        worst, ax_, ay_, a_near = 0.0, 0.0, 0.0, -1
+        # the point it was rounding (a wall end, a corner) stays eligible whichever way the walk has turned
+        j_prev = int(np.searchsorted(sub, prev_near)) if prev_near >= 0 and prev_at else -1
+        for _it in range(WALK_PROJECTIONS):
+            if sub.shape[0] == 0:
+                break
+            rx, ry = Xs - qx, Ys - qy
+            dist2 = rx * rx + ry * ry
+            d2_prev = float(dist2[j_prev]) if 0 <= j_prev < sub.shape[0] and sub[j_prev] == prev_near else None
+            # ... and not facing the followed wall: a far wall (a corridor narrower than 2 d, the outer wall of a
+            # bend rising ahead) faces it, the followed wall, a wall ahead, a pillar or a plate on the wall do not
+            if j_prev >= 0:
+                # rounding a point (a wall end): a return facing that point is the far wall of the branch beyond
+                # it (a corridor turning towards the followed side, narrower than 2 d)
+                ex_, ey_ = -rx - (qx - XL[prev_near]), -ry - (qy - YL[prev_near])
+                facing = FXs * ex_ + FYs * ey_ > FACING_MAX * np.sqrt(ex_ * ex_ + ey_ * ey_)
+            else:
+                facing = FXs * wx + FYs * wy > FACING_MAX
+            dist2[(rx * wx + ry * wy < -tol) | facing] = np.inf
+            if d2_prev is not None:
+                dist2[j_prev] = d2_prev
+            j = int(np.argmin(dist2))
+            nearest = int(sub[j])
+            dn = math.sqrt(float(dist2[j]))
+            if not math.isfinite(dn) or dn > 2.0 * d + step:
+                nearest = -1
+                break
+            fx, fy = XL[nearest], YL[nearest]
+            at_sample = True
+            # the nearest point of the outline's polyline, not only of its samples: the chords either side
+            for a in (nearest - 1, nearest):
+                if 0 <= a < n_chords and chordL[a]:
+                    xa, ya = XL[a], YL[a]
+                    ex, ey = XL[a + 1] - xa, YL[a + 1] - ya
+                    el2 = ex * ex + ey * ey
+                    if el2 > 1e-18:
+                        u = min(1.0, max(0.0, ((qx - xa) * ex + (qy - ya) * ey) / el2))
+                        cx_, cy_ = xa + u * ex, ya + u * ey
+                        dc = math.hypot(qx - cx_, qy - cy_)
+                        if dc < dn - 1e-9:
+                            dn, fx, fy, at_sample = dc, cx_, cy_, False
+            gx, gy = (qx - fx) / max(dn, 1e-9), (qy - fy) / max(dn, 1e-9)
+            if d - dn > worst:  # the feature the step came closest to (at an inside corner: the wall ahead)
+                worst, ax_, ay_, a_near = d - dn, gx, gy, nearest
+            qx, qy = qx + (d - dn) * gx, qy + (d - dn) * gy
+            if abs(d - dn) < 1e-3:
+                break
+        if worst > 0.1 * step:
+            gx, gy, nearest = ax_, ay_, a_near  # it turns the walk: the next step runs along it
+        if nearest < 0:
+            break  # no wall on the followed side near the walk any more
+        if (at_sample and nearest < len(limitL) and limitL[nearest] and out_x and prev_near >= 0
+                and not (prev_near == nearest and prev_at)
+                and (prev_near == nearest or (abs(prev_near - nearest) == 1 and chordL[min(prev_near, nearest)]))):
+            # walked along a surface past its end, where it is no wall end (it goes on unseen): where we stop
+            # knowing (coming to it from elsewhere, round an occluder's shadow, it is where the surface starts)
+            open_end = True
+            break
+        prev_near, prev_at = nearest, at_sample
+        if XL[nearest] ** 2 + YL[nearest] ** 2 > max_range * max_range:
+            open_end = True  # the wall beyond max_range (kept only for the clearances): where we stop looking
+            break
+        if out_x:
+            mx, my = qx - out_x[-1], qy - out_y[-1]
+            moved = math.hypot(mx, my)
+            stuck = stuck + 1 if moved < 0.3 * step else 0
+            if stuck >= 3:
+                break
+            if moved > 2.0 * step:
+                # the projection jumped: the walk had gone on along one wall's offset into a pocket where another
+                # feature, across the walk until then (the tip of a plate at an acute angle to the wall), is
+                # closer than d. The level set goes on from where that feature's circle cuts the walk: drop the
+                # points within d of it (at most MAX_CUTBACKS times; else, or nothing left, the walk ends)
+                cutbacks += 1
+                fx_, fy_ = XL[nearest], YL[nearest]
+                while out_x and (out_x[-1] - fx_) ** 2 + (out_y[-1] - fy_) ** 2 < (d - tol) ** 2:
+                    out_x.pop()
+                    out_y.pop()
+                if cutbacks > MAX_CUTBACKS or not out_x:
+                    break
+                mx, my = qx - out_x[-1], qy - out_y[-1]
+                moved = math.hypot(mx, my)
+                if moved > 2.0 * step:
+                    break  # still a jump: the level set does not go on from the walk
+                length = float(np.hypot(np.diff(out_x), np.diff(out_y)).sum()) if len(out_x) > 1 else 0.0
+            if len(out_x) > 1:
+                px_, py_ = out_x[-1] - out_x[-2], out_y[-1] - out_y[-2]
+                if mx * px_ + my * py_ < -TURN_BACK_STEP * moved * math.hypot(px_, py_):
+                    break  # it turns back on itself (by more than 150 deg in one step): a pocket's far side
+            length += moved
+        out_x.append(qx)
+        out_y.append(qy)
+        if length >= max_length:
+            open_end = True
+            break
+        if qx * qx + qy * qy > max_range * max_range:
+            open_end = True
+            break
+        tx, ty = -side * gy, side * gx  # the wall on `side` of the direction of travel
+        if tx < -BACKWARDS and qx < origin[0]:
+            break  # it leads backwards behind the rear axle (the far wall of a dead end, a box): it ends here
+        head = math.atan2(ty, tx)
+        if head_prev is not None:
+            turned += math.remainder(head - head_prev, 2.0 * math.pi)
+        head_prev = head
+        if nearest != anchor:
+            anchor, anchor_head = nearest, turned
+        elif abs(turned - anchor_head) > fan_angle:
+            break  # rounding one wall end further than fan_angle: nothing seen beyond it
+        if abs(turned) > 1.5 * math.pi:
+            break  # the walk would loop
+        if not at_sample:
+            # towards the wall: while the walk rounds one point (a wall end, a corner) it keeps the direction of
+            # the surface it came along, so that a wall beyond it, coming into view past an occluder, counts
+            wx, wy = -gx, -gy
+        qx, qy = qx + step * tx, qy + step * ty
+    return np.array(out_x), np.array(out_y), open_end
+
+
 def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: VehicleParams, cfg: ReferenceConfig,
                    *, stopping: StoppingDistance | None = None, velocity: float | None = None) -> ReferencePath:
     """The path at desired_distance [m] from the wall on `side` (+1 left / -1 right), in the laser frame.
@@ -415,10 +632,24 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     wx, wy = scan.x[nxt] - scan.x[ke], scan.y[nxt] - scan.y[ke]
     ax, ay = X[e_last] - X[np.maximum(e_last - 1, first)], Y[e_last] - Y[np.maximum(e_last - 1, first)]
     al = np.sqrt(ax * ax + ay * ay)
+    # a surface of one return (a wall seen at grazing incidence: every chord a depth jump): its line is the chord
+    # from the scan's previous return (the walk's; the offsets keep the measured behaviour)
+    lone = (al <= 1e-9) & (ke > 0) & (cfg.method == "walk")
+    if lone.any():
+        pk = np.maximum(ke - 1, 0)
+        ax = np.where(lone, scan.x[ke] - scan.x[pk], ax)
+        ay = np.where(lone, scan.y[ke] - scan.y[pk], ay)
+        al = np.sqrt(ax * ax + ay * ay)
     edge_end &= ~((ke + 1 < n_all) & (al > 1e-9) & _continues(ax, ay, al, wx, wy))
     wx, wy = scan.x[prv] - scan.x[ks], scan.y[prv] - scan.y[ks]
     bx, by = X[first] - X[np.minimum(first + 1, e_last)], Y[first] - Y[np.minimum(first + 1, e_last)]
     bl = np.sqrt(bx * bx + by * by)
+    lone = (bl <= 1e-9) & (ks + 1 < n_all) & (cfg.method == "walk")
+    if lone.any():
+        nk = np.minimum(ks + 1, n_all - 1)
+        bx = np.where(lone, scan.x[ks] - scan.x[nk], bx)
+        by = np.where(lone, scan.y[ks] - scan.y[nk], by)
+        bl = np.sqrt(bx * bx + by * by)
     edge_start &= ~((ks > 0) & (bl > 1e-9) & _continues(bx, by, bl, wx, wy))
 
     # -- 2. offsets along the local normal, fans around wall ends ------------------------------------------------
@@ -535,6 +766,10 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
             vx, vy = np.concatenate(bx_l), np.concatenate(by_l)
             vorder, vsrc = np.concatenate(bo_l), np.concatenate(bs_l)
             outline = _Outline(np.concatenate((X, vx)), np.concatenate((Y, vy)))
+    if cfg.method == "walk":
+        rsid = np.repeat(np.arange(starts.shape[0]), ends - starts + 1)
+        return _walk_path(x, y, u, rsid, sid, idx, sb, ~unknown[jumps], edge_start, edge_end, vx, vy, outline, side, d,
+                          clear, body, vehicle, cfg, model, v_cap)
     if skip.any():
         keep_c = np.flatnonzero(~skip)
         ox, oy = [px[keep_c] + d * nx[keep_c]], [py[keep_c] + d * ny[keep_c]]
@@ -682,6 +917,13 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     # a path cut by max_range (not by the scene) ends where we stopped looking, not at a stop
     open_end = not fan_a[tail] and pr[tail_src] >= cfg.max_range - 2.0 * h
 
+    return _finish(cx, cy, open_end, outline, side, clear, body, vehicle, cfg, model, v_cap)
+
+
+def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, side: int, clear: float, body: float,
+            vehicle: VehicleParams, cfg: ReferenceConfig, model: StoppingDistance, v_cap: float) -> ReferencePath:
+    """Stages 5-6 (module docstring) of the chain (cx, cy) [m]: resample, smooth, limit the curvature, push out,
+    speed profile."""
     # -- 5. resample, smooth, limit the curvature -----------------------------------------------------------------
     L = _arc_length(cx, cy) + np.arange(cx.shape[0]) * 1e-12
     total = min(float(L[-1]), cfg.max_length)
@@ -712,11 +954,12 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     # the followed side (or within `body` of any) back out (the noise smoothing moves a point by ~sigma^2 /
     # (2 radius): not checked)
     close = np.zeros(0, dtype=np.intp)
-    if moved.any():
+    for _ in range(PUSH_PASSES if moved.any() else 0):
         mv = np.flatnonzero(moved)
         # only points the smoothing brought within `clear` of some return can need a push
         mv = mv[outline.min_dist(qx[mv], qy[mv]) < clear]
-    if moved.any() and mv.shape[0]:
+        if mv.shape[0] == 0:
+            break
         nb_hi, nb_lo = np.minimum(mv + 1, ns - 1), np.maximum(mv - 1, 0)
         tx_p, ty_p = qx[nb_hi] - qx[nb_lo], qy[nb_hi] - qy[nb_lo]
         tl = np.maximum(np.sqrt(tx_p * tx_p + ty_p * ty_p), 1e-12)
@@ -742,7 +985,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
             qx, qy = qx.copy(), qy.copy()
             qx[mv] += push * awx
             qy[mv] += push * awy
-            close = mv[push > 0.0]
+            close = np.union1d(close, mv[push > 0.0])
             kappa = curvature(qx, qy)
     s = _arc_length(qx, qy)
 
@@ -766,3 +1009,79 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     w2 = v * v + 2.0 * cfg.decel * s
     v = np.sqrt(np.maximum(np.minimum.accumulate(w2[::-1])[::-1] - 2.0 * cfg.decel * s, 0.0))
     return ReferencePath(np.column_stack((qx, qy)), s, kappa, v, True, "ok", stop_s)
+
+
+def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, sid: np.ndarray, idx: np.ndarray, sb: np.ndarray,
+               seen_jump: np.ndarray,
+               edge_start: np.ndarray, edge_end: np.ndarray, vx: np.ndarray, vy: np.ndarray, outline: _Outline,
+               side: int, d: float, clear: float, body: float, vehicle: VehicleParams, cfg: ReferenceConfig,
+               model: StoppingDistance, v_cap: float) -> ReferencePath:
+    """Stages 2-4 of the method "walk" (module docstring), then `_finish`: the walk over the scan's returns
+    (x, y) [m] (ranges r [m], surface rsid) joined by chords, and the virtual walls' samples (vx, vy) [m]."""
+    n_real = x.shape[0]
+    rx, ry = -vehicle.lidar_x, -vehicle.lidar_y
+    ox, oy = np.concatenate((x, vx)), np.concatenate((y, vy))
+    # consecutive returns of one surface are joined by chords (the virtual walls' samples are not: straight,
+    # h apart, their level set within ~1 cm of the line) ...
+    chord = np.zeros(max(ox.shape[0] - 1, 0), dtype=bool)
+    same = rsid[1:] == rsid[:-1]
+    if seen_jump.shape[0]:
+        # ... and across a depth jump where the nearer surface goes on (its far side lies on its line ahead: a
+        # wall seen at grazing incidence), not where it ends (a wall end, rounded at d)
+        k = np.minimum(rsid[:-1], seen_jump.shape[0] - 1)
+        k1 = np.minimum(k + 1, edge_start.shape[0] - 1)
+        same = same | ((rsid[1:] == rsid[:-1] + 1) & seen_jump[k] & ~edge_end[k] & ~edge_start[k1])
+    chord[:n_real - 1] = same
+    # the walk leads forward from its start: the surface's tangent there (from the resampled outline's
+    # neighbours on one surface, h apart: the returns' own neighbours are within the range noise; an isolated
+    # sample: across the direction to the rear axle), oriented with the wall on `side`, has x > 0. A wall the car
+    # heads into at an angle, crossing to the followed side ahead, is walked backwards: no start
+    cand = idx[sb[idx] >= 0.0]
+    if cand.shape[0] == 0:
+        return invalid_path("no_offset")
+    n_s = sid.shape[0]
+    hi = np.minimum(cand + 1, n_s - 1)
+    lo = np.maximum(cand - 1, 0)
+    hi = np.where(sid[hi] == sid[cand], hi, cand)
+    lo = np.where(sid[lo] == sid[cand], lo, cand)
+    sx, sy = outline.x, outline.y
+    tx, ty = sx[hi] - sx[lo], sy[hi] - sy[lo]
+    gx, gy = rx - sx[cand], ry - sy[cand]
+    lone = tx * tx + ty * ty < 1e-18
+    tx, ty = np.where(lone, -gy, tx), np.where(lone, gx, ty)
+    # oriented: the wall on `side` of the direction of travel, i.e. the rear axle on the other side
+    flip = side * (tx * gy - ty * gx) > 0.0
+    tx = np.where(flip, -tx, tx)
+    forward = cand[tx > 0.0]
+    pool = forward if forward.shape[0] else cand
+    start = int(pool[np.argmin((sx[pool] - rx) ** 2 + (sy[pool] - ry) ** 2)])
+    # a surface's end that is no wall end (the surface goes on beyond the scan's view, or beyond beams without a
+    # return) is a limit of what the scan tells: the walk stops there, it does not round it
+    first = np.r_[True, rsid[1:] != rsid[:-1]]
+    last = np.r_[rsid[1:] != rsid[:-1], True]
+    limit = (first & ~edge_start[rsid]) | (last & ~edge_end[rsid])
+    limit[:-1] &= ~(last[:-1] & chord[:n_real - 1])
+    limit[1:] &= ~(first[1:] & chord[:n_real - 1])
+    # each return's facing: its surface's normal (the chord between the points FACING_BASE either side along the
+    # surface; a lone return: its beam, backwards), towards the sensor. The virtual walls' samples face the walk
+    u0 = u[np.flatnonzero(first)][rsid]
+    u1 = u[np.flatnonzero(last)][rsid]
+    ua, ub = np.clip(u - FACING_BASE, u0, u1), np.clip(u + FACING_BASE, u0, u1)
+    fx_, fy_ = np.interp(ub, u, x) - np.interp(ua, u, x), np.interp(ub, u, y) - np.interp(ua, u, y)
+    fl = np.sqrt(fx_ * fx_ + fy_ * fy_)
+    rr = np.maximum(np.sqrt(x * x + y * y), 1e-9)
+    nx_ = np.where(fl > 1e-9, -fy_ / np.maximum(fl, 1e-12), -x / rr)
+    ny_ = np.where(fl > 1e-9, fx_ / np.maximum(fl, 1e-12), -y / rr)
+    sgn = np.where(nx_ * x + ny_ * y > 0.0, -1.0, 1.0)
+    face_x = np.concatenate((nx_ * sgn, np.full(vx.shape[0], np.nan)))
+    face_y = np.concatenate((ny_ * sgn, np.full(vx.shape[0], np.nan)))
+    points = _Outline(ox, oy)  # the returns themselves (the resampled outline cuts a sharp corner by up to h / 2)
+    cx, cy, open_end = _level_walk(ox, oy, chord, limit, face_x, face_y, (float(sx[start]), float(sy[start])), (rx, ry), side, d, cfg.spacing, cfg.max_length, cfg.fan_angle,
+                                   cfg.max_range)
+    if cx.shape[0] >= 2:
+        blocked = np.flatnonzero(points.min_dist(cx, cy) < body)
+        if blocked.shape[0]:
+            cx, cy, open_end = cx[:blocked[0]], cy[:blocked[0]], False
+    if cx.shape[0] < 2:
+        return invalid_path("no_offset")
+    return _finish(cx, cy, open_end, points, side, clear, body, vehicle, cfg, model, v_cap)

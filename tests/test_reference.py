@@ -1,11 +1,12 @@
 """The reference path at the desired distance from the followed wall (mpc_wall.reference), on analytic scans."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from mpc_wall.config import FollowerConfig, ReferenceConfig
+from mpc_wall.config import REFERENCE_METHODS, FollowerConfig, ReferenceConfig
 from mpc_wall.models import VehicleParams
 from mpc_wall.models.lidar import parse_scan
 from mpc_wall.reference import REASONS, ReferencePath, invalid_path, reference_path, stop_speed
@@ -15,6 +16,20 @@ from tests.scans import beam_angles, corner_scan, ray_to_line, wall_scan
 VEH = VehicleParams()
 CFG = ReferenceConfig()
 TOL = CFG.clearance_tolerance
+#: both ways of tracing the path (ReferenceConfig.method): every geometric test runs on each
+METHOD_CFGS = {m: replace(CFG, method=m) for m in REFERENCE_METHODS}
+WALK = METHOD_CFGS["walk"]
+_CURRENT = {"cfg": CFG}
+
+
+@pytest.fixture(autouse=True, params=REFERENCE_METHODS)
+def method_cfg(request):
+    """The ReferenceConfig path_of uses by default in this test (each method in turn; a test of one method's own
+    behaviour parametrizes this fixture indirectly with that method)."""
+    cfg = METHOD_CFGS[request.param]
+    _CURRENT["cfg"] = cfg
+    yield cfg
+    _CURRENT["cfg"] = CFG
 
 
 def ray_to_segments(angles, segments):
@@ -37,9 +52,9 @@ def mirrored(segments, side):
     return list(segments) if side < 0 else [(x0, -y0, x1, -y1) for x0, y0, x1, y1 in segments]
 
 
-def path_of(ranges, a0, inc, side, d=1.0, velocity=None, cfg=CFG, **kw):
+def path_of(ranges, a0, inc, side, d=1.0, velocity=None, cfg=None, **kw):
     scan = parse_scan(ranges, a0, inc, range_max=30.0, **kw)
-    return reference_path(scan, side, d, VEH, cfg, velocity=velocity)
+    return reference_path(scan, side, d, VEH, cfg if cfg is not None else _CURRENT["cfg"], velocity=velocity)
 
 
 def seg_distance(p, a, b):
@@ -169,6 +184,74 @@ def test_doorway_the_path_goes_on(n, gap, d):
     dip = line - np.min(p.xy[:, 1])
     allowed = d - math.sqrt(max(d * d - (gap / 2.0) ** 2, 0.0)) if gap < 2.0 * d else 0.0
     assert dip <= allowed + 0.05
+
+
+@pytest.mark.parametrize("method_cfg", ["walk"], indirect=True)  # the walk's own behaviour
+@pytest.mark.parametrize("side", [-1, 1])
+@pytest.mark.parametrize(("n", "depth"), [(100, 0.25), (1081, 0.25), (1081, 0.4)])
+def test_the_path_goes_round_a_pillar_on_the_wall_and_on_along_the_wall(n, side, depth):
+    """A pillar standing out of the followed wall (the corner of a room, a cabinet): the path rounds it at d
+    and comes back to the wall's offset beyond it, as one path (the offsets' links ended at such a step in
+    the suite's building maps: a path too short to drive, then the seed's law)."""
+    angles, a0, inc = beam_angles(n)
+    d = 0.8
+    x0, x1 = 2.0, 2.6
+    segs = mirrored([(-10.0, -1.2, x0, -1.2), (x0, -1.2, x0, -1.2 + depth), (x0, -1.2 + depth, x1, -1.2 + depth),
+                     (x1, -1.2 + depth, x1, -1.2), (x1, -1.2, 20.0, -1.2), (-10.0, 2.5, 20.0, 2.5)], side)
+    r = ray_to_segments(angles, segs)
+    p = path_of(r, a0, inc, side, d)
+    assert p.valid and p.reason == "ok"
+    assert p.xy[-1, 0] > x1 + 2.0  # on past the pillar
+    scan = parse_scan(r, a0, inc, range_max=30.0)
+    pts = np.column_stack((scan.x, scan.y))
+    followed = side * pts[:, 1] > 0.0
+    near = np.min(np.hypot(p.xy[:, None, 0] - pts[followed, 0], p.xy[:, None, 1] - pts[followed, 1]), axis=1)
+    assert np.all(near >= d - TOL - 0.01)  # never closer than d to the wall or the pillar
+    # ... and it goes back to the wall's offset beyond the pillar (where the wall is seen again)
+    beyond = p.xy[:, 0] > x1 + 2.0
+    assert np.all(np.abs(side * p.xy[beyond, 1] - (1.2 - d)) < 0.03)  # (the curvature smoothing's tail)
+
+
+@pytest.mark.parametrize("method_cfg", ["walk"], indirect=True)  # the walk's own behaviour
+@pytest.mark.parametrize("side", [-1, 1])
+def test_a_half_open_door_pointing_at_the_car_is_walked_round_not_a_dead_end(side):
+    """A plate standing out of the followed wall at an acute angle towards the car (a door opened into the
+    corridor, a sign): its offset and the wall's cut each other in the acute angle, and the path leads out of
+    it along the plate's face towards its tip, at d from both."""
+    angles, a0, inc = beam_angles(1081)
+    d = 1.0
+    segs = mirrored([(-10.0, -1.5, 10.0, -1.5), (3.0, -1.5, 1.8, 0.0), (-10.0, 2.5, 10.0, 2.5)], side)
+    r = ray_to_segments(angles, segs)
+    p = path_of(r, a0, inc, side, d)
+    assert p.valid and p.length > 1.5
+    # it turns away from the followed side, towards the plate's tip, keeping d from the plate and the wall
+    assert -side * p.xy[-1, 1] > 0.5
+    plate = np.array([[3.0, -1.5], [1.8, 0.0]]) * np.array([1.0, -side])
+    assert np.all(seg_distance(p.xy, plate[0], plate[1]) >= d - TOL - 0.01)
+
+
+@pytest.mark.parametrize("method_cfg", ["walk"], indirect=True)  # the walk's own behaviour
+@pytest.mark.parametrize("side", [-1, 1])
+def test_in_a_bend_narrower_than_2d_the_outer_wall_ahead_does_not_push_the_path(side):
+    """A corridor bending towards the followed side, 1.5 m wide, d = 1 m: the outer wall of the bend rises ahead of
+    the car across the path's tangent; it faces the followed wall and only needs the body's clearance, so the
+    path stays on the circle at d from the followed wall (it was pushed off it and cut short)."""
+    angles, a0, inc = beam_angles(1081)
+    rc, r_in, r_out, d = 4.0, 3.4, 4.9, 1.0
+    phi = np.linspace(-1.2, 1.6, 400)
+
+    def arc(radius):
+        pts = np.column_stack((radius * np.sin(phi), rc - radius * np.cos(phi)))
+        return [(a[0], a[1], b[0], b[1]) for a, b in zip(pts[:-1], pts[1:], strict=True)]
+
+    segs = [(x0, side * y0, x1, side * y1) for x0, y0, x1, y1 in arc(r_in) + arc(r_out)]
+    p = path_of(ray_to_segments(angles, segs), a0, inc, side, d)
+    assert p.valid and p.length > 2.5
+    radius = np.hypot(p.xy[:, 0], p.xy[:, 1] - side * rc)
+    # on the circle while the followed wall is in view (it is seen up to its tangent point, ~2.1 m away) ...
+    assert np.all(np.abs(radius[p.s < 2.0] - (r_in + d)) < 0.03)
+    # ... and never pushed towards it by the outer wall
+    assert np.all(radius >= r_in + d - 0.03)
 
 
 def test_circle_wall_curvature_is_one_over_radius_minus_d():
@@ -307,7 +390,7 @@ def test_reference_path_validates_its_fields():
 @pytest.mark.parametrize(("field", "value"), [
     ("max_range", 0.0), ("point_spacing", -0.1), ("sector_max", 4.0), ("ahead_angle", 1.6), ("lateral_accel", 0.0),
     ("normal_points", 0), ("normal_points", 1.5), ("curvature_passes", -1), ("max_length", 0.2), ("decel", math.nan),
-    ("max_incidence", 1.6), ("fan_angle", 4.0), ("bridge_gap", -1.0),
+    ("max_incidence", 1.6), ("fan_angle", 4.0), ("bridge_gap", -1.0), ("method", "spline"), ("method", None),
 ])
 def test_reference_config_names_the_bad_field(field, value):
     with pytest.raises(ValueError, match=f"ReferenceConfig.{field}"):
@@ -343,8 +426,10 @@ def test_a_path_ending_ahead_leaves_the_car_where_it_stands_room_to_move(heading
     stopping = StoppingDistance()
     seen = 0
     for ahead in np.arange(0.8, 3.01, 0.1):
+        # a dead end: the followed wall on the right, the end wall ahead, the far wall on the left
         r = np.minimum(wall_scan(angles, 0.7, heading, -1), ray_to_line(angles, math.cos(heading),
                                                                          math.sin(heading), ahead))
+        r = np.minimum(r, wall_scan(angles, 1.5, heading, 1))
         p = path_of(r, a0, inc, -1, 0.6, velocity=3.0)
         if ahead >= 1.6:
             assert p.valid, ahead  # a dead end this far ahead leaves room to drive: not rejected
