@@ -416,11 +416,13 @@ def test_the_fault_campaign_counts_a_negative_speed_as_unsafe_unless_it_is_the_b
     assert unsafe_commands(log(0.3, "reverse"), 2.0) == 1  # a back-up that drives forwards
 
 
-@pytest.mark.parametrize("key", ["corridor-0015/single_track/1", "people-0023/single_track/0"])
+@pytest.mark.parametrize("key", ["texture-0006/kinematic/0", "people-0023/single_track/0"])
 def test_the_mpc_backs_out_of_where_it_stood_and_finishes(key):
-    """Generalisation-suite runs (an acute corner the car's turning circle does not fit at its speed; a person
-    the car stopped for nose-in to a wall): before the back-up the MPC stood there until the run ended (stalled);
-    now it backs up and finishes."""
+    """Generalisation-suite runs (nose-in at a wall of a textured corridor; a person the car stopped for nose-in to
+    a wall): before the back-up the MPC stood there until the run ended; now it backs up and finishes. (Both back
+    up and finish with the wheels of fe0a547's session and with those of a fresh bootstrap at 0564871 (numpy
+    2.4.6, scipy 1.17.1, piqp 0.7.0); corridor-0015/single_track/1, used before, finishes without a back-up with
+    the latter.)"""
     from mpc_wall.sim import generalise as gen
 
     spec = next(s for s in gen.plan(80, 0, controllers=("mpc",)) if s.key == key)
