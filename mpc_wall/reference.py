@@ -16,46 +16,49 @@ tol = min(clearance_tolerance, d / 2).
    Each surface's polyline is resampled at spacing h = min(point_spacing, sqrt(8 (d - tol) 1 cm)) (a
    sparse scan is densified, a dense one thinned; on a smooth wall the samples are then within
    h^2 / (8 (d - tol)) = 1 cm of the polyline, as seen from an offset point).
-2-4 W. The walk (ReferenceConfig.method "walk"; the default is "offsets", 2-4 below): the path is the level set at distance d from
-   the followed wall's returns, traced from the car. The outline here is the returns themselves (the resampled
-   samples cut a sharp corner by up to h / 2) joined by chords: consecutive returns of one surface, and the two
-   sides of a depth jump where the nearer surface goes on (its far side on its line ahead: a wall seen at
-   grazing incidence; not where it ends: a wall end is rounded at d); plus the virtual walls' samples of
-   bridged gaps (below). Each return faces along its surface's normal towards the sensor (the chord between
-   the points FACING_BASE either side along the surface).
-   Start: the followed side's sample p (side * bearing in [0, sector_max], range <= max_range) nearest to the
-   rear axle R among those where the walk leads forward (the surface's tangent there, from the samples either
-   side, oriented with the wall on `side`, has x > 0; none: the nearest), q_0 = p + d (R - p) / |R - p|.
-   Step (h_w = `spacing`): g is the unit vector from the nearest outline point f (on the nearest return's
-   chords) to q, w = -g the direction to the wall; the next point is q + h_w t, t = side (-g_y, g_x) (the
-   wall on `side` of the direction of travel), projected back onto the level set, q <- q + (d - |q - f|) g,
-   up to WALK_PROJECTIONS times, against the returns r on the wall's side of the walk, (r - q) . w >= -h_w / 4,
-   that do not face the followed wall (n_r . w <= FACING_MAX): the far wall of a corridor narrower than 2 d,
-   or the outer wall of a bend rising ahead of the walk, does not push it (the path stays at d from the
-   followed wall); the followed wall, a wall ahead at an inside corner, a pillar or a plate on the wall do.
-   Where the step came closer than d to a feature (an inside corner: the wall ahead), that feature's g sets
-   the next direction (the walk turns along it). While the walk rounds one point (f at a return, not on a
-   chord: a wall end, a corner) w stays that of the surface it came along and the point stays eligible, so
-   that a wall coming into view beyond an occluder counts; a return facing the rounded point itself
-   (n_r . (f - r) / |f - r| > FACING_MAX) is the far wall of the branch beyond it (a corridor turning towards
-   the followed side, narrower than 2 d) and does not count. Outside corners and wall ends are thus rounded at
-   radius d (the level set of a point is a circle), gaps narrower than 2 d are crossed with a shallow dip,
-   protrusions and clutter are walked round: one mechanism, no links or joins.
-   A projection that lands farther than 2 h_w from the last point (the walk went on along one wall's offset
-   into a pocket where another feature, across the walk until then, is closer than d: the tip of a plate at
-   an acute angle to the wall) drops the walked points within d - h_w / 4 of that feature and goes on from
-   there (at most MAX_CUTBACKS times; still a jump: the end).
-   The walk ends: at max_length; where its nearest point is beyond max_range, or is a surface's end that is
-   no wall end, walked past along that surface (it goes on unseen beyond beams without a return or the
-   view) -- both open ends, no stop; after rounding one point by more than fan_angle (nothing seen beyond a
-   wall end); where its direction points backwards (t_x < -BACKWARDS) behind the rear axle (the far wall of a
-   dead end or a box, walked back past the car); after turning by 1.5 pi in all (it would loop); when no
-   return on the wall's side is within 2 d + h_w; when it stops advancing, or turns back on itself (> 150 deg
-   in one step; an acute inside corner turns less). Its first point within `body` of any return cuts it (an
-   obstacle on the path: the end there is no open end). Then 5-6, with the returns as the outline.
-2. Offsets (method "offsets", the default). The samples of the followed side (side * bearing in [-ahead_angle, sector_max], range
-   <= max_range), in path order (key -side * bearing ascending: from behind the car forwards), move
-   by d along their local normal:  q = p + d n,  n perpendicular to the chord between the samples
+2-4 W. The walk (ReferenceConfig.method "walk"; the default is "offsets", 2-4 below): the path is the level set at
+   distance d from the followed wall's returns, traced from the car. The outline here is the returns themselves
+   (the resampled samples cut a sharp corner by up to h / 2) joined by chords: consecutive returns of one surface,
+   and the two sides of a depth jump where the nearer surface goes on (its far side on its line ahead: a wall seen
+   at grazing incidence; not where it ends: a wall end is rounded at d); plus the virtual walls' samples of
+   bridged gaps (below). Each return faces along its surface's normal towards the sensor (the chord between the
+   points FACING_BASE either side along the surface).
+   Start: the followed side's sample p (side * bearing in [0, sector_max], range <= max_range) nearest to the rear
+   axle R among those where the walk leads forward (the surface's tangent there, from the samples either side,
+   oriented with the wall on `side`, has x > 0; none: the nearest), q_0 = p + d (R - p) / |R - p|.
+   Step (h_w = `spacing`): g is the unit vector from the nearest outline point f (on the nearest return's chords)
+   to q, w = -g the direction to the wall; the next point is q + h_w t, t = side (-g_y, g_x) (the wall on `side`
+   of the direction of travel), projected back onto the level set, q <- q + (d - |q - f|) g, up to
+   WALK_PROJECTIONS times, against the returns r on the wall's side of the walk, (r - q) . w >= -h_w / 4, that do
+   not face the followed wall (n_r . w <= FACING_MAX): the far wall of a corridor narrower than 2 d, or the outer
+   wall of a bend rising ahead of the walk, does not push it (the path stays at d from the followed wall); the
+   followed wall, a wall ahead at an inside corner, a pillar or a plate on the wall do. Where the step came closer
+   than d to a feature by more than TURN_VIOLATION h_w (an inside corner: the wall ahead), that feature's g sets
+   the next direction (the walk turns along it). While the walk rounds one point (f at a return, not on a chord: a
+   wall end, a corner) w stays that of the surface it came along and the point stays eligible, so that a wall
+   coming into view beyond an occluder counts (a virtual wall's samples and lone returns have no chords: walking
+   along them counts as rounding too); instead of the w-facing rule, a return facing the rounded point itself (n_r
+   . (f - r) / |f - r| > FACING_MAX) is the far wall of the branch beyond it (a corridor turning towards the
+   followed side, narrower than 2 d) and does not count. Outside corners and wall ends are thus rounded at radius
+   d (the level set of a point is a circle), gaps narrower than 2 d are crossed with a shallow dip, protrusions
+   and clutter are walked round: one mechanism, no links or joins.
+   A projection that lands farther than 2 h_w from the last point (the walk went on along one wall's offset into a
+   pocket where another feature, across the walk until then, is closer than d: the tip of a plate at an acute
+   angle to the wall) drops the walked points within d - h_w / 4 of that feature and goes on from there (at most
+   MAX_CUTBACKS times; still a jump: the end).
+   The walk ends: at max_length; where its nearest point is beyond max_range, or is a surface's end that is no
+   wall end (stage 1: the scan's next return lies on its line ahead, a wall that goes on unseen beyond max_range +
+   2 d or seen ever more obliquely; for the walk a surface of one return takes its line from the previous return),
+   walked past along that surface -- both open ends, no stop (ends next to beams without a return and the scan's
+   own ends are wall ends: rounded); after rounding one point by more than fan_angle (nothing seen beyond a wall
+   end); where its direction points backwards (t_x < -BACKWARDS) behind the rear axle (the far wall of a dead end
+   or a box, walked back past the car); after turning by 1.5 pi in all (it would loop); when no return on the
+   wall's side is within 2 d + h_w; when it stops advancing, or turns back on itself (> 150 deg in a step of at
+   least h_w / 2; an acute inside corner turns less, a step pulled back at a corner's cusp is shorter). Its first point within `body` of any return cuts it (an obstacle on the path:
+   the end there is no open end). Then 5-6, with the returns and the virtual walls' samples as the outline.
+2. Offsets (method "offsets", the default). The samples of the followed side (side * bearing in
+   [-ahead_angle, sector_max], range <= max_range), in path order (key -side * bearing ascending: from behind
+   the car forwards), move by d along their local normal:  q = p + d n,  n perpendicular to the chord between the samples
    normal_points either side (clipped to the surface; an isolated return: perpendicular to its beam),
    oriented into the free space, towards the sensor (n . p < 0; |n . p| < 0.02 |p| is ambiguous and the
    sample is skipped). Where the normals of neighbouring samples turn (a convex bend) the offset's arc
@@ -159,8 +162,11 @@ BACKWARDS = 0.05
 #: projections of a walk step onto the level set, at most (at an inside kink it alternates between the two
 #: features and converges to where they meet) [-]
 WALK_PROJECTIONS = 8
-#: the walk looks for its samples anew every this many steps (those within its reach meanwhile) [-]
+#: the walk looks for the points within its reach anew after moving this many steps h_w from where it last looked
+#: (those within reach meanwhile) [-]
 WALK_BLOCK = 5
+#: a feature the step came closer than d to by more than this x h_w turns the walk along it [-]
+TURN_VIOLATION = 0.1
 #: a walk step turning back by more than acos(-this) (150 deg) from the previous one ends the walk [-]
 TURN_BACK_STEP = math.cos(math.radians(30.0))
 #: the walk cuts itself back (a jump into a pocket's far side) at most this often [-]
@@ -401,16 +407,17 @@ class _Outline:
 
 
 
-
 def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarray, face_x: np.ndarray,
                 face_y: np.ndarray, start: tuple[float, float],
                 origin: tuple[float, float], side: int,
                 d: float, step: float, max_length: float, fan_angle: float, max_range: float
                 ) -> tuple[np.ndarray, np.ndarray, bool]:
-    """The walk of the method "walk" (module docstring, 2-4 W): the level set at distance d [m] from the outline
-    samples (X, Y) on the followed side of the walk, traced from beside the sample `start` (an index) with the
-    wall on `side`, every `step` [m] -> (x, y, open_end): open_end when the walk ended at max_length or max_range
-    (where the scan stops telling), not at the scene."""
+    """The walk of the method "walk" (module docstring, 2-4 W): the level set at distance d [m] from the points
+    (X, Y) (the returns, then the virtual walls' samples; chord[i]: points i and i + 1 are joined; limit[i]: a
+    surface end that is no wall end; (face_x, face_y): each return's facing, NaN for virtual samples) on the
+    followed side of the walk, traced from the wall point `start` (x, y) towards `origin` (the rear axle) [m],
+    with the wall on `side`, every `step` [m] -> (x, y, open_end): open_end when the walk ended at max_length,
+    max_range or a surface limit (where the scan stops telling), not at the scene."""
     n_chords = chord.shape[0]
     XL, YL, chordL, limitL = X.tolist(), Y.tolist(), chord.tolist(), limit.tolist()  # scalar reads: plain floats
     px, py = start
@@ -440,15 +447,18 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
             Xs, Ys, FXs, FYs = X[sub], Y[sub], face_x[sub], face_y[sub]
         # project onto the level set: the nearest sample on the wall's side of the walk (r - q) . w >= -tol
         nearest = -1
-        worst, ax_, ay_, a_near = 0.0, 0.0, 0.0, -1
+        worst, ax_, ay_, a_near, a_at = 0.0, 0.0, 0.0, -1, False
+        at_sample = False
         # the point it was rounding (a wall end, a corner) stays eligible whichever way the walk has turned
         j_prev = int(np.searchsorted(sub, prev_near)) if prev_near >= 0 and prev_at else -1
+        if not (0 <= j_prev < sub.shape[0] and sub[j_prev] == prev_near):
+            j_prev = -1  # (it has left the samples within reach)
         for _it in range(WALK_PROJECTIONS):
             if sub.shape[0] == 0:
                 break
             rx, ry = Xs - qx, Ys - qy
             dist2 = rx * rx + ry * ry
-            d2_prev = float(dist2[j_prev]) if 0 <= j_prev < sub.shape[0] and sub[j_prev] == prev_near else None
+            d2_prev = float(dist2[j_prev]) if j_prev >= 0 else None
             # ... and not facing the followed wall: a far wall (a corridor narrower than 2 d, the outer wall of a
             # bend rising ahead) faces it, the followed wall, a wall ahead, a pillar or a plate on the wall do not
             if j_prev >= 0:
@@ -483,12 +493,12 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
                             dn, fx, fy, at_sample = dc, cx_, cy_, False
             gx, gy = (qx - fx) / max(dn, 1e-9), (qy - fy) / max(dn, 1e-9)
             if d - dn > worst:  # the feature the step came closest to (at an inside corner: the wall ahead)
-                worst, ax_, ay_, a_near = d - dn, gx, gy, nearest
+                worst, ax_, ay_, a_near, a_at = d - dn, gx, gy, nearest, at_sample
             qx, qy = qx + (d - dn) * gx, qy + (d - dn) * gy
             if abs(d - dn) < 1e-3:
                 break
-        if worst > 0.1 * step:
-            gx, gy, nearest = ax_, ay_, a_near  # it turns the walk: the next step runs along it
+        if worst > TURN_VIOLATION * step:
+            gx, gy, nearest, at_sample = ax_, ay_, a_near, a_at  # it turns the walk: the next step runs along it
         if nearest < 0:
             break  # no wall on the followed side near the walk any more
         if (at_sample and nearest < len(limitL) and limitL[nearest] and out_x and prev_near >= 0
@@ -525,7 +535,7 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
                 if moved > 2.0 * step:
                     break  # still a jump: the level set does not go on from the walk
                 length = float(np.hypot(np.diff(out_x), np.diff(out_y)).sum()) if len(out_x) > 1 else 0.0
-            if len(out_x) > 1:
+            if len(out_x) > 1 and moved >= 0.5 * step:  # (a step pulled back at an inside corner's cusp is short)
                 px_, py_ = out_x[-1] - out_x[-2], out_y[-1] - out_y[-2]
                 if mx * px_ + my * py_ < -TURN_BACK_STEP * moved * math.hypot(px_, py_):
                     break  # it turns back on itself (by more than 150 deg in one step): a pocket's far side
@@ -1017,7 +1027,9 @@ def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, si
                side: int, d: float, clear: float, body: float, vehicle: VehicleParams, cfg: ReferenceConfig,
                model: StoppingDistance, v_cap: float) -> ReferencePath:
     """Stages 2-4 of the method "walk" (module docstring), then `_finish`: the walk over the scan's returns
-    (x, y) [m] (ranges r [m], surface rsid) joined by chords, and the virtual walls' samples (vx, vy) [m]."""
+    (x, y) [m] (arc parameter u of stage 1, surface rsid) joined by chords, and the virtual walls' samples
+    (vx, vy) [m]; the start from the resampled outline (samples of surface sid, followed-side indices idx, side *
+    bearing sb)."""
     n_real = x.shape[0]
     rx, ry = -vehicle.lidar_x, -vehicle.lidar_y
     ox, oy = np.concatenate((x, vx)), np.concatenate((y, vy))

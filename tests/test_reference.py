@@ -415,24 +415,33 @@ def test_rejects_bad_arguments():
         reference_path(scan, -1, 0.0, VEH, CFG)
 
 
+@pytest.mark.parametrize("far_wall", [False, True])
 @pytest.mark.parametrize("heading", [0.0, 0.5, -0.5])
-def test_a_path_ending_ahead_leaves_the_car_where_it_stands_room_to_move(heading):
+def test_a_path_ending_ahead_leaves_the_car_where_it_stands_room_to_move(heading, far_wall, method_cfg):
     """The too-short rule is judged where the car stands on the path (its rear axle's station), not at the
-    path's first point: for every dead end ahead, at any distance and with the car turned on the path, a valid
-    path with its stop at its end lets the car start from its own station at >= MIN_PATH_SPEED."""
+    path's first point: for every wall ahead (an inside corner; with a far wall, a dead end), at any distance and
+    with the car turned on the path, a valid path with its stop at its end lets the car start from its own
+    station at >= MIN_PATH_SPEED. (The walk goes on along the wall ahead of an open corner instead of ending:
+    there it must lead away from the followed side, along that wall.)"""
     from mpc_wall.reference import MIN_PATH_SPEED
 
     angles, a0, inc = beam_angles(1081)
     stopping = StoppingDistance()
     seen = 0
     for ahead in np.arange(0.8, 3.01, 0.1):
-        # a dead end: the followed wall on the right, the end wall ahead, the far wall on the left
+        # the followed wall on the right, a wall ahead; with far_wall the far wall on the left: a dead end
         r = np.minimum(wall_scan(angles, 0.7, heading, -1), ray_to_line(angles, math.cos(heading),
                                                                          math.sin(heading), ahead))
-        r = np.minimum(r, wall_scan(angles, 1.5, heading, 1))
+        if far_wall:
+            r = np.minimum(r, wall_scan(angles, 1.5, heading, 1))
         p = path_of(r, a0, inc, -1, 0.6, velocity=3.0)
         if ahead >= 1.6:
-            assert p.valid, ahead  # a dead end this far ahead leaves room to drive: not rejected
+            assert p.valid, ahead  # a wall this far ahead leaves room to drive: not rejected
+        if not far_wall and method_cfg.method == "walk":
+            if p.valid:  # round the inside corner and on along the wall ahead, to the left
+                assert p.xy[-1] @ np.array([-math.sin(heading), math.cos(heading)]) > 0.5, ahead
+                seen += 1
+            continue
         if not p.valid or not (math.isfinite(p.stop_s) and p.stop_s == pytest.approx(p.s[-1])):
             continue
         seen += 1
