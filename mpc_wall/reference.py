@@ -453,21 +453,21 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
         j_prev = int(np.searchsorted(sub, prev_near)) if prev_near >= 0 and prev_at else -1
         if not (0 <= j_prev < sub.shape[0] and sub[j_prev] == prev_near):
             j_prev = -1  # (it has left the samples within reach)
+        # ... and not facing the followed wall: a far wall (a corridor narrower than 2 d, the outer wall of a bend
+        # rising ahead) faces it, the followed wall, a wall ahead, a pillar or a plate on the wall do not; while
+        # rounding a point (a wall end), a return facing that point is the far wall of the branch beyond it (a
+        # corridor turning towards the followed side, narrower than 2 d). Fixed for the step (q moves, w does not)
+        if j_prev >= 0:
+            ex_, ey_ = XL[prev_near] - Xs, YL[prev_near] - Ys
+            facing = FXs * ex_ + FYs * ey_ > FACING_MAX * np.sqrt(ex_ * ex_ + ey_ * ey_)
+        else:
+            facing = FXs * wx + FYs * wy > FACING_MAX
         for _it in range(WALK_PROJECTIONS):
             if sub.shape[0] == 0:
                 break
             rx, ry = Xs - qx, Ys - qy
             dist2 = rx * rx + ry * ry
             d2_prev = float(dist2[j_prev]) if j_prev >= 0 else None
-            # ... and not facing the followed wall: a far wall (a corridor narrower than 2 d, the outer wall of a
-            # bend rising ahead) faces it, the followed wall, a wall ahead, a pillar or a plate on the wall do not
-            if j_prev >= 0:
-                # rounding a point (a wall end): a return facing that point is the far wall of the branch beyond
-                # it (a corridor turning towards the followed side, narrower than 2 d)
-                ex_, ey_ = -rx - (qx - XL[prev_near]), -ry - (qy - YL[prev_near])
-                facing = FXs * ex_ + FYs * ey_ > FACING_MAX * np.sqrt(ex_ * ex_ + ey_ * ey_)
-            else:
-                facing = FXs * wx + FYs * wy > FACING_MAX
             dist2[(rx * wx + ry * wy < -tol) | facing] = np.inf
             if d2_prev is not None:
                 dist2[j_prev] = d2_prev
