@@ -54,12 +54,12 @@ tol = min(clearance_tolerance, d / 2).
    end); where its direction points backwards (t_x < -BACKWARDS) behind the rear axle (the far wall of a dead end
    or a box, walked back past the car); after turning by 1.5 pi in all (it would loop); when no return on the
    wall's side is within 2 d + h_w; when it stops advancing, or turns back on itself (> 150 deg in a step of at
-   least h_w / 2; an acute inside corner turns less, a step pulled back at a corner's cusp is shorter). Its first point within `body` of any return cuts it (an obstacle on the path:
-   the end there is no open end). Then 5-6, with the returns and the virtual walls' samples as the outline.
+   least h_w / 2; an acute inside corner turns less, a step pulled back at a corner's cusp is shorter). Its first
+   point within `body` of any return cuts it (an obstacle on the path: the end there is no open end). Then 5-6, with the returns and the virtual walls' samples as the outline.
 2. Offsets (method "offsets", the default). The samples of the followed side (side * bearing in
    [-ahead_angle, sector_max], range <= max_range), in path order (key -side * bearing ascending: from behind
-   the car forwards), move by d along their local normal:  q = p + d n,  n perpendicular to the chord between the samples
-   normal_points either side (clipped to the surface; an isolated return: perpendicular to its beam),
+   the car forwards), move by d along their local normal:  q = p + d n,  n perpendicular to the chord between
+   the samples normal_points either side (clipped to the surface; an isolated return: perpendicular to its beam),
    oriented into the free space, towards the sensor (n . p < 0; |n . p| < 0.02 |p| is ambiguous and the
    sample is skipped). Where the normals of neighbouring samples turn (a convex bend) the offset's arc
    between them is filled in (normals interpolated, spacing <= h).
@@ -1021,9 +1021,9 @@ def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, s
     return ReferencePath(np.column_stack((qx, qy)), s, kappa, v, True, "ok", stop_s)
 
 
-def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, sid: np.ndarray, idx: np.ndarray, sb: np.ndarray,
-               seen_jump: np.ndarray,
-               edge_start: np.ndarray, edge_end: np.ndarray, vx: np.ndarray, vy: np.ndarray, outline: _Outline,
+def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, sid: np.ndarray, idx: np.ndarray,
+               sb: np.ndarray, seen_jump: np.ndarray, edge_start: np.ndarray, edge_end: np.ndarray, vx: np.ndarray,
+               vy: np.ndarray, outline: _Outline,
                side: int, d: float, clear: float, body: float, vehicle: VehicleParams, cfg: ReferenceConfig,
                model: StoppingDistance, v_cap: float) -> ReferencePath:
     """Stages 2-4 of the method "walk" (module docstring), then `_finish`: the walk over the scan's returns
@@ -1088,8 +1088,8 @@ def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, si
     face_x = np.concatenate((nx_ * sgn, np.full(vx.shape[0], np.nan)))
     face_y = np.concatenate((ny_ * sgn, np.full(vx.shape[0], np.nan)))
     points = _Outline(ox, oy)  # the returns themselves (the resampled outline cuts a sharp corner by up to h / 2)
-    cx, cy, open_end = _level_walk(ox, oy, chord, limit, face_x, face_y, (float(sx[start]), float(sy[start])), (rx, ry), side, d, cfg.spacing, cfg.max_length, cfg.fan_angle,
-                                   cfg.max_range)
+    cx, cy, open_end = _level_walk(ox, oy, chord, limit, face_x, face_y, (float(sx[start]), float(sy[start])),
+                                   (rx, ry), side, d, cfg.spacing, cfg.max_length, cfg.fan_angle, cfg.max_range)
     if cx.shape[0] >= 2:
         blocked = np.flatnonzero(points.min_dist(cx, cy) < body)
         if blocked.shape[0]:
