@@ -135,6 +135,8 @@ safety_controller:
     safety_topic: "/vesc/low_level/input/safety"  # the mux's safety input (read-only)
     drive_frame_id: "base_link"  # frame_id of the stop commands (read-only)
     vehicle_preset: "mit_racecar"  # vehicle geometry: mit_racecar or f1tenth (read-only)
+    odom_topic: "/odom"  # nav_msgs/Odometry input: the measured speed (MIT car: /vesc/odom); '' = none (read-only)
+    odom_timeout: 0.2  # odometry older than this is not used [s] (read-only)
     scan_timeout: 0.15  # no scan for this long -> stop [s] (6 scans at 40 Hz)
     safety:
       stopping:

@@ -24,7 +24,7 @@ ARGUMENTS = {
     "velocity": ("1.0", "commanded speed [m/s]"),
     "desired_distance": ("1.0", "LiDAR-to-wall distance [m]"),
     "scan_topic": ("/scan", "LaserScan topic"),
-    "odom_topic": ("/vesc/odom", "Odometry topic: the measured speed for the follower (the VESC's on the MIT car)"),
+    "odom_topic": ("/vesc/odom", "Odometry topic: the measured speed for the follower and the safety controller (the VESC's on the MIT car)"),
     "drive_topic": ("/vesc/high_level/input/nav_0", "wall_follower output (the mux's navigation input)"),
     "command_topic": ("/vesc/low_level/ackermann_cmd", "the command going to the motors (safety speed)"),
     "safety_topic": ("/vesc/low_level/input/safety", "the mux's safety input"),
@@ -50,6 +50,7 @@ def _nodes(context):
         "command_topic": arg["command_topic"],
         "autonomy_topic": arg["drive_topic"],
         "safety_topic": arg["safety_topic"],
+        "odom_topic": arg["odom_topic"],  # the measured speed (else the motors' command bounded by braking)
     }
     nodes = [
         Node(package=PACKAGE, executable="wall_follower", name="wall_follower", output="screen",

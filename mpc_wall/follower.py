@@ -88,19 +88,30 @@ class WallFollower:
         estimate (see `step`). The laws plan from its magnitude."""
         return self._v_est
 
-    def applied(self, speed: float) -> None:
+    def applied(self, speed: float, steering: float | None = None) -> None:
         """Tell the follower the speed [m/s] the drive was actually given after its command (a safety stop, a mux
         or teleop may have overridden it). Without odometry the speed estimate follows this, not the follower's own
         command. A reverse (negative) speed counts as such (the supervisor's back-up, or teleop backing the car
         up: the memory behind the car moves with it; the laws plan from the estimate's magnitude); a value that is
-        not a finite number is ignored."""
+        not a finite number is ignored. steering [rad] (optional): the angle the drive was given (a safety stop
+        may brake on another arc than the command's: SafetyVerdict.brake_steering); the dead reckoning, the memory
+        behind the car and the "wheels now" of the PD, the pure pursuit and the seed-law fallbacks follow it
+        (clipped to the limit; not a finite number: ignored); the corridor MPC plans from its own steering memory."""
         try:
             v = float(speed)
         except (TypeError, ValueError):
-            return
+            v = math.nan
         if math.isfinite(v) and not isinstance(speed, bool):
             vmax = self.config.vehicle.max_speed
             self._v_cmd = min(max(v, -vmax), vmax)
+        if steering is None or isinstance(steering, bool):
+            return
+        try:
+            delta = float(steering)
+        except (TypeError, ValueError):
+            return
+        if math.isfinite(delta):
+            self._last_steering = clip_steering(delta, self.config.vehicle.max_steering_angle)
 
     def inherit_speed(self, other: WallFollower) -> None:
         """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves

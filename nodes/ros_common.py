@@ -105,6 +105,16 @@ def scan_ranges(msg: Any) -> np.ndarray:
         return np.asarray(list(r), dtype=np.float64)
 
 
+def odometry_speed(msg: Any) -> float | None:
+    """The forward speed [m/s] of an Odometry message (twist.twist.linear.x in the child frame, REP 105), or None
+    when it is not a finite number (a broken driver must not become a speed)."""
+    try:
+        v = float(msg.twist.twist.linear.x)
+    except (AttributeError, TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
 def drive_msg(steering: float, speed: float, frame_id: str, stamp: Any | None = None) -> AckermannDriveStamped:
     """An AckermannDriveStamped with the given steering [rad] and speed [m/s]."""
     msg = AckermannDriveStamped()

@@ -7,8 +7,17 @@
                                                        input): a stop at rest is released for its speed
                                                        ('' or none for AUTONOMY_TIMEOUT s: for the
                                                        speed at the stop); its sign says which way the car
-                                                       goes (a reverse command: the rear zone, safety.rear)
-  out  safety_topic (/vesc/low_level/input/safety)     zero-speed AckermannDriveStamped while stopped
+                                                       goes (a reverse command: the rear zone, safety.rear);
+                                                       while the node holds a stop, its steering is the
+                                                       command judged (the motors' is the node's own echo)
+  in   odom_topic (/odom; MIT car /vesc/odom)          nav_msgs/Odometry: the measured speed; none fresher
+                                                       than odom_timeout (0.2 s) or '': the motors' command
+                                                       bounded by braking (safety.stopping.speed_bound: after
+                                                       the node's own stop the command reads 0 while the car
+                                                       still rolls)
+  out  safety_topic (/vesc/low_level/input/safety)     zero-speed AckermannDriveStamped while stopped (the
+                                                       steering: the command's, or while the car still rolls
+                                                       the arc it can stop short on, brake_steering)
   out  ~/stop                                          std_msgs/Bool, the verdict of every scan
 
 Each scan goes through safety.SafetyMonitor.check at the commanded speed and steering
@@ -26,6 +35,7 @@ import math
 import time
 
 from ackermann_msgs.msg import AckermannDriveStamped
+from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -42,10 +52,12 @@ from mpc_wall.nodes.ros_common import (
     drive_msg,
     int_to_double_pre_set,
     main_for,
+    odometry_speed,
     scan_ranges,
     stamp_to_sec,
 )
 from mpc_wall.safety import SafetyConfig, SafetyMonitor
+from mpc_wall.safety.stopping import speed_bound
 
 #: [s] an autonomy command older than this no longer says what the car will be driven at
 AUTONOMY_TIMEOUT = 0.5
@@ -62,6 +74,9 @@ def safety_specs() -> list[ParamSpec]:
         ParamSpec("safety_topic", "/vesc/low_level/input/safety", "the mux's safety input (read-only)"),
         ParamSpec("drive_frame_id", "base_link", "frame_id of the stop commands (read-only)"),
         ParamSpec("vehicle_preset", "mit_racecar", "vehicle geometry: mit_racecar or f1tenth (read-only)"),
+        ParamSpec("odom_topic", "/odom", "nav_msgs/Odometry input: the measured speed (MIT car: /vesc/odom); "
+                  "'' = none (read-only)"),
+        ParamSpec("odom_timeout", 0.2, "odometry older than this is not used [s] (read-only)"),
         ParamSpec("scan_timeout", 0.15, "no scan for this long -> stop [s] (6 scans at 40 Hz)"),
     ]
 
@@ -72,7 +87,7 @@ class SafetyControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("safety_controller", **kwargs)
         own = safety_specs()
-        p = declare_specs(self, own, ranges={"scan_timeout": (0.01, 60.0)},
+        p = declare_specs(self, own, ranges={"scan_timeout": (0.01, 60.0), "odom_timeout": (0.01, 60.0)},
                           read_only=[s.name for s in own if s.name != "scan_timeout"])
         self.vehicle = preset(p["vehicle_preset"])
         specs = flatten(SafetyConfig(), prefix="safety.")
@@ -89,12 +104,19 @@ class SafetyControllerNode(Node):
         self._stop_pub = self.create_publisher(Bool, "~/stop", 10)
         self.create_subscription(LaserScan, p["scan_topic"], self._on_scan, qos_profile_sensor_data)
         self.create_subscription(AckermannDriveStamped, p["command_topic"], self._on_command, COMMAND_QOS)
-        self._autonomy: tuple[float, float] | None = None  # (speed [m/s], monotonic time [s]) of the last one
+        self._autonomy: tuple[float, float, float] | None = None  # (speed [m/s], steering [rad], monotonic [s])
         if p["autonomy_topic"]:
             self.create_subscription(AckermannDriveStamped, p["autonomy_topic"], self._on_autonomy, COMMAND_QOS)
+        self._odom_timeout = float(p["odom_timeout"])
+        self._odom: tuple[float, float] | None = None  # (speed [m/s], monotonic time [s]) of the last odometry
+        if p["odom_topic"]:
+            self.create_subscription(Odometry, p["odom_topic"], self._on_odom, qos_profile_sensor_data)
         self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
-        self.speed = 0.0
-        self.steering = 0.0
+        self.speed = 0.0  # the motors' command [m/s]
+        self.steering = 0.0  # ... and its steering [rad]
+        self._seen_command = False  # a motors' command has come (the wheel estimate can follow it)
+        self._bound = 0.0  # speed_bound of the motors' command [m/s] and when (monotonic [s])
+        self._bound_time: float | None = None
         self._started = time.monotonic()
         self._last_scan: float | None = None
         self._reason = "clear"
@@ -118,23 +140,68 @@ class SafetyControllerNode(Node):
         self._scan_timeout = timeout
         return SetParametersResult(successful=True)
 
+    def _clip_steering(self, delta: float) -> float:
+        return max(-self.vehicle.max_steering_angle, min(self.vehicle.max_steering_angle, float(delta)))
+
     def _on_command(self, msg: AckermannDriveStamped) -> None:
         v, delta = msg.drive.speed, msg.drive.steering_angle
+        self._update_bound()
         self.speed = float(v) if math.isfinite(v) else self.vehicle.max_speed
         if math.isfinite(delta):
-            self.steering = max(-self.vehicle.max_steering_angle, min(self.vehicle.max_steering_angle, float(delta)))
+            self.steering = self._clip_steering(delta)
+            self._seen_command = True
 
     def _on_autonomy(self, msg: AckermannDriveStamped) -> None:
-        v = msg.drive.speed
+        v, delta = msg.drive.speed, msg.drive.steering_angle
         # a bad speed is no evidence of a slow command: the speed at the stop then decides (None)
-        self._autonomy = (float(v), time.monotonic()) if math.isfinite(v) else None
+        if math.isfinite(v):
+            steer = self._clip_steering(delta) if math.isfinite(delta) else self.steering
+            self._autonomy = (float(v), steer, time.monotonic())
+        else:
+            self._autonomy = None
+
+    def _on_odom(self, msg: Odometry) -> None:
+        v = odometry_speed(msg)
+        if v is None:
+            if self._warn("odom"):
+                self.get_logger().warn("odometry without a finite twist.linear.x: ignored")
+            return
+        self._odom = (v, time.monotonic())
+
+    def _fresh_autonomy(self) -> tuple[float, float, float] | None:
+        a = self._autonomy
+        if a is None or time.monotonic() - a[2] > AUTONOMY_TIMEOUT:
+            return None
+        return a
 
     def command_speed(self) -> float | None:
         """The autonomy's speed [m/s] if its last command is fresh (AUTONOMY_TIMEOUT), else None."""
-        a = self._autonomy
-        if a is None or time.monotonic() - a[1] > AUTONOMY_TIMEOUT:
-            return None
-        return a[0]
+        a = self._fresh_autonomy()
+        return None if a is None else a[0]
+
+    def judged_steering(self) -> float | None:
+        """The steering [rad] the monitor judges: the motors' command; while the node holds a stop that is its own
+        echo, so the autonomy's fresh one (what the mux passes on once the stop releases) if there is one. None
+        before any motors' command has come (the wheel estimate is then a guess)."""
+        a = self._fresh_autonomy()
+        if self.monitor.stopped and a is not None:
+            return a[1]
+        return self.steering if self._seen_command else None
+
+    def _update_bound(self) -> None:
+        now = time.monotonic()
+        dt = 0.0 if self._bound_time is None else now - self._bound_time
+        self._bound = speed_bound(self._bound, self.speed, dt, self.vehicle.max_decel)
+        self._bound_time = now
+
+    def current_speed(self) -> float:
+        """The speed [m/s] the monitor judges: fresh odometry (odom_timeout), else the motors' command bounded by
+        braking (speed_bound at max_decel)."""
+        o = self._odom
+        if o is not None and time.monotonic() - o[1] <= self._odom_timeout:
+            return o[0]
+        self._update_bound()
+        return self._bound
 
     def _on_scan(self, msg: LaserScan) -> None:
         self._last_scan = time.monotonic()
@@ -142,17 +209,19 @@ class SafetyControllerNode(Node):
             ranges = scan_ranges(msg)
             n = ranges.shape[0]
             angles = beam_angles(msg.angle_min, msg.angle_increment, n)  # cached per scan geometry
-            verdict = self.monitor.check(ranges, angles, self.speed, stamp_to_sec(msg.header.stamp),
-                                         steering=self.steering, command_speed=self.command_speed(),
+            judged = self.judged_steering()
+            verdict = self.monitor.check(ranges, angles, self.current_speed(), stamp_to_sec(msg.header.stamp),
+                                         steering=judged, command_speed=self.command_speed(),
                                          scan_time=float(msg.scan_time))
             stop, reason = verdict.stop, verdict.reason
+            steering = verdict.drive_steering(self.steering if judged is None else judged)
         except Exception as exc:  # never die on a scan; an unreadable scan stops the car
-            stop, reason = True, f"exception: {type(exc).__name__}"
-        if stop:  # zero speed; the steering held as commanded (the safety zone follows the steering arc)
-            self._pub.publish(drive_msg(self.steering, 0.0, self._frame_id, msg.header.stamp))
+            stop, reason, steering = True, f"exception: {type(exc).__name__}", self.steering
+        if stop:  # zero speed; the steering as commanded, or the arc the monitor brakes on (brake_steering)
+            self._pub.publish(drive_msg(steering, 0.0, self._frame_id, msg.header.stamp))
         if reason != self._reason:
             if stop and reason != "hold":
-                self.get_logger().warn(f"STOP ({reason}) at {self.speed:.2f} m/s")
+                self.get_logger().warn(f"STOP ({reason}) at {self._bound:.2f} m/s")
             elif not stop:
                 self.get_logger().info("clear: releasing")
             self._reason = reason

@@ -7,8 +7,9 @@ Topics:
                                     none newer than odom_timeout [s] -> step gets no speed (the library default)
   in   applied_topic (default /vesc/low_level/ackermann_cmd)  AckermannDriveStamped, what the drive was given
                                     (the mux's output: a safety stop or teleop may override this node's
-                                    command): WallFollower.applied(speed), so that without odometry the speed
-                                    estimate follows what the motors got, not this node's own command ('' = none)
+                                    command): WallFollower.applied(speed, steering), so that without odometry
+                                    the speed estimate (and the dead reckoning: the steering a stop brakes on)
+                                    follows what the motors got, not this node's own command ('' = none)
   out  drive_topic (default /drive) ackermann_msgs/AckermannDriveStamped, reliable depth 5
   out  ~/distance_error             std_msgs/Float32 (measured - desired [m], NaN without a wall)
   out  ~/markers                    visualization_msgs/MarkerArray in the scan's frame
@@ -74,6 +75,7 @@ from mpc_wall.nodes.ros_common import (
     drive_msg,
     int_to_double_pre_set,
     main_for,
+    odometry_speed,
     scan_ranges,
     stamp_to_sec,
 )
@@ -116,16 +118,6 @@ def node_specs() -> list[ParamSpec]:
 
 
 READ_ONLY = ("scan_topic", "drive_topic", "drive_frame_id", "vehicle_preset", "odom_topic", "applied_topic")
-
-
-def odometry_speed(msg: Odometry) -> float | None:
-    """The forward speed [m/s] of an Odometry message (twist.twist.linear.x in the child frame, REP 105), or None
-    when it is not a finite number (a broken driver must not become a speed)."""
-    try:
-        v = float(msg.twist.twist.linear.x)
-    except (AttributeError, TypeError, ValueError):
-        return None
-    return v if math.isfinite(v) else None
 
 
 class WallFollowerNode(Node):
@@ -248,7 +240,7 @@ class WallFollowerNode(Node):
 
     def _on_applied(self, msg: AckermannDriveStamped) -> None:
         # signed (a reverse one: teleop or the supervisor's back-up); the library ignores a non-finite one
-        self.follower.applied(msg.drive.speed)
+        self.follower.applied(msg.drive.speed, msg.drive.steering_angle)
 
     def measured_speed(self) -> float | None:
         """The odometry's speed [m/s] if it is fresher than odom_timeout, else None."""

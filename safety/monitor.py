@@ -75,6 +75,40 @@ Only obstacle points enter the zones above. A return at range r is an obstacle p
   called without `previous`) every return counts (in doubt, stop): `check_scan(..., previous=None)`
   is the check without any size rule.
 
+Braking steering (SafetyMonitor: SafetyVerdict.brake_steering)
+--------------------------------------------------------------
+A stop sets the speed to 0; the wheels go on turning towards the steering the drive is given, so the path the car
+brakes on depends on it. For a target angle delta_t the braking path is integrated (braking_paths; kinematic
+bicycle, no tyre slip, BRAKE_DT = 10 ms steps along exact arcs, each turning on the wheels' angle at its middle)
+from the rear axle now, at the measured speed v (clipped to max_speed) and the wheels' estimated angle delta_w:
+
+    the speed:     v for reaction_time, then falling at brake_decel to rest (the physics model's two figures,
+                   also under the "seed" model)
+    the wheels:    from delta_w towards the angle the servo was last given (`steering_sent`: the command itself
+                   where the monitor judges the motors' stream, as the safety node does; the previous one where
+                   it judges a command before it goes out, as the simulator's loop) for BRAKE_LATENCY = 20 ms
+                   (the stop's way to the servo), then towards delta_t; the servo a first-order lag
+                   (steering_time_constant, 50 ms on the MIT car) under the slew limit max_steering_rate, as the
+                   simulator's actuator
+    contact at s:  the first pose (every BRAKE_POSE_STEPS steps) whose body, grown by lateral_margin ahead and
+                   on both sides, holds an obstacle point (a point within that margin already now counts at the
+                   body itself: it is the side zones'); room(delta_t) = the distance travelled to that pose
+                   (inf: the path comes to rest short of every point). The points within reach (the path's
+                   length + the body's diagonal) are thinned to one (a real one) per BRAKE_GRID = 2 cm cell.
+
+Targets: the command delta_c, delta_w, and BRAKE_CANDIDATES = 9 angles spread over [-max, max]. If room(delta_c)
+is inf, or no target has more room than delta_c, the stop brakes with the command's steering (brake_steering
+None). Else it holds, of the targets with infinite room, the one nearest delta_c; none: the one with the most room
+(the slowest contact), nearest delta_c among equals. So a law that flips its steering as a wall comes close at
+speed (a front turn begun late) does not swing the wheels into it while the car brakes, and one that steers away
+from what it brakes for goes on doing so. Recomputed every scan, the wheel estimate following the angle held; at
+rest, on a contact or a scan that could not be analysed, and while the wheel estimate is still a guess (it has
+followed seen commands for less than the servo's lock-to-lock time 2 delta_max / rate, 0.21 s on the MIT car: a
+node started while the car rolls; `set_wheels` tells it the angle at a handover), the command's steering. Near
+full lock at 3-4 m/s a held angle asks more lateral grip than a small car has: it slides and runs straighter than
+the path (not modelled). The drive applies it (sim.env, the safety node); the autonomy is told
+(WallFollower.applied).
+
 The release (SafetyMonitor), an explicit state machine
 ------------------------------------------------------
 States: CLEAR (driving), STOPPED_FRONT (held; the front zone is among the causes), STOPPED_SIDE (held by
@@ -133,7 +167,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -300,6 +334,10 @@ class SafetyVerdict:
         rear_clearance: free distance behind the rear bumper along the arc the car backs up on [m] (inf when it
             does not back up; safety.rear: the memory of what the LiDAR no longer sees, capped by how far back it
             has seen).
+        brake_steering: the steering angle [rad] to hold while this stop brakes, when it is not the command's
+            (None: brake with the command's steering). Set by SafetyMonitor only, on a stop while the car still
+            rolls forwards whose braking path with the command's steering meets an obstacle point (module
+            docstring, "Braking steering").
     """
 
     stop: bool
@@ -310,6 +348,12 @@ class SafetyVerdict:
     left_clearance: float = math.inf
     right_clearance: float = math.inf
     rear_clearance: float = math.inf
+    brake_steering: float | None = None
+
+    def drive_steering(self, command: float) -> float:
+        """The steering angle [rad] the drive gets with this verdict: brake_steering on a stop that sets it, else
+        the command's `command` [rad]."""
+        return self.brake_steering if self.stop and self.brake_steering is not None else command
 
     @property
     def travel_clearance(self) -> float:
@@ -364,6 +408,135 @@ def _zone_min(x: np.ndarray, y: np.ndarray, deltas: tuple[float, ...], vehicle: 
               zone_w: float) -> float:
     """The least front clearance [m] of points ahead of the body (x, y) [m] over the arcs of `deltas` [rad]."""
     return min(front_clearance(x, y, math.tan(d) / vehicle.wheelbase, vehicle.front_overhang, zone_w) for d in deltas)
+
+
+# braking steering (module docstring, "Braking steering")
+BRAKE_DT = 0.01  # [s] integration step of a braking path
+BRAKE_POSE_STEPS = 2  # every this many steps a pose of the path is checked (<= 8 cm at 4 m/s)
+BRAKE_CANDIDATES = 9  # steering targets spread over [-max, max], besides the command and the wheels' angle
+BRAKE_GRID = 0.02  # [m] obstacle points are thinned to one per cell of this size for the braking paths
+BRAKE_LATENCY = 0.02  # [s] from the stop's verdict to the servo (the stopping model's actuation latency)
+
+
+def _servo(now: float, heading_for: float, targets: np.ndarray, n: int, vehicle: VehicleParams) -> np.ndarray:
+    """The wheels' angle [rad] at the middle of n BRAKE_DT steps, (C, n): the command heading_for until the stop
+    reaches the servo (BRAKE_LATENCY), then each target; the servo a first-order lag (steering_time_constant)
+    under the slew limit max_steering_rate, as the simulator's actuator (sim.dynamics), on BRAKE_DT / 2 sub-steps."""
+    h = 0.5 * BRAKE_DT
+    keep = math.exp(-h / vehicle.steering_time_constant) if vehicle.steering_time_constant > 0.0 else 0.0
+    slew = vehicle.max_steering_rate * h
+    delta = np.full(targets.shape, now)
+    out = np.empty((targets.size, n))
+    for k in range(2 * n):
+        aim = heading_for if (k + 0.5) * h < BRAKE_LATENCY else targets
+        delta = delta + np.clip((aim - delta) * (1.0 - keep), -slew, slew)
+        if k % 2 == 0:
+            out[:, k // 2] = delta
+    return out
+
+
+def braking_paths(speed: float, steering_now: float, targets: np.ndarray, vehicle: VehicleParams,
+                  stopping: StoppingDistance, heading_for: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The rear axle's poses while the car brakes from `speed` [m/s] (clipped to [0, max_speed]; not a finite
+    number: max_speed): the speed held for reaction_time, then brake_decel to rest (the stopping model's own
+    figures). The wheels move from steering_now towards `heading_for` [rad] (the command the servo was given before
+    the stop; None: steering_now) for BRAKE_LATENCY (the stop's way to the servo), then towards each target [rad],
+    through the servo's first-order lag under its slew limit (_servo); each BRAKE_DT step turns on the wheels'
+    angle at its middle, along the exact arc (its chord ds sinc(dpsi / 2) long, at half its turn dpsi). -> (s (K,) [m]
+    travelled, x, y, theta (C, K)) in the rear-axle frame of now, C = len(targets), K poses every
+    BRAKE_POSE_STEPS steps from the start (s = 0), the last at rest."""
+    tg = np.asarray(targets, dtype=float).reshape(-1, 1)
+    try:
+        v0 = float(speed)
+    except (TypeError, ValueError, OverflowError):
+        v0 = math.nan
+    v0 = min(max(v0, 0.0), vehicle.max_speed) if math.isfinite(v0) else vehicle.max_speed
+    t_r, a = stopping.reaction_time, stopping.brake_decel
+    n = max(1, int(math.ceil((t_r + v0 / a) / BRAKE_DT - 1e-9)))
+    t1 = BRAKE_DT * np.arange(1, n + 1)  # the end of each step [s]
+
+    def travelled(t: np.ndarray) -> np.ndarray:
+        tb = np.clip(t - t_r, 0.0, v0 / a)
+        return v0 * np.minimum(t, t_r) + v0 * tb - 0.5 * a * tb * tb
+
+    s1 = travelled(t1)
+    ds = np.diff(np.concatenate([[0.0], s1]))
+    delta = _servo(float(steering_now), float(steering_now) if heading_for is None else float(heading_for),
+                   tg[:, 0], n, vehicle)  # (C, n): the wheels' angle at the middle of each step
+    dpsi = ds * np.tan(delta) / vehicle.wheelbase
+    theta = np.cumsum(dpsi, axis=1)
+    mid = theta - 0.5 * dpsi
+    chord = ds * np.sinc(0.5 * dpsi / math.pi)  # np.sinc(x) = sin(pi x) / (pi x)
+    x, y = np.cumsum(chord * np.cos(mid), axis=1), np.cumsum(chord * np.sin(mid), axis=1)
+    keep = np.arange(BRAKE_POSE_STEPS - 1, n, BRAKE_POSE_STEPS)
+    if keep.size == 0 or keep[-1] != n - 1:
+        keep = np.append(keep, n - 1)
+    zero = np.zeros((tg.shape[0], 1))
+    return (np.concatenate([[0.0], s1[keep]]), np.hstack([zero, x[:, keep]]), np.hstack([zero, y[:, keep]]),
+            np.hstack([zero, theta[:, keep]]))
+
+
+def brake_steering(x: np.ndarray, y: np.ndarray, speed: object, steering: object, steering_now: object,
+                   vehicle: VehicleParams, config: SafetyConfig, heading_for: object = None) -> float | None:
+    """The steering angle [rad] to brake on (module docstring, "Braking steering"), for obstacle points (x, y) [m]
+    in the rear-axle frame, the measured speed [m/s], the command `steering`, the wheels' angle `steering_now` and
+    the angle the servo was last given, `heading_for` [rad] (the wheels head for it until the stop reaches them;
+    None: the command). None (brake with the command's steering): the
+    command's braking path comes to rest short of every point; or the car does not roll forwards (speed <=
+    REST_SPEED or not a finite number); or the wheels' angle is not known (steering_now None); or of all targets
+    the command's path travels farthest before contact. Else, of the targets whose path comes to rest short, the
+    one nearest the command; none: the one that travels farthest before its first contact (the slowest contact),
+    nearest the command among equals."""
+    v = _optional_speed(speed)
+    if v is None or v <= REST_SPEED or steering_now is None:
+        return None
+    v = min(v, vehicle.max_speed)
+    command = _steering(steering, vehicle)
+    now = _steering(steering_now, vehicle)
+    sent = command if heading_for is None else _steering(heading_for, vehicle)
+    xs, ys = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
+    ok = np.isfinite(xs) & np.isfinite(ys)
+    xs, ys = xs[ok], ys[ok]
+    body = Footprint.of(vehicle)
+    margin = config.lateral_margin
+    st = config.stopping
+    travel = v * st.reaction_time + v * v / (2.0 * st.brake_decel)  # the braking paths' length [m]
+    near = np.hypot(xs, ys) <= travel + math.hypot(body.x_max + margin, body.half_width + margin)
+    xs, ys = xs[near], ys[near]
+    if xs.size == 0:
+        return None
+    # thinned to one point (a real one) per BRAKE_GRID cell: a dense scan repeats itself within the margin
+    _, keep = np.unique(np.floor(np.column_stack([xs, ys]) / BRAKE_GRID).astype(np.int64), axis=0, return_index=True)
+    xs, ys = xs[keep], ys[keep]
+
+    def rooms(targets: np.ndarray) -> np.ndarray:
+        """[m] travelled up to the first pose in contact on each target's braking path (inf: none)."""
+        s, px, py, pt = braking_paths(v, now, targets, vehicle, st, heading_for=sent)
+        c, sn = np.cos(pt)[..., None], np.sin(pt)[..., None]
+        dx, dy = xs[None, None, :] - px[..., None], ys[None, None, :] - py[..., None]
+        u, w = c * dx + sn * dy, -sn * dx + c * dy  # (C, K, P) body frame at each pose
+        grown = (u >= body.x_min) & (u <= body.x_max + margin) & (np.abs(w) <= body.half_width + margin)
+        # a point already within the margin now (beside the body: the side zones' business) counts at the body
+        already = grown[:, :1, :]
+        hit = np.where(already, body.contains(u, w), grown).any(axis=2)  # (C, K)
+        first = np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
+        return np.where(first >= 0, s[np.maximum(first, 0)], math.inf)
+
+    if math.isinf(rooms(np.array([command]))[0]):
+        return None  # the command's own braking path stops short
+    lim = vehicle.max_steering_angle
+    targets = np.concatenate([[command, now], np.linspace(-lim, lim, BRAKE_CANDIDATES)])
+    room = rooms(targets)
+    gap = np.abs(targets - command)
+    free = np.isinf(room)
+    if free.any():
+        k = int(np.flatnonzero(free)[np.argmin(gap[free])])
+    else:
+        best = room >= np.max(room) - 1e-9
+        k = int(np.flatnonzero(best)[np.argmin(gap[best])])
+    held = float(targets[k])
+    return None if abs(held - command) <= 1e-12 else held
 
 
 def beam_spacing(angles: np.ndarray) -> float:
@@ -635,6 +808,8 @@ class SafetyMonitor:
         self._before = {s: _SideMemory(SIDE_MEMORY) for s in SIDES}  # clear scans before a stop, per side
         self._held = {s: _SideMemory(SIDE_PATIENCE + 0.05) for s in SIDES}  # clear scans held by a side stop
         self._wheels = 0.0  # estimate of the wheels' actual steering angle [rad]
+        self._tracked = 0.0  # how long [s] the estimate has followed the command stream (see wheels_known)
+        self._observed = False  # was the last command a seen one (check's steering not None)?
         self._command = 0.0  # last commanded steering [rad]
         self._last_stamp: float | None = None
         self._dts: deque[float] = deque(maxlen=_PERIOD_HISTORY)  # stamp differences [s]
@@ -696,6 +871,34 @@ class SafetyMonitor:
         self._clear_scans = 0
         self._last_clear = None
 
+    @property
+    def wheels(self) -> float:
+        """The estimate of the wheels' steering angle [rad] (from the commands at the servo's rate limit)."""
+        return self._wheels
+
+    def set_wheels(self, steering: float) -> None:
+        """The wheels are at `steering` [rad] now (clipped to the limit; not a finite number: ignored): the car is
+        handed over at that angle (the simulator's start; on the car the node has seen the commands that put them
+        there). The estimate is known from here (wheels_known) and follows the commands on."""
+        try:
+            delta = float(steering)
+        except (TypeError, ValueError):
+            return
+        if not math.isfinite(delta) or isinstance(steering, bool):
+            return
+        self._wheels = self._command = _steering(delta, self.vehicle)
+        self._observed = True
+        veh = self.vehicle
+        self._tracked = max(self._tracked, 2.0 * veh.max_steering_angle / veh.max_steering_rate)
+
+    @property
+    def wheels_known(self) -> bool:
+        """Has the wheel-angle estimate followed the commands for as long as the servo takes from lock to lock
+        (2 max_steering_angle / max_steering_rate [s])? Before, it is the start's guess (0), not the wheels'
+        angle: the braking steering is not held on it."""
+        veh = self.vehicle
+        return self._tracked >= 2.0 * veh.max_steering_angle / veh.max_steering_rate - _TIME_EPS
+
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit
         over the time since the last check; returns the estimate at this scan [rad]."""
@@ -704,7 +907,10 @@ class SafetyMonitor:
                 dt = min(stamp - self._last_stamp, 1.0)
                 step = self.vehicle.max_steering_rate * dt
                 self._wheels += max(-step, min(step, self._command - self._wheels))
+                if self._observed:
+                    self._tracked += dt
             self._last_stamp = stamp
+        self._observed = steering is not None
         self._command = _steering(steering, self.vehicle)
         return self._wheels
 
@@ -778,10 +984,14 @@ class SafetyMonitor:
         return False, bar
 
     def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float,
-              steering: float = 0.0, command_speed: float | None = None,
-              scan_time: float | None = None) -> SafetyVerdict:
+              steering: float | None = 0.0, command_speed: float | None = None,
+              scan_time: float | None = None, steering_sent: bool = True) -> SafetyVerdict:
         """Check one scan at speed [m/s] (measured), time stamp [s] and commanded steering [rad]; returns the
         latched verdict. The front zone covers the arcs between the wheels' estimated angle and the command.
+        steering None: no command seen yet (judged as 0; the wheel estimate does not count as known for it).
+        steering_sent: the drive already has `steering` (the safety node judges the motors' command stream: until
+        a stop reaches the servo the wheels head for it); False: the command is judged before it goes out (the
+        simulator's loop: the wheels still head for the previous one). Only the braking steering uses it.
 
         command_speed [m/s] (optional): the speed the autonomy commands (not the safety-overridden one): once
         the car is at rest a front stop releases against d(command_speed) instead of d(speed at the stop).
@@ -790,7 +1000,9 @@ class SafetyMonitor:
         t = _stamp(stamp)
         gap = self._period_and_gap(t, scan_time)
         wheels_before = self._wheels
+        previous_command = self._command
         wheels = self._track_wheels(t if t is not None else math.nan, steering)
+        heading_for = self._command if steering_sent else previous_command
         try:
             v_now = float(speed)
         except (TypeError, ValueError, OverflowError):
@@ -828,7 +1040,7 @@ class SafetyMonitor:
             self._hold()
             for m in self._held.values():
                 m.clear()  # an intrusion restarts the patience
-            return verdict
+            return self._braking(verdict, points, v_now, wheels, heading_for)
         if self._state == STATE_CLEAR:
             span = max(SIDE_MEMORY, MEMORY_PERIODS * period)
             for s, c in sides.items():
@@ -869,6 +1081,26 @@ class SafetyMonitor:
                 return verdict
         else:
             self._hold()
-        return SafetyVerdict(True, "hold", verdict.front_clearance, verdict.side_clearance,
-                             verdict.stopping_distance, verdict.left_clearance, verdict.right_clearance,
-                             verdict.rear_clearance)
+        return self._braking(SafetyVerdict(True, "hold", verdict.front_clearance, verdict.side_clearance,
+                                           verdict.stopping_distance, verdict.left_clearance,
+                                           verdict.right_clearance, verdict.rear_clearance),
+                             points, v_now, wheels, heading_for)
+
+    def _braking(self, verdict: SafetyVerdict, points: _Points, speed: float, wheels: float,
+                 heading_for: float) -> SafetyVerdict:
+        """`verdict` (a stop) with the steering to brake on (`brake_steering`) when it is not the command's; the
+        wheel estimate then follows the angle held, not the command. Not for a contact, a scan that could not be
+        analysed (no points: "blind", "too_close", "invalid_scan"), nor before the wheels' angle is known
+        (wheels_known: a car started with its wheels turned)."""
+        if (verdict.reason in ("contact", "blind", "too_close", "invalid_scan") or points is _NO_POINTS
+                or not self.wheels_known):
+            return verdict
+        try:
+            held = brake_steering(points.x[points.obstacle], points.y[points.obstacle], speed, self._command, wheels,
+                                  self.vehicle, self.config, heading_for=heading_for)
+        except (ValueError, FloatingPointError, MemoryError):  # never on scan content: in doubt, the stop as it is
+            held = None
+        if held is None:
+            return verdict
+        self._command = held
+        return replace(verdict, brake_steering=held)

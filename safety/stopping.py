@@ -69,3 +69,31 @@ class StoppingDistance:
         if self.model == "seed":
             return self.time_gain if self.time_gain * v > self.min_distance else 0.0
         return self.reaction_time + v / self.brake_decel
+
+
+def speed_bound(previous: float, command: float, dt: float, decel: float) -> float:
+    """The fastest the car can be going now [m/s, signed], from the bound `previous` [m/s] dt [s] ago and the
+    speed `command` [m/s] the motors have: a car brakes at most at `decel` [m/s^2], so a command slower than the
+    bound (or the other way: it must stop first) lowers the bound by at most decel dt towards it; a faster one in
+    the same direction is taken at once (in doubt, fast). For a monitor that sees only the motors' command (no
+    odometry): after its own stop that command reads 0 while the car still rolls. Non-finite inputs: the command
+    (a non-finite command: `previous`; both: 0)."""
+    vals = []
+    for v in (previous, command, dt, decel):
+        try:
+            vals.append(float(v))
+        except (TypeError, ValueError, OverflowError):
+            vals.append(math.nan)
+    prev, cmd, dt_, dec = vals
+    if not math.isfinite(cmd):
+        return prev if math.isfinite(prev) else 0.0
+    if not (math.isfinite(prev) and math.isfinite(dt_) and math.isfinite(dec)) or dt_ < 0.0 or dec <= 0.0:
+        return cmd
+    if prev * cmd >= 0.0 and abs(cmd) >= abs(prev):
+        return cmd  # speeding up (or the same): the command at once
+    step = dec * dt_
+    target = cmd if prev * cmd > 0.0 else 0.0  # the other way: it must come to rest first
+    if prev > 0.0:
+        return max(target, prev - step)
+    return min(target, prev + step)
+

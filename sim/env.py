@@ -13,7 +13,8 @@ nodes use, in the mux's priority order:
     cmd  = WallFollower.step(obs.ranges, angle_min, angle_increment, t, speed=v)   (autonomy)
     safe = SafetyMonitor.check(obs.ranges, angles, v, t, cmd.steering_angle,       (safety)
                                command_speed=cmd.speed, scan_time=T_scan)
-    drive = (cmd.steering_angle, 0 if safe.stop else cmd.speed)                    (safety overrides)
+    drive = (safe.drive_steering(cmd.steering_angle), 0 if safe.stop else cmd.speed)   (safety overrides;
+                                                                                  a stop may brake on another arc)
 
 Deterministic: all randomness (sensor noise, dropouts) comes from
 numpy.random.default_rng(seed). The only non-deterministic numbers are the
@@ -371,6 +372,8 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
     monitor = SafetyMonitor(veh, follower.config.safety)
     start = CarState(*scenario.start, speed=min(scenario.start_speed, veh.max_speed),
                      steering=max(-veh.max_steering_angle, min(veh.max_steering_angle, scenario.start_steering)))
+    monitor.set_wheels(start.steering)  # the car is handed over with its wheels there (the commands that put them
+    # there went through the motors' command stream the safety node watches)
     sim = Simulator(scenario.scene, start, cfg, scenario.lidar)
     lid = sim.lidar_config
     angles = sim.lidar.angles
@@ -411,11 +414,12 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
                                 speed=st.speed if measured_speed else None)
             latency = perf() - w0
             verdict = monitor.check(ranges, angles, st.speed, t, steering=cmd.steering_angle,
-                                    command_speed=cmd.speed, scan_time=lid.period)
+                                    command_speed=cmd.speed, scan_time=lid.period, steering_sent=False)
         drive_speed = 0.0 if verdict.stop else cmd.speed
+        drive_steering = verdict.drive_steering(cmd.steering_angle)  # a stop may brake on another arc
         applied = getattr(follower, "applied", None)  # (test doubles of the follower may not have it)
         if applied is not None and ranges is not None:
-            applied(drive_speed)  # the drive got the safety-checked speed: the speed estimate must know
+            applied(drive_speed, drive_steering)  # the drive got the safety-checked command: the estimates must know
         lx, ly = sim.lidar.origin((st.x, st.y, st.theta))
         lxs.append(lx)
         lys.append(ly)
@@ -447,8 +451,8 @@ def run_episode(scenario: Scenario, controller: str = "pd", config: SimConfig | 
                 end = "collision"
                 break
         if inj is not None:
-            inj.commanded(t, cmd.steering_angle, drive_speed, hold)
-        obs = sim.step(None, None) if hold else sim.step(cmd.steering_angle, drive_speed)
+            inj.commanded(t, drive_steering, drive_speed, hold)
+        obs = sim.step(None, None) if hold else sim.step(drive_steering, drive_speed)
         x, y = obs.state.x, obs.state.y
         log.travelled += float(np.hypot(x - px, y - py))
         path_x.append(x)

@@ -325,3 +325,21 @@ def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
     f.step(r, a0, inc, 0.025 * 201)
     g.inherit_speed(f)  # a follower rebuilt for new parameters keeps the moving car's speed
     assert g.speed_estimate == f.speed_estimate > 0.0
+
+
+def test_the_applied_steering_is_what_the_follower_holds_and_dead_reckons_with():
+    """A safety stop may brake on another arc than the command's (SafetyVerdict.brake_steering): told so, the
+    follower's "wheels now" is that angle (clipped to the limit); anything that is not a finite angle is ignored."""
+    cfg = FollowerConfig(controller="pd", velocity=2.0)
+    f = WallFollower(cfg)
+    r, a0, inc = _corridor_scan()
+    f.step(r, a0, inc, 0.0)
+    f.applied(0.0, 0.2)
+    assert f.step([], a0, inc, 0.025).steering_angle == pytest.approx(0.2)  # an unusable scan holds the wheels
+    f.applied(0.0, 5.0)
+    assert f.step([], a0, inc, 0.05).steering_angle == pytest.approx(cfg.vehicle.max_steering_angle)
+    for bad in (math.nan, math.inf, "x", True, None):
+        f.applied(0.0, bad)
+        assert f.step([], a0, inc, 0.075).steering_angle == pytest.approx(cfg.vehicle.max_steering_angle), bad
+    f.applied(0.0, -0.1)
+    assert f.step([], a0, inc, 0.1).steering_angle == pytest.approx(-0.1)

@@ -159,3 +159,77 @@ def test_a_reverse_command_is_judged_on_the_rear_zone_over_dds(start_node, probe
     assert probe.spin_until(lambda: (v := run(-0.3, 5)) and all(v[-3:]), 30.0)  # backwards, nothing known: stop
     released = run(0.5, 30)
     assert released and not any(released[-5:]), released  # forwards again: released
+
+
+def _box_ranges(angles, x0, x1, y0, y1, lidar_x):
+    """Exact ranges from a LiDAR at (lidar_x, 0) of the rear-axle frame to an axis-aligned box there [m]."""
+    c, s = np.cos(angles), np.sin(angles)
+    best = np.full(angles.shape, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for xe in (x0, x1):
+            t = (xe - lidar_x) / c
+            best = np.where((t > 0) & (t * s >= y0) & (t * s <= y1), np.minimum(best, t), best)
+        for ye in (y0, y1):
+            t = ye / s
+            xx = lidar_x + t * c
+            best = np.where((t > 0) & (xx >= x0) & (xx <= x1), np.minimum(best, t), best)
+    return best
+
+
+def test_a_stop_at_speed_brakes_on_the_arc_it_can_stop_short_on_over_dds(start_node, probe):
+    """The law turns full lock left at 3 m/s towards a box 0.8 m beyond the bumper that the straight lane passes:
+    the node's stop keeps the wheels off it (brake_steering). As on the car, the motors' command then is the
+    node's own echo (speed 0, the held angle): without odometry the node bounds the speed by braking (it does not
+    take the echo's 0 for rest), with odometry it uses the measured speed; at rest it gives the autonomy's
+    steering (the command judged while it holds the stop), not its own echo."""
+    from nav_msgs.msg import Odometry
+
+    from mpc_wall.models import VehicleParams
+
+    car = VehicleParams()
+    full = car.max_steering_angle
+    start_node("safety_controller", {"scan_timeout": 5.0})  # (a late scan on a busy machine must not interleave)
+    scans = probe.publisher(LaserScan, "/scan", qos_profile_sensor_data)
+    motors = probe.publisher(AckermannDriveStamped, "/vesc/low_level/ackermann_cmd")
+    autonomy = probe.publisher(AckermannDriveStamped, "/drive")
+    odom = probe.publisher(Odometry, "/odom", qos_profile_sensor_data)
+    safety = probe.subscribe(AckermannDriveStamped, "/vesc/low_level/input/safety")
+    stop = probe.subscribe(Bool, "/safety_controller/stop")
+    box = _box_ranges(ANGLES, car.front_overhang + 0.8, car.front_overhang + 1.3, 0.3, 1.5, car.lidar_x)
+
+    def cmd(speed: float, steering: float) -> AckermannDriveStamped:
+        m = drive(speed)
+        m.drive.steering_angle = steering
+        return m
+
+    def run(motor: tuple[float, float], n: int, measured: float | None = None) -> list[bool]:
+        stop.clear()
+        for _ in range(n):
+            motors.publish(cmd(*motor))
+            autonomy.publish(cmd(3.0, full if motor[1] != 0.0 or motor[0] == 0.0 else 0.0))
+            if measured is not None:
+                o = Odometry()
+                o.twist.twist.linear.x = measured
+                odom.publish(o)
+            scans.publish(scan(box))
+            probe.spin(0.04)
+        return [m.data for m in stop]
+
+    assert probe.spin_until(lambda: False in run((3.0, 0.0), 1), 30.0)  # straight at 3 m/s: beside the lane
+    assert run((3.0, 0.0), 10)[-1] is False
+    safety.clear()
+    assert probe.spin_until(lambda: (v := run((3.0, full), 1)) and v[-1], 30.0)  # full lock into the box: stop
+    assert safety and safety[-1].drive.speed == 0.0
+    held = safety[-1].drive.steering_angle
+    assert held < full - 0.05, [m.drive.steering_angle for m in safety]
+    # the mux's output is now the node's own stop: speed 0, the held angle; no odometry yet: still rolling
+    safety.clear()
+    run((0.0, held), 1)
+    assert safety and safety[-1].drive.steering_angle < full - 0.05
+    # measured: still at 2.5 m/s -> still held off the box; then at rest -> the autonomy's full lock
+    safety.clear()
+    run((0.0, held), 5, measured=2.5)
+    assert safety and max(m.drive.steering_angle for m in safety) < full - 0.05
+    safety.clear()
+    run((0.0, held), 10, measured=0.0)
+    assert safety and safety[-1].drive.steering_angle == pytest.approx(full)

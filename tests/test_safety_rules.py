@@ -375,7 +375,7 @@ class _Commander:
         self.moving, self.stopped = moving_speed, stopped_speed
         self.last = 0.0
 
-    def applied(self, drive_speed):
+    def applied(self, drive_speed, drive_steering=None):
         self.last = drive_speed
 
     def step(self, ranges, angle_min, angle_inc, t, range_min=0.0, range_max=None, speed=None):
