@@ -8,13 +8,13 @@
                                                        ('' or none for AUTONOMY_TIMEOUT s: for the
                                                        speed at the stop); its sign says which way the car
                                                        goes (a reverse command: the rear zone, safety.rear);
-                                                       while the node holds a stop, its steering is the
-                                                       command judged (the motors' is the node's own echo)
+                                                       while the motors' command is the node's own stop's
+                                                       echo (not teleop's), its steering is the one judged
   in   odom_topic (/odom; MIT car /vesc/odom)          nav_msgs/Odometry: the measured speed; none fresher
                                                        than odom_timeout (0.2 s) or '': the motors' command
-                                                       bounded by braking (safety.stopping.speed_bound: after
-                                                       the node's own stop the command reads 0 while the car
-                                                       still rolls)
+                                                       bounded by braking (safety.stopping.speed_bound, after
+                                                       reaction_time at brake_decel: after the node's own stop
+                                                       the command reads 0 while the car still rolls)
   out  safety_topic (/vesc/low_level/input/safety)     zero-speed AckermannDriveStamped while stopped (the
                                                        steering: the command's, or while the car still rolls
                                                        the arc it can stop short on, brake_steering)
@@ -117,6 +117,8 @@ class SafetyControllerNode(Node):
         self._seen_command = False  # a motors' command has come (the wheel estimate can follow it)
         self._bound = 0.0  # speed_bound of the motors' command [m/s] and when (monotonic [s])
         self._bound_time: float | None = None
+        self._slowing_since: float | None = None  # since when the command is below the bound (monotonic [s])
+        self._published: float | None = None  # the steering of the node's last stop command [rad]
         self._started = time.monotonic()
         self._last_scan: float | None = None
         self._reason = "clear"
@@ -179,26 +181,45 @@ class SafetyControllerNode(Node):
         a = self._fresh_autonomy()
         return None if a is None else a[0]
 
-    def judged_steering(self) -> float | None:
-        """The steering [rad] the monitor judges: the motors' command; while the node holds a stop that is its own
-        echo, so the autonomy's fresh one (what the mux passes on once the stop releases) if there is one. None
-        before any motors' command has come (the wheel estimate is then a guess)."""
+    def _echo(self) -> bool:
+        """Is the motors' last command the node's own stop (speed 0 at the angle it last published)? Under teleop
+        (the mux's highest priority) it is teleop's, not an echo."""
+        last = self._published
+        return (last is not None and self.speed == 0.0 and abs(self.steering - last) <= 1e-6
+                and self.monitor.stopped)
+
+    def judged_steering(self) -> tuple[float | None, bool]:
+        """(steering [rad] the monitor judges, whether the servo already has it): the motors' command (it has);
+        while the motors' command is the node's own stop echo, the autonomy's fresh one (what the mux passes on
+        once the stop releases; the servo has the node's own angle, not it). None before any motors' command has
+        come (the wheel estimate is then a guess)."""
         a = self._fresh_autonomy()
-        if self.monitor.stopped and a is not None:
-            return a[1]
-        return self.steering if self._seen_command else None
+        if a is not None and self._echo():
+            return a[1], False
+        return (self.steering if self._seen_command else None), True
 
     def _update_bound(self) -> None:
         now = time.monotonic()
         dt = 0.0 if self._bound_time is None else now - self._bound_time
-        self._bound = speed_bound(self._bound, self.speed, dt, self.vehicle.max_decel)
+        st = self.monitor.config.stopping
+        if self.speed * self._bound >= 0.0 and abs(self.speed) >= abs(self._bound):
+            self._slowing_since = None
+        elif self._slowing_since is None:
+            self._slowing_since = now
+        # the car brakes no harder than the stopping model's brake_decel, and only after its reaction_time
+        braking = 0.0 if self._slowing_since is None else max(
+            0.0, now - max(now - dt, self._slowing_since + st.reaction_time))  # [s] of this interval spent braking
+        self._bound = speed_bound(self._bound, self.speed, braking, min(self.vehicle.max_decel, st.brake_decel))
         self._bound_time = now
 
     def current_speed(self) -> float:
         """The speed [m/s] the monitor judges: fresh odometry (odom_timeout), else the motors' command bounded by
-        braking (speed_bound at max_decel)."""
+        braking (speed_bound: a slower command lowers it only after the stopping model's reaction_time, at its
+        brake_decel)."""
         o = self._odom
-        if o is not None and time.monotonic() - o[1] <= self._odom_timeout:
+        now = time.monotonic()
+        if o is not None and now - o[1] <= self._odom_timeout:
+            self._bound, self._bound_time, self._slowing_since = o[0], now, None  # a fallback starts from it
             return o[0]
         self._update_bound()
         return self._bound
@@ -209,19 +230,21 @@ class SafetyControllerNode(Node):
             ranges = scan_ranges(msg)
             n = ranges.shape[0]
             angles = beam_angles(msg.angle_min, msg.angle_increment, n)  # cached per scan geometry
-            judged = self.judged_steering()
-            verdict = self.monitor.check(ranges, angles, self.current_speed(), stamp_to_sec(msg.header.stamp),
+            judged, sent = self.judged_steering()
+            speed = self.current_speed()
+            verdict = self.monitor.check(ranges, angles, speed, stamp_to_sec(msg.header.stamp),
                                          steering=judged, command_speed=self.command_speed(),
-                                         scan_time=float(msg.scan_time))
+                                         scan_time=float(msg.scan_time), steering_sent=sent)
             stop, reason = verdict.stop, verdict.reason
             steering = verdict.drive_steering(self.steering if judged is None else judged)
         except Exception as exc:  # never die on a scan; an unreadable scan stops the car
-            stop, reason, steering = True, f"exception: {type(exc).__name__}", self.steering
+            stop, reason, steering, speed = True, f"exception: {type(exc).__name__}", self.steering, self.speed
         if stop:  # zero speed; the steering as commanded, or the arc the monitor brakes on (brake_steering)
             self._pub.publish(drive_msg(steering, 0.0, self._frame_id, msg.header.stamp))
+            self._published = steering if math.isfinite(steering) else 0.0
         if reason != self._reason:
             if stop and reason != "hold":
-                self.get_logger().warn(f"STOP ({reason}) at {self._bound:.2f} m/s")
+                self.get_logger().warn(f"STOP ({reason}) at {speed:.2f} m/s")
             elif not stop:
                 self.get_logger().info("clear: releasing")
             self._reason = reason

@@ -106,7 +106,9 @@ rest, on a contact or a scan that could not be analysed, and while the wheel est
 followed seen commands for less than the servo's lock-to-lock time 2 delta_max / rate, 0.21 s on the MIT car: a
 node started while the car rolls; `set_wheels` tells it the angle at a handover), the command's steering. Near
 full lock at 3-4 m/s a held angle asks more lateral grip than a small car has: it slides and runs straighter than
-the path (not modelled). The drive applies it (sim.env, the safety node); the autonomy is told
+the path (not modelled). The wheel estimate the paths start from (_track_wheels) is the commands at the slew limit,
+without the servo's latency and lag: right after a large step it runs ahead of the real wheels by up to ~0.1 rad
+(not modelled either). The drive applies it (sim.env, the safety node); the autonomy is told
 (WallFollower.applied).
 
 The release (SafetyMonitor), an explicit state machine
@@ -415,7 +417,8 @@ BRAKE_DT = 0.01  # [s] integration step of a braking path
 BRAKE_POSE_STEPS = 2  # every this many steps a pose of the path is checked (<= 8 cm at 4 m/s)
 BRAKE_CANDIDATES = 9  # steering targets spread over [-max, max], besides the command and the wheels' angle
 BRAKE_GRID = 0.02  # [m] obstacle points are thinned to one per cell of this size for the braking paths
-BRAKE_LATENCY = 0.02  # [s] from the stop's verdict to the servo (the stopping model's actuation latency)
+BRAKE_LATENCY = 0.02  # [s] from the stop's verdict to the servo (the stopping model's actuation latency; the
+# simulator's DynamicsConfig.latency has the same 20 ms)
 
 
 def _servo(now: float, heading_for: float, targets: np.ndarray, n: int, vehicle: VehicleParams) -> np.ndarray:

@@ -72,10 +72,11 @@ class StoppingDistance:
 
 
 def speed_bound(previous: float, command: float, dt: float, decel: float) -> float:
-    """The fastest the car can be going now [m/s, signed], from the bound `previous` [m/s] dt [s] ago and the
-    speed `command` [m/s] the motors have: a car brakes at most at `decel` [m/s^2], so a command slower than the
-    bound (or the other way: it must stop first) lowers the bound by at most decel dt towards it; a faster one in
-    the same direction is taken at once (in doubt, fast). For a monitor that sees only the motors' command (no
+    """A bound on the car's speed now [m/s, signed], from the bound `previous` [m/s] dt [s] ago and the speed
+    `command` [m/s] the motors have: a command slower than the bound (or the other way: it must stop first) lowers
+    it by decel dt towards it (the fastest the car can be going if it brakes at least at `decel` [m/s^2] over dt:
+    the caller passes the stopping model's brake_decel, and a dt that leaves out its reaction time); a faster one
+    in the same direction is taken at once (in doubt, fast). For a monitor that sees only the motors' command (no
     odometry): after its own stop that command reads 0 while the car still rolls. Non-finite inputs: the command
     (a non-finite command: `previous`; both: 0)."""
     vals = []

@@ -106,7 +106,11 @@ def test_nothing_free_holds_the_angle_that_travels_farthest():
 
 
 @pytest.mark.parametrize("speed", [0.0, 0.05, -1.0, math.nan, math.inf, None, "fast"])
-def test_at_rest_backwards_or_without_a_speed_the_command_is_kept(speed):
+def test_at_rest_backwards_or_without_a_speed_the_command_is_kept(speed, monkeypatch):
+    def never(*a, **k):
+        raise AssertionError("no braking path for a car that does not roll forwards")
+
+    monkeypatch.setattr(monitor_mod, "braking_paths", never)
     x, y = _box_points(*LEFT_BOX)
     assert brake_steering(x, y, speed, FULL, 0.0, CAR, CFG) is None
 
@@ -263,11 +267,22 @@ def test_before_the_wheels_angle_is_known_the_command_is_kept():
         v = mon.check(ranges, angles, 3.0, t, steering=FULL)
         assert v.stop and v.brake_steering is None and not mon.wheels_known, t
         t += 0.025
+    # known from the servo's lock-to-lock time on: a late flip to full lock into the box is braked off it
+    mon2 = SafetyMonitor(CAR, CFG)
+    for k in range(10):
+        mon2.check(ranges, angles, 3.0, 0.025 * k, steering=0.0)
+    assert mon2.wheels_known
+    assert mon2.check(ranges, angles, 3.0, 0.25, steering=FULL).brake_steering is not None
 
 
-def test_a_contact_or_an_unreadable_scan_keeps_the_command():
+def test_a_contact_or_an_unreadable_scan_keeps_the_command(monkeypatch):
+    def never(*a, **k):
+        raise AssertionError("brake_steering must not be asked")
+
+    monkeypatch.setattr(monitor_mod, "brake_steering", never)
     angles = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 1081)
     mon = SafetyMonitor(CAR, CFG)
+    mon.set_wheels(0.0)  # the wheels known: only the verdict's kind keeps the command
     v = mon.check(np.full(3, 1.0), angles, 3.0, 0.0, steering=FULL)  # shapes differ: invalid
     assert v.stop and v.reason == "invalid_scan" and v.brake_steering is None
     ranges = _scan_of_box(angles, CAR.front_overhang - 0.1, CAR.front_overhang + 0.5, 0.05, 0.1)  # in the body

@@ -202,11 +202,14 @@ def test_a_stop_at_speed_brakes_on_the_arc_it_can_stop_short_on_over_dds(start_n
         m.drive.steering_angle = steering
         return m
 
-    def run(motor: tuple[float, float], n: int, measured: float | None = None) -> list[bool]:
+    def run(motor: tuple[float, float] | None, n: int, measured: float | None = None) -> list[bool]:
+        """n scans; motor None: the mux's output is the node's own last stop (its echo), the autonomy at full lock."""
         stop.clear()
         for _ in range(n):
-            motors.publish(cmd(*motor))
-            autonomy.publish(cmd(3.0, full if motor[1] != 0.0 or motor[0] == 0.0 else 0.0))
+            echo = motor is None
+            m = (0.0, safety[-1].drive.steering_angle if safety else 0.0) if echo else motor
+            motors.publish(cmd(*m))
+            autonomy.publish(cmd(3.0, full if echo or m[1] != 0.0 else 0.0))
             if measured is not None:
                 o = Odometry()
                 o.twist.twist.linear.x = measured
@@ -223,13 +226,17 @@ def test_a_stop_at_speed_brakes_on_the_arc_it_can_stop_short_on_over_dds(start_n
     held = safety[-1].drive.steering_angle
     assert held < full - 0.05, [m.drive.steering_angle for m in safety]
     # the mux's output is now the node's own stop: speed 0, the held angle; no odometry yet: still rolling
-    safety.clear()
-    run((0.0, held), 1)
+    run(None, 1)
     assert safety and safety[-1].drive.steering_angle < full - 0.05
     # measured: still at 2.5 m/s -> still held off the box; then at rest -> the autonomy's full lock
-    safety.clear()
-    run((0.0, held), 5, measured=2.5)
-    assert safety and max(m.drive.steering_angle for m in safety) < full - 0.05
-    safety.clear()
-    run((0.0, held), 10, measured=0.0)
+    n0 = len(safety)
+    run(None, 5, measured=2.5)
+    assert len(safety) > n0 and max(m.drive.steering_angle for m in safety[n0:]) < full - 0.05
+    run(None, 10, measured=0.0)
     assert safety and safety[-1].drive.steering_angle == pytest.approx(full)
+    # teleop takes the motors (the mux's top priority) while the stop holds: its command is judged, not the
+    # autonomy's, and a stop publishes teleop's steering (not the autonomy's full lock)
+    n0 = len(safety)
+    run((0.3, -0.2), 8)
+    later = [m.drive.steering_angle for m in safety[n0 + 2:]]
+    assert all(a == pytest.approx(-0.2) for a in later), later
