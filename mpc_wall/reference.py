@@ -457,20 +457,20 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
         # rising ahead) faces it, the followed wall, a wall ahead, a pillar or a plate on the wall do not; while
         # rounding a point (a wall end), a return facing that point is the far wall of the branch beyond it (a
         # corridor turning towards the followed side, narrower than 2 d). Fixed for the step (q moves, w does not)
+        if sub.shape[0] == 0:
+            break  # no return within reach: no wall on the followed side near the walk any more
         if j_prev >= 0:
             ex_, ey_ = XL[prev_near] - Xs, YL[prev_near] - Ys
             facing = FXs * ex_ + FYs * ey_ > FACING_MAX * np.sqrt(ex_ * ex_ + ey_ * ey_)
         else:
             facing = FXs * wx + FYs * wy > FACING_MAX
         for _it in range(WALK_PROJECTIONS):
-            if sub.shape[0] == 0:
-                break
             rx, ry = Xs - qx, Ys - qy
             dist2 = rx * rx + ry * ry
-            d2_prev = float(dist2[j_prev]) if j_prev >= 0 else None
-            dist2[(rx * wx + ry * wy < -tol) | facing] = np.inf
-            if d2_prev is not None:
-                dist2[j_prev] = d2_prev
+            bad = (rx * wx + ry * wy < -tol) | facing
+            if j_prev >= 0:
+                bad[j_prev] = False
+            dist2[bad] = np.inf
             j = int(np.argmin(dist2))
             nearest = int(sub[j])
             dn = math.sqrt(float(dist2[j]))
@@ -501,7 +501,7 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
             gx, gy, nearest, at_sample = ax_, ay_, a_near, a_at  # it turns the walk: the next step runs along it
         if nearest < 0:
             break  # no wall on the followed side near the walk any more
-        if (at_sample and nearest < len(limitL) and limitL[nearest] and out_x and prev_near >= 0
+        if (at_sample and nearest < len(limitL) and limitL[nearest] and out_x
                 and not (prev_near == nearest and prev_at)
                 and (prev_near == nearest or (abs(prev_near - nearest) == 1 and chordL[min(prev_near, nearest)]))):
             # walked along a surface past its end, where it is no wall end (it goes on unseen): where we stop
@@ -644,8 +644,9 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     al = np.sqrt(ax * ax + ay * ay)
     # a surface of one return (a wall seen at grazing incidence: every chord a depth jump): its line is the chord
     # from the scan's previous return (the walk's; the offsets keep the measured behaviour)
-    lone = (al <= 1e-9) & (ke > 0) & (cfg.method == "walk")
-    if lone.any():
+    walk = cfg.method == "walk"
+    lone = (al <= 1e-9) & (ke > 0) if walk else None
+    if lone is not None and lone.any():
         pk = np.maximum(ke - 1, 0)
         ax = np.where(lone, scan.x[ke] - scan.x[pk], ax)
         ay = np.where(lone, scan.y[ke] - scan.y[pk], ay)
@@ -654,8 +655,8 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     wx, wy = scan.x[prv] - scan.x[ks], scan.y[prv] - scan.y[ks]
     bx, by = X[first] - X[np.minimum(first + 1, e_last)], Y[first] - Y[np.minimum(first + 1, e_last)]
     bl = np.sqrt(bx * bx + by * by)
-    lone = (bl <= 1e-9) & (ks + 1 < n_all) & (cfg.method == "walk")
-    if lone.any():
+    lone = (bl <= 1e-9) & (ks + 1 < n_all) if walk else None
+    if lone is not None and lone.any():
         nk = np.minimum(ks + 1, n_all - 1)
         bx = np.where(lone, scan.x[ks] - scan.x[nk], bx)
         by = np.where(lone, scan.y[ks] - scan.y[nk], by)
@@ -778,7 +779,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
             outline = _Outline(np.concatenate((X, vx)), np.concatenate((Y, vy)))
     if cfg.method == "walk":
         rsid = np.repeat(np.arange(starts.shape[0]), ends - starts + 1)
-        return _walk_path(x, y, u, rsid, sid, idx, sb, ~unknown[jumps], edge_start, edge_end, vx, vy, outline, side, d,
+        return _walk_path(x, y, u, rsid, sid, idx, sb, ~unk, edge_start, edge_end, vx, vy, outline, side, d,
                           clear, body, vehicle, cfg, model, v_cap)
     if skip.any():
         keep_c = np.flatnonzero(~skip)
@@ -1036,14 +1037,10 @@ def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, si
     # consecutive returns of one surface are joined by chords (the virtual walls' samples are not: straight,
     # h apart, their level set within ~1 cm of the line) ...
     chord = np.zeros(max(ox.shape[0] - 1, 0), dtype=bool)
-    same = rsid[1:] == rsid[:-1]
-    if seen_jump.shape[0]:
-        # ... and across a depth jump where the nearer surface goes on (its far side lies on its line ahead: a
-        # wall seen at grazing incidence), not where it ends (a wall end, rounded at d)
-        k = np.minimum(rsid[:-1], seen_jump.shape[0] - 1)
-        k1 = np.minimum(k + 1, edge_start.shape[0] - 1)
-        same = same | ((rsid[1:] == rsid[:-1] + 1) & seen_jump[k] & ~edge_end[k] & ~edge_start[k1])
-    chord[:n_real - 1] = same
+    chord[:n_real - 1] = rsid[1:] == rsid[:-1]
+    # ... and across a depth jump (rsid steps by one at each, in order) where the nearer surface goes on (its far
+    # side lies on its line ahead: a wall seen at grazing incidence), not where it ends (a wall end, rounded at d)
+    chord[np.flatnonzero(rsid[1:] != rsid[:-1])] = seen_jump & ~edge_end[:-1] & ~edge_start[1:]
     # the walk leads forward from its start: the surface's tangent there (from the resampled outline's
     # neighbours on one surface, h apart: the returns' own neighbours are within the range noise; an isolated
     # sample: across the direction to the rear axle), oriented with the wall on `side`, has x > 0. A wall the car

@@ -115,6 +115,14 @@ def odometry_speed(msg: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def checked_odometry(msg: Any, logger: Any, warn: Throttle) -> float | None:
+    """odometry_speed(msg), with a throttled warning (key "odom") on the node's logger when it is not usable."""
+    v = odometry_speed(msg)
+    if v is None and warn("odom"):
+        logger.warn("odometry without a finite twist.linear.x: ignored")
+    return v
+
+
 def drive_msg(steering: float, speed: float, frame_id: str, stamp: Any | None = None) -> AckermannDriveStamped:
     """An AckermannDriveStamped with the given steering [rad] and speed [m/s]."""
     msg = AckermannDriveStamped()

@@ -48,11 +48,11 @@ from mpc_wall.nodes.config_params import ParamSpec, flatten, rebuild
 from mpc_wall.nodes.ros_common import (
     COMMAND_QOS,
     Throttle,
+    checked_odometry,
     declare_specs,
     drive_msg,
     int_to_double_pre_set,
     main_for,
-    odometry_speed,
     scan_ranges,
     stamp_to_sec,
 )
@@ -163,12 +163,9 @@ class SafetyControllerNode(Node):
             self._autonomy = None
 
     def _on_odom(self, msg: Odometry) -> None:
-        v = odometry_speed(msg)
-        if v is None:
-            if self._warn("odom"):
-                self.get_logger().warn("odometry without a finite twist.linear.x: ignored")
-            return
-        self._odom = (v, time.monotonic())
+        v = checked_odometry(msg, self.get_logger(), self._warn)
+        if v is not None:
+            self._odom = (v, time.monotonic())
 
     def _fresh_autonomy(self) -> tuple[float, float, float] | None:
         a = self._autonomy

@@ -71,11 +71,11 @@ from mpc_wall.nodes.config_params import ParamSpec, flatten, rebuild
 from mpc_wall.nodes.ros_common import (
     COMMAND_QOS,
     Throttle,
+    checked_odometry,
     declare_specs,
     drive_msg,
     int_to_double_pre_set,
     main_for,
-    odometry_speed,
     scan_ranges,
     stamp_to_sec,
 )
@@ -231,12 +231,9 @@ class WallFollowerNode(Node):
 
     # -- odometry and scans --------------------------------------------------------
     def _on_odom(self, msg: Odometry) -> None:
-        v = odometry_speed(msg)
-        if v is None:
-            if self._warn("odom"):
-                self.get_logger().warn("odometry without a finite twist.linear.x: ignored")
-            return
-        self._odom_speed, self._odom_time = v, time.monotonic()
+        v = checked_odometry(msg, self.get_logger(), self._warn)
+        if v is not None:
+            self._odom_speed, self._odom_time = v, time.monotonic()
 
     def _on_applied(self, msg: AckermannDriveStamped) -> None:
         # signed (a reverse one: teleop or the supervisor's back-up); the library ignores a non-finite one

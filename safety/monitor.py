@@ -526,11 +526,12 @@ def brake_steering(x: np.ndarray, y: np.ndarray, speed: object, steering: object
         first = np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
         return np.where(first >= 0, s[np.maximum(first, 0)], math.inf)
 
-    if math.isinf(rooms(np.array([command]))[0]):
+    room_command = rooms(np.array([command]))
+    if math.isinf(room_command[0]):
         return None  # the command's own braking path stops short
     lim = vehicle.max_steering_angle
     targets = np.concatenate([[command, now], np.linspace(-lim, lim, BRAKE_CANDIDATES)])
-    room = rooms(targets)
+    room = np.concatenate([room_command, rooms(targets[1:])])
     gap = np.abs(targets - command)
     free = np.isinf(room)
     if free.any():
@@ -883,24 +884,24 @@ class SafetyMonitor:
         """The wheels are at `steering` [rad] now (clipped to the limit; not a finite number: ignored): the car is
         handed over at that angle (the simulator's start; on the car the node has seen the commands that put them
         there). The estimate is known from here (wheels_known) and follows the commands on."""
-        try:
-            delta = float(steering)
-        except (TypeError, ValueError):
-            return
-        if not math.isfinite(delta) or isinstance(steering, bool):
+        delta = _optional_speed(steering)  # (a finite number, not a bool or a string; else None)
+        if delta is None:
             return
         self._wheels = self._command = _steering(delta, self.vehicle)
         self._observed = True
-        veh = self.vehicle
-        self._tracked = max(self._tracked, 2.0 * veh.max_steering_angle / veh.max_steering_rate)
+        self._tracked = max(self._tracked, self._lock_to_lock)
+
+    @property
+    def _lock_to_lock(self) -> float:
+        """The servo's time from lock to lock, 2 max_steering_angle / max_steering_rate [s]."""
+        return 2.0 * self.vehicle.max_steering_angle / self.vehicle.max_steering_rate
 
     @property
     def wheels_known(self) -> bool:
         """Has the wheel-angle estimate followed the commands for as long as the servo takes from lock to lock
         (2 max_steering_angle / max_steering_rate [s])? Before, it is the start's guess (0), not the wheels'
         angle: the braking steering is not held on it."""
-        veh = self.vehicle
-        return self._tracked >= 2.0 * veh.max_steering_angle / veh.max_steering_rate - _TIME_EPS
+        return self._tracked >= self._lock_to_lock - _TIME_EPS
 
     def _track_wheels(self, stamp: float, steering: float) -> float:
         """Move the wheel-angle estimate towards the previous command at the servo's rate limit

@@ -18,7 +18,6 @@ CFG = ReferenceConfig()
 TOL = CFG.clearance_tolerance
 #: both ways of tracing the path (ReferenceConfig.method): every geometric test runs on each
 METHOD_CFGS = {m: replace(CFG, method=m) for m in REFERENCE_METHODS}
-WALK = METHOD_CFGS["walk"]
 _CURRENT = {"cfg": CFG}
 
 

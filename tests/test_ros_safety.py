@@ -239,4 +239,4 @@ def test_a_stop_at_speed_brakes_on_the_arc_it_can_stop_short_on_over_dds(start_n
     n0 = len(safety)
     run((0.3, -0.2), 8)
     later = [m.drive.steering_angle for m in safety[n0 + 2:]]
-    assert all(a == pytest.approx(-0.2) for a in later), later
+    assert later and all(a == pytest.approx(-0.2) for a in later), later
