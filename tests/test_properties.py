@@ -101,8 +101,8 @@ def test_stamps_repeated_backwards_or_nan(follower, stamps):
 @given(scan=scans(), speed=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(0.0, 4.0)))
 def test_safety_check_never_raises(scan, speed):
     r, a0, inc, _, _ = scan
-    angles = (a0 + inc * np.arange(r.size)) if r.size else np.zeros(0)
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):  # the drawn geometry may be inf / nan: the angles too (the point of the test)
+        angles = (a0 + inc * np.arange(r.size)) if r.size else np.zeros(0)
         verdict = check_scan(r, angles, speed, CAR, SafetyConfig())
     assert isinstance(verdict.stop, bool)
     assert verdict.stopping_distance >= SafetyConfig().stopping.distance(0.0)
