@@ -126,6 +126,7 @@ wall_follower:
       guess: "pursuit"  # the linearisation trajectory: "pursuit" (the pure-pursuit rollout on this scan's path, every scan...
       w_heading: 3.0  # (heading - the path's tangent angle, unwrapped along the path)^2 [1/(rad^2 s)] (>= 0).
       w_steering_rate: 0.5  # steering rate^2 [s/rad^2] (> 0: the Riccati terminal cost needs it).
+      predict_time: 2.0  # moving objects (safety.movers) are predicted at their velocity for up to this long [s] (>= 0): th...
 
 safety_controller:
   ros__parameters:

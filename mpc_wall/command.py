@@ -8,11 +8,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mpc_wall.models.lidar import Scan
 from mpc_wall.perception import FrontWall, WallEstimate
+
+if TYPE_CHECKING:  # the tracker's module imports scipy; the commands need only its type
+    from mpc_wall.safety.movers import Motion
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
            "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc", "reverse")
@@ -52,10 +56,12 @@ class DriveCommand:
 
 @dataclass(frozen=True)
 class Percept:
-    """What the controllers see of one scan."""
+    """What the controllers see of one scan (motion: the velocities of its returns, safety.movers; None = all
+    static)."""
 
     scan: Scan
     wall: WallEstimate
     front: FrontWall
     stamp: float
     speed: float
+    motion: Motion | None = None

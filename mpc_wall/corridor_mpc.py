@@ -89,7 +89,7 @@ from __future__ import annotations
 import bisect
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg
@@ -188,9 +188,13 @@ class Corridor:
 
 
 def safe_corridor(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
-                  body: Footprint, halfplanes: int, reach: float, clearance: float) -> Corridor:
+                  body: Footprint, halfplanes: int, reach: float, clearance: float, first: int | None = None
+                  ) -> Corridor:
     """The safe corridor of the module docstring: up to `halfplanes` half-planes per pose (K,) separating the
-    body from the points (P,) within `reach` [m] of it, each kept `clearance` [m] from the body."""
+    body from the points (P,) -- or (K, P), each pose its own (moving objects predicted) -- within `reach` [m] of
+    it, each kept `clearance` [m] from the body. `first`: the points [:first] (the scan's) are taken before the
+    others (the predicted ones), nearest first within each group, so a prediction never takes a half-plane from
+    what is there now."""
     K, M = x.shape[0], halfplanes
     ax = np.zeros((K, M))
     ay = np.zeros((K, M))
@@ -198,9 +202,10 @@ def safe_corridor(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, 
     cu = np.zeros((K, M))
     cw = np.zeros((K, M))
     used = np.zeros((K, M), dtype=bool)
-    if qx.shape[0] == 0 or K == 0:
+    if qx.shape[-1] == 0 or K == 0:
         return Corridor(ax, ay, b, cu, cw, used)
     dist, bx, by = body.nearest(qx, qy, x, y, theta)
+    qx, qy = np.broadcast_to(qx, dist.shape), np.broadcast_to(qy, dist.shape)
     active = dist <= reach
     corners = body.corners
     c, s = np.cos(theta), np.sin(theta)
@@ -208,15 +213,19 @@ def safe_corridor(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, 
     mu = 0.5 * (body.x_min + body.x_max)
     zx, zy = x + c * mu, y + s * mu
     rows = np.arange(K)
+    rank = None
+    if first is not None and first < dist.shape[1]:
+        rank = np.zeros(dist.shape[1])
+        rank[first:] = 1e6  # [m] after every point of the scan
     for j in range(M):
         if not active.any():
             break
-        dm = np.where(active, dist, np.inf)
+        dm = np.where(active, dist if rank is None else dist + rank, np.inf)
         i = np.argmin(dm, axis=1)
         ok = np.isfinite(dm[rows, i])
         if not ok.any():
             break
-        ox, oy = qx[i], qy[i]
+        ox, oy = qx[rows, i], qy[rows, i]
         nx, ny = bx[rows, i] - ox, by[rows, i] - oy
         nl = np.hypot(nx, ny)
         touch = nl < _TOUCH
@@ -233,7 +242,7 @@ def safe_corridor(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, 
         cu[ok, j], cw[ok, j] = corners[jc, 0][ok], corners[jc, 1][ok]
         used[ok, j] = True
         # drop the points on the far side of this half-plane (and the point itself)
-        beyond = nx[:, None] * (qx[None, :] - ox[:, None]) + ny[:, None] * (qy[None, :] - oy[:, None]) <= 1e-9
+        beyond = nx[:, None] * (qx - ox[:, None]) + ny[:, None] * (qy - oy[:, None]) <= 1e-9
         active &= ~(beyond & ok[:, None])
     return Corridor(ax, ay, b, cu, cw, used)
 
@@ -307,7 +316,8 @@ def lateral_riccati(lin, cfg: FollowerConfig, dt: float) -> np.ndarray | None:
 @dataclass(frozen=True)
 class Reference:
     """What one solve tracks, in the rear-axle frame: the path (xy (n, 2) [m], s (n,) [m], phi (n-1,) [rad]
-    unwrapped segment angles, v_max (n,) [m/s]) and the scan points (qx, qy) (P,) [m]."""
+    unwrapped segment angles, v_max (n,) [m/s]), the scan points (qx, qy) (P,) [m] and, of them, the moving
+    objects' points (mx, my) (P_m,) [m] with their velocities (mvx, mvy) [m/s] (safety.movers)."""
 
     xy: np.ndarray
     s: np.ndarray
@@ -315,6 +325,10 @@ class Reference:
     v_max: np.ndarray
     qx: np.ndarray
     qy: np.ndarray
+    mx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    my: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mvx: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    mvy: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -346,6 +360,7 @@ class CorridorQP:
         self.arc_margin = cfg.safety.release_margin + cc.arc_margin
         self.zone_w = 0.5 * veh.width + cfg.safety.lateral_margin
         self.decel = min(m.max_decel, veh.max_decel)
+        self.predict_time = cc.predict_time
         self.backend: QPBackend = backend if backend is not None else make_backend(m.solver)
         self._build_pattern()
         self._build_cost()
@@ -480,10 +495,10 @@ class CorridorQP:
         reach = veh.front_overhang + cfg.safety.stopping.distance(cfg.velocity) + self.arc_margin + self.zone_w
         qx, qy = _near(ref.qx, ref.qy, S[:, IX], S[:, IY], reach)
         floor = S[0, IV] - self.decel * self.times[1:]
-        if qx.shape[0]:
+        if qx.shape[0] or ref.mx.shape[0]:
             # the monitor's zone covers the arcs between the wheels' angle and the command: at stage k those of
             # the steering at stages k - 1 and k
-            c_arc = self._arc_clearance(qx, qy, S, 0.0)
+            c_arc = self._arc_clearance(qx, qy, S, 0.0, ref)
             fin = np.isfinite(c_arc)
             if fin.any():
                 v_arc = np.full(n, math.inf)
@@ -496,25 +511,43 @@ class CorridorQP:
                     # steering on that side (else its speed bound, the guess's, would not hold for it); only the
                     # limited stages are probed
                     for sign, box in ((1.0, hi_d), (-1.0, lo_d)):
-                        c_turned = self._arc_clearance(qx, qy, S, sign * ARC_PROBE, idx + 1)
+                        c_turned = self._arc_clearance(qx, qy, S, sign * ARC_PROBE, ref, idx + 1)
                         worse = idx[c_turned < c_arc[idx] - ARC_PROBE_TOL]
                         box[worse] = S[worse + 1, IDL]
                     np.clip(hi_d, -dmax, dmax, out=hi_d)
                     np.clip(lo_d, -dmax, hi_d, out=lo_d)
         return np.maximum(np.maximum(v, floor), 0.0), lo_d, hi_d
 
-    def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float,
+    def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float, ref: Reference,
                        stages: np.ndarray | None = None) -> np.ndarray:
         """c_k [m] for the stages k (default 1..N): the monitor's front-zone clearance at the guess's stage-k pose
         on the arcs of the steering at stages k - 1 and k, each turned by `turn` [rad] (inf: nothing in the
-        zones)."""
+        zones), of the points (qx, qy) and the moving objects' at stage k (stage_points)."""
         veh = self.cfg.vehicle
         k = np.arange(1, self.n + 1) if stages is None else stages
         m = k.shape[0]
         kap = np.tan(np.concatenate((S[k, IDL], S[k - 1, IDL])) + turn) / veh.wheelbase
+        qx, qy = self.stage_points(ref, qx, qy, k)
+        if qx.ndim == 2:
+            qx, qy = np.concatenate((qx, qx)), np.concatenate((qy, qy))
         c2 = swept_clearances(qx, qy, np.tile(S[k, IX], 2), np.tile(S[k, IY], 2),
                               np.tile(S[k, ITH], 2), kap, veh.front_overhang, self.zone_w)
         return np.minimum(c2[:m], c2[m:])
+
+    def stage_points(self, ref: Reference, qx: np.ndarray, qy: np.ndarray, stages: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The points stage k (of `stages`, 1..N) keeps clear of: the scan's (qx, qy) (P,) -- moving objects where
+        they are now -- and the moving objects' where they will be then, at their velocity for
+        t = min(delay + t_k, predict_time) [s] -> (P,) arrays when nothing moves, else (len(stages), P + P_m). A
+        prediction only adds points (a wrong velocity costs room, never clearance from what is there now)."""
+        if ref.mx.shape[0] == 0 or self.predict_time <= 0.0:
+            return qx, qy
+        t = np.minimum(self.cfg.mpc.delay + self.times[stages], self.predict_time)[:, None]
+        m = stages.shape[0]
+        px = ref.mx[None, :] + ref.mvx[None, :] * t
+        py = ref.my[None, :] + ref.mvy[None, :] * t
+        return (np.concatenate((np.broadcast_to(qx, (m, qx.shape[0])), px), axis=1),
+                np.concatenate((np.broadcast_to(qy, (m, qy.shape[0])), py), axis=1))
 
     def assemble(self, x0: np.ndarray, S: np.ndarray, Anz: np.ndarray, Bnz: np.ndarray, C: np.ndarray,
                  ref: Reference):
@@ -546,7 +579,10 @@ class CorridorQP:
         lo[L.r_out:L.r_hp] = hi[L.r_out:L.r_hp] = nx * x + ny * y + gth * th - e
         # the safe corridor at the guess's stages 1..N
         qx, qy = _near(ref.qx, ref.qy, x[1:], y[1:], cc.reach + self._half_diagonal)
-        cor = safe_corridor(qx, qy, x[1:], y[1:], th[1:], self.body, L.m, cc.reach, self.clearance)
+        first = qx.shape[0]
+        qx, qy = self.stage_points(ref, qx, qy, np.arange(1, n + 1))
+        cor = safe_corridor(qx, qy, x[1:], y[1:], th[1:], self.body, L.m, cc.reach, self.clearance,
+                            first if qx.ndim == 2 else None)
         c1, s1 = ct[1:, None], st[1:, None]
         # support corner world position and d/dtheta
         wx = c1 * cor.cu - s1 * cor.cw
@@ -719,7 +755,11 @@ class CorridorMPC:
         phi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
         scan = p.scan
         qx, qy = scan.x + veh.lidar_x, scan.y + veh.lidar_y
-        return Reference(xy, path.s, phi, path.v_max, qx, qy)
+        mo = p.motion
+        if mo is None or not mo.any or mo.moving.shape != qx.shape or self.cfg.corridor.predict_time <= 0.0:
+            return Reference(xy, path.s, phi, path.v_max, qx, qy)
+        k = mo.moving
+        return Reference(xy, path.s, phi, path.v_max, qx, qy, qx[k], qy[k], mo.vx[k], mo.vy[k])
 
     def _pursuit_guess(self, x0: np.ndarray, ref: Reference) -> np.ndarray:
         """Inputs (N, 2) of the pure-pursuit rollout on the path from x0 (steering rate and acceleration

@@ -36,6 +36,7 @@ from mpc_wall.models.lidar import ScanError, parse_scan
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
 from mpc_wall.reference import reference_path
+from mpc_wall.safety.movers import MovingObjects
 from mpc_wall.safety.rear import RearMemory
 
 #: [s] the scan period assumed by the speed estimate when the stamps do not give one (a 40 Hz LiDAR)
@@ -76,9 +77,11 @@ class WallFollower:
         self._last_steering = 0.0
         self._arc_wait = ArcWait()  # the supervisor's wait for an obstacle (every law's answer)
         self._rear = RearMemory(config.vehicle)  # what the LiDAR no longer sees behind the car (the back-up)
+        self._movers = MovingObjects()  # the velocities of moving objects (the corridor MPC predicts them)
         self._prev_wall: WallEstimate | None = None
         self._prev_stamp = math.nan
         self._v_est = 0.0          # speed estimate [m/s], signed (backwards < 0); a car starts at rest
+        self._speed_measured = False  # whether the last step's speed was measured (odometry) or estimated
         self._v_cmd = 0.0          # the last commanded (or applied) speed [m/s], signed
         self._speed_stamp = math.nan
 
@@ -140,6 +143,7 @@ class WallFollower:
             law = None
         if config.vehicle != old.vehicle:
             self._rear = RearMemory(config.vehicle)  # its geometry (LiDAR position, overhangs) changed: start afresh
+            self._movers.reset()  # its stored scans are in the old LiDAR position's frame
         self.config = config
         self._mpc = law
 
@@ -148,6 +152,7 @@ class WallFollower:
         self._last_steering = 0.0
         self._arc_wait.clear()
         self._rear.clear()
+        self._movers.reset()
         self._prev_wall = None
         self._prev_stamp = math.nan
         self._v_est = 0.0
@@ -196,15 +201,22 @@ class WallFollower:
                               range_min=range_min, range_max=min(rmax, cfg.perception.range_max))
         except ScanError:
             self._rear.clear()  # no evidence of the motion in between
+            self._movers.reset()
             return self._stopped("invalid_scan", t)
         self._advance_rear(scan, t, v_signed, dt_speed, float(angle_min), float(angle_increment))
         if scan.n_valid == 0:
+            self._movers.reset()  # the next scan's motion would span this one: no evidence of it
             return self._stopped("no_returns", t)
         wall = fit_side_wall(scan, cfg.side, cfg.desired_distance, cfg.perception, prior=self._wall_prior(t, v_signed))
         self._prev_wall = wall if wall.valid else None
         self._prev_stamp = t
         front = detect_front_wall(scan, cfg.perception)
-        percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v)
+        motion = None
+        if self._predicts():
+            motion = self._track_movers(scan, t, v_signed, dt_speed, float(angle_min), float(angle_increment))
+        else:
+            self._movers.reset()  # a law that does not predict: a later one starts afresh
+        percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v, motion=motion)
         if self._mpc is not None:
             cmd = self._mpc.command(percept)
         elif cfg.controller == "pp":
@@ -280,6 +292,7 @@ class WallFollower:
             measured = float(speed) if speed is not None and not isinstance(speed, bool) else math.nan
         except (TypeError, ValueError):
             measured = math.nan
+        self._speed_measured = math.isfinite(measured)
         if math.isfinite(measured):
             self._v_est = min(max(measured, -veh.max_speed), veh.max_speed)
         else:
@@ -299,6 +312,21 @@ class WallFollower:
         kappa = math.tan(self._last_steering) / veh.wheelbase
         self._rear.advance(t, speed * dt, kappa, min(angle_min, a_end), max(angle_min, a_end))
         self._rear.remember(*scan.rear_axle_points(veh.lidar_x, veh.lidar_y))
+
+    def _predicts(self) -> bool:
+        """Whether the law uses the objects' motion (the corridor MPC with CorridorConfig.predict_time > 0)."""
+        return self._mpc is not None and self.config.corridor.predict_time > 0.0
+
+    def _track_movers(self, scan, t: float, speed: float, dt: float, angle_min: float, inc: float):
+        """The velocities of this scan's returns (safety.movers), the car's motion since the last scan taken out
+        as the memory behind the car takes it (speed [m/s] signed, for dt [s], on the arc of the last steering);
+        the field of view from the first to the last beam."""
+        veh = self.config.vehicle
+        kappa = math.tan(self._last_steering) / veh.wheelbase
+        x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
+        a_end = angle_min + (scan.n_beams - 1) * inc
+        return self._movers.update(t, speed * dt, kappa, x, y, scan.ranges, scan.angles, (angle_min, a_end),
+                                   measured=self._speed_measured, increment=inc)
 
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
         self._v_cmd = 0.0

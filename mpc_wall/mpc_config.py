@@ -184,6 +184,8 @@ class CorridorConfig:
             scan) or "shifted" (the previous plan's inputs shifted, real-time iteration; pursuit without one).
         w_heading: (heading - the path's tangent angle, unwrapped along the path)^2 [1/(rad^2 s)] (>= 0).
         w_steering_rate: steering rate^2 [s/rad^2] (> 0: the Riccati terminal cost needs it).
+        predict_time: moving objects (safety.movers) are predicted at their velocity for up to this long [s]
+            (>= 0): their points are also constraints where they will be at each stage (0 = not predicted).
     """
 
     halfplanes: int = 4
@@ -194,6 +196,7 @@ class CorridorConfig:
     guess: str = "pursuit"
     w_heading: float = 3.0
     w_steering_rate: float = 0.5
+    predict_time: float = 2.0
 
     def __post_init__(self) -> None:
         if self.guess not in ("pursuit", "shifted"):
@@ -201,6 +204,6 @@ class CorridorConfig:
         if isinstance(self.halfplanes, bool) or not isinstance(self.halfplanes, int) or self.halfplanes < 1:
             raise ValueError(f"CorridorConfig.halfplanes must be an int >= 1, got {self.halfplanes!r}")
         require_number("CorridorConfig", "reach", self.reach, minimum=0.0, strict=True)
-        for name in ("margin", "arc_margin", "w_progress", "w_heading"):
+        for name in ("margin", "arc_margin", "w_progress", "w_heading", "predict_time"):
             require_number("CorridorConfig", name, getattr(self, name), minimum=0.0)
         require_number("CorridorConfig", "w_steering_rate", self.w_steering_rate, minimum=0.0, strict=True)

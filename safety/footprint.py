@@ -67,16 +67,23 @@ class Footprint:
 
     def nearest(self, qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Distances [m] of points q (P,) to the body at poses (K,) and the nearest body points, in the world
-        frame of the poses -> (dist (K, P), bx (K, P), by (K, P)); 0 and the point itself inside."""
+        """Distances [m] of points q (P,) -- or (K, P): each pose its own points -- to the body at poses (K,) and
+        the nearest body points, in the world frame of the poses -> (dist (K, P), bx (K, P), by (K, P)); 0 and
+        the point itself inside."""
         x, y, th = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (x, y, theta))
         c, s = np.cos(th), np.sin(th)
-        dx, dy = np.asarray(qx, dtype=float)[None, :] - x, np.asarray(qy, dtype=float)[None, :] - y
+        dx, dy = _per_pose(qx) - x, _per_pose(qy) - y
         u, w = c * dx + s * dy, -s * dx + c * dy
         cu = np.clip(u, self.x_min, self.x_max)
         cw = np.clip(w, -self.half_width, self.half_width)
         dist = np.hypot(u - cu, w - cw)
         return dist, x + c * cu - s * cw, y + s * cu + c * cw
+
+
+def _per_pose(q: np.ndarray) -> np.ndarray:
+    """Points (P,) shared by every pose -> (1, P); (K, P), one row per pose, as they are."""
+    q = np.asarray(q, dtype=float)
+    return q[None, :] if q.ndim == 1 else q
 
 
 #: below this path curvature [1/m] the zone is the straight rectangle
@@ -109,12 +116,12 @@ def front_clearance(x: np.ndarray, y: np.ndarray, curvature: float, bumper: floa
 
 def swept_clearances(qx: np.ndarray, qy: np.ndarray, x: np.ndarray, y: np.ndarray, theta: np.ndarray,
                      curvature: np.ndarray, bumper: float, zone_w: float) -> np.ndarray:
-    """front_clearance of the points q (P,) (a common frame) for the car at K poses (x, y, theta) on arcs of
-    the given curvatures [1/m], vectorised -> (K,) [m] (inf where nothing is in a zone); equal to K calls
-    of front_clearance on the points moved into each pose's rear-axle frame."""
+    """front_clearance of the points q (P,) (a common frame; or (K, P): each pose its own points) for the car at K
+    poses (x, y, theta) on arcs of the given curvatures [1/m], vectorised -> (K,) [m] (inf where nothing is in a
+    zone); equal to K calls of front_clearance on the points moved into each pose's rear-axle frame."""
     x, y, th, kap = (np.asarray(a, dtype=float).reshape(-1, 1) for a in (x, y, theta, curvature))
     c, s = np.cos(th), np.sin(th)
-    dx, dy = np.asarray(qx, dtype=float)[None, :] - x, np.asarray(qy, dtype=float)[None, :] - y
+    dx, dy = _per_pose(qx) - x, _per_pose(qy) - y
     u, w = c * dx + s * dy, -s * dx + c * dy
     out = np.full(x.shape[0], math.inf)
     if u.shape[1] == 0:

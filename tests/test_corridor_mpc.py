@@ -4,6 +4,7 @@ against an LQR oracle, the supervisor's fallback chain, and closed loops that mu
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -105,7 +106,8 @@ def test_path_projection_unwraps_the_heading_over_a_full_turn():
 
 def test_corridor_config_validates():
     for bad in (dict(halfplanes=0), dict(reach=0.0), dict(margin=-0.1), dict(guess="straight"),
-                dict(halfplanes=True)):
+                dict(halfplanes=True), dict(predict_time=-0.5), dict(predict_time=math.inf),
+                dict(predict_time="1")):
         with pytest.raises(ValueError, match="CorridorConfig"):
             CorridorConfig(**bad)
 
@@ -511,3 +513,209 @@ def test_the_terminal_cost_is_the_lqr_cost_to_go_of_the_lateral_dynamics():
             break
         P = P_new
     np.testing.assert_allclose(P_T, P, rtol=1e-4, atol=1e-8)
+
+
+# -- moving objects (safety.movers) in the corridor -----------------------------------------------------------
+def test_a_corridor_of_points_per_pose_is_the_corridor_of_each_pose_alone():
+    fp = Footprint.of(VehicleParams())
+    rng = np.random.default_rng(7)
+    k, p = 12, 80
+    x, y, th = rng.uniform(-0.5, 0.5, k), rng.uniform(-0.3, 0.3, k), rng.uniform(-0.6, 0.6, k)
+    qx, qy = rng.uniform(-1.5, 2.0, (k, p)), rng.uniform(-1.2, 1.2, (k, p))
+    together = safe_corridor(qx, qy, x, y, th, fp, 4, 1.0, 0.07)
+    for i in range(k):
+        alone = safe_corridor(qx[i], qy[i], x[i:i + 1], y[i:i + 1], th[i:i + 1], fp, 4, 1.0, 0.07)
+        for name in ("ax", "ay", "b", "cu", "cw", "used"):
+            np.testing.assert_array_equal(getattr(together, name)[i], getattr(alone, name)[0])
+    # and the points shared by every pose are the (P,) call's
+    shared = safe_corridor(qx[0], qy[0], x, y, th, fp, 4, 1.0, 0.07)
+    tiled = safe_corridor(np.tile(qx[0], (k, 1)), np.tile(qy[0], (k, 1)), x, y, th, fp, 4, 1.0, 0.07)
+    for name in ("ax", "ay", "b", "cu", "cw", "used"):
+        np.testing.assert_array_equal(getattr(shared, name), getattr(tiled, name))
+
+
+def test_stage_points_add_the_movers_where_they_will_be():
+    from mpc_wall.corridor_mpc import Reference
+
+    cfg = _cfg(velocity=2.0, corridor=CorridorConfig(predict_time=0.8))
+    qp = CorridorMPC(cfg).qp
+    qx, qy = np.array([1.0, 2.0, 2.1]), np.array([-0.5, 0.3, 0.3])
+    path = (np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([0.0, 10.0]), np.array([0.0]), np.array([2.0, 2.0]))
+    still = Reference(*path, qx, qy)
+    stages = np.arange(1, qp.n + 1)
+    sx, sy = qp.stage_points(still, qx, qy, stages)
+    assert sx is qx and sy is qy  # nothing moves: the scan's points, shared by every stage
+    ref = Reference(*path, qx, qy, qx[1:], qy[1:], np.array([0.0, 0.0]), np.array([-1.0, -1.0]))
+    sx, sy = qp.stage_points(ref, qx, qy, stages)
+    assert sx.shape == sy.shape == (qp.n, 5)
+    np.testing.assert_array_equal(sx[:, :3], np.tile(qx, (qp.n, 1)))  # what is there now stays
+    np.testing.assert_array_equal(sy[:, :3], np.tile(qy, (qp.n, 1)))
+    t = np.minimum(cfg.mpc.delay + qp.times[1:], 0.8)
+    np.testing.assert_allclose(sy[:, 3], 0.3 - t)
+    np.testing.assert_allclose(sx[:, 3:], np.tile(qx[1:], (qp.n, 1)))
+    assert t[-1] == 0.8  # held where it is predicted at predict_time
+    off = CorridorMPC(_cfg(velocity=2.0, corridor=CorridorConfig(predict_time=0.0))).qp
+    assert off.stage_points(ref, qx, qy, stages)[0] is qx
+
+
+def _walker_run(predict_time: float, walk=(-1.0, 0.0), start=(4.0, -0.1), duration: float = 0.6):
+    """A car at 1.5 m/s following a wall on its left at 0.7 m; a 0.4 m box walks from `start` [m] (world frame,
+    the car starts at the origin heading along x) at `walk` [m/s] (default: in the car's lane, towards it). The car drives the commands (a kinematic bicycle, the
+    speed and steering taken at once); returns (the last command, the box's centre (x, y) [m] in the car's
+    frame at the last scan, the follower's configuration)."""
+    from mpc_wall.safety.rear import arc_motion
+    from tests.scans import beam_angles, box_segments, segments_scan
+
+    cfg = _cfg(velocity=1.5, desired_distance=0.7, side=1, corridor=CorridorConfig(predict_time=predict_time))
+    veh = cfg.vehicle
+    f = WallFollower(cfg)
+    angles, a0, inc = beam_angles(1081)
+    wall = np.array([[-5.0, 0.7 + 0.0, 40.0, 0.7]])
+    start = np.asarray(start, dtype=float)
+    pose = np.zeros(3)
+    v, cmd, t, dt = 1.5, None, 0.0, 0.025
+    while t <= duration + 1e-9:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        box = start + np.asarray(walk) * t
+        r = segments_scan(angles, np.concatenate((wall, box_segments(box[0], box[1], 0.4))),
+                          (pose[0] + c * veh.lidar_x, pose[1] + s * veh.lidar_x, pose[2]))
+        cmd = f.step(r, a0, inc, stamp=t, speed=v)
+        rel = (c * (box[0] - pose[0]) + s * (box[1] - pose[1]), -s * (box[0] - pose[0]) + c * (box[1] - pose[1]))
+        v = cmd.speed
+        dx, dy, dpsi = arc_motion(v * dt, math.tan(cmd.steering_angle) / veh.wheelbase)
+        pose = np.array([pose[0] + c * dx - s * dy, pose[1] + s * dx + c * dy, pose[2] + dpsi])
+        t += dt
+    return cmd, np.array(rel), cfg, walk
+
+
+def _nearest_to_walker(cmd, rel, cfg, walk, horizon: float = 2.0):
+    """The least distance [m] over the plan's stages of the body (the plan's poses) to the walking box (its
+    centre, corners and mid-sides) where it will be then, up to `horizon` [s] (its velocity in the car's frame
+    is walk's: the car drives straight)."""
+    fp = Footprint.of(cfg.vehicle)
+    plan = cmd.predicted_path
+    times = CorridorMPC(cfg).qp.times
+    heading = np.concatenate(([0.0], np.arctan2(np.diff(plan[:, 1]), np.diff(plan[:, 0]))))
+    g = np.array([-0.2, 0.0, 0.2])
+    ox, oy = (a.ravel() for a in np.meshgrid(g, g))
+    best = math.inf
+    for k in range(1, plan.shape[0]):
+        cx, cy = rel + np.asarray(walk) * min(times[k] + cfg.mpc.delay, horizon)
+        d, _, _ = fp.nearest(cx + ox, cy + oy, plan[k:k + 1, 0], plan[k:k + 1, 1], heading[k:k + 1])
+        best = min(best, float(d.min()))
+    return best
+
+
+@pytest.mark.parametrize("duration", [0.4, 0.6])
+def test_the_plan_keeps_clear_of_where_a_walker_will_be(duration):
+    # a person walking down the car's lane towards it: with the prediction the plan keeps its body >= 0.3 m from
+    # where they will be at every stage; without it, the plan of the same scene drives through that place (the
+    # car sees the person only where they stand)
+    with_it = _walker_run(2.0, duration=duration)
+    without = _walker_run(0.0, duration=duration)
+    assert with_it[0].source == "mpc" and without[0].source == "mpc"
+    assert _nearest_to_walker(*with_it) >= 0.3
+    assert _nearest_to_walker(*without) < 0.05
+
+
+def test_only_the_corridor_mpc_tracks_movers_and_a_bad_scan_forgets_them():
+    from tests.scans import beam_angles, box_segments, segments_scan
+
+    angles, a0, inc = beam_angles(1081)
+    seen = {}
+    for controller, pt in (("mpc", 2.0), ("mpc", 0.0), ("pp", 2.0), ("pd", 2.0)):
+        cfg = FollowerConfig(controller=controller, mpc=GENEROUS, corridor=CorridorConfig(predict_time=pt),
+                             side=1, desired_distance=0.7, velocity=1.0)
+        f = WallFollower(cfg)
+        got = []
+        orig = f._mpc.command if f._mpc is not None else None
+        if orig is not None:
+            def spy(p, orig=orig, got=got):
+                got.append(p.motion)
+                return orig(p)
+            f._mpc.command = spy
+        for k in range(16):
+            t = 0.025 * k
+            r = segments_scan(angles, np.concatenate((np.array([[-5.0, 0.7, 40.0, 0.7]]),
+                                                      box_segments(3.0 - 1.0 * t, -0.1, 0.4))), (0.27, 0.0, 0.0))
+            f.step(r, a0, inc, stamp=t, speed=0.0)
+        seen[(controller, pt)] = (got, f._movers.tracks)
+    got, tracks = seen[("mpc", 2.0)]
+    assert got[-1] is not None and got[-1].any and tracks >= 1
+    assert all(m is None for m in seen[("mpc", 0.0)][0])
+    assert seen[("pp", 2.0)][1] == 0 and seen[("pd", 2.0)][1] == 0  # no tracker work for the other laws
+    # a malformed scan starts the tracker again
+    cfg = FollowerConfig(controller="mpc", mpc=GENEROUS, side=1, desired_distance=0.7, velocity=1.0)
+    f = WallFollower(cfg)
+    for k in range(5):
+        f.step(segments_scan(angles, np.array([[-5.0, 0.7, 40.0, 0.7]]) if k < 4 else box_segments(2.0, 0.0, 0.4),
+                             (0.27, 0.0, 0.0)), a0, inc, stamp=0.025 * k, speed=0.0)
+    assert f._movers.tracks >= 1
+    f.step([1.0, math.nan], a0, inc, stamp=0.15, angle_max=a0 + 5 * inc, speed=0.0)
+    assert f._movers.tracks == 0
+
+
+def test_a_scan_without_returns_and_a_new_vehicle_start_the_tracker_again():
+    from mpc_wall.models import f1tenth
+    from tests.scans import beam_angles, box_segments, segments_scan
+
+    angles, a0, inc = beam_angles(1081)
+    cfg = FollowerConfig(controller="mpc", mpc=GENEROUS, side=1, desired_distance=0.7, velocity=1.0)
+
+    def walked(f, k0=0):
+        for k in range(k0, k0 + 16):
+            t = 0.025 * k
+            r = segments_scan(angles, np.concatenate((np.array([[-5.0, 0.7, 40.0, 0.7]]),
+                                                      box_segments(3.0 - t, -0.3, 0.4))), (0.27, 0.0, 0.0))
+            f.step(r, a0, inc, stamp=t, speed=0.0)
+        return f._movers.tracks
+
+    f = WallFollower(cfg)
+    assert walked(f) >= 1
+    f.step(np.full(1081, math.inf), a0, inc, stamp=0.4, speed=0.0)  # no returns: the car's motion is unseen
+    assert f._movers.tracks == 0
+    assert walked(f, 17) >= 1
+    f.reconfigure(replace(cfg, vehicle=f1tenth()))  # its LiDAR sits elsewhere: the stored scans are stale
+    assert f._movers.tracks == 0
+    assert walked(f, 34) >= 1
+    f.reconfigure(replace(cfg, vehicle=f1tenth(), velocity=1.3))  # other settings keep what is tracked
+    assert f._movers.tracks >= 1
+
+
+def test_nothing_moving_plans_exactly_as_without_the_prediction():
+    # a static scene with boxes beside the path: the tracker runs and finds nothing that moves, so every command
+    # equals the one of a follower that does not predict (the prediction costs nothing in a still world)
+    from mpc_wall.safety.rear import arc_motion
+    from tests.scans import beam_angles, box_segments, segments_scan
+
+    angles, a0, inc = beam_angles(1081)
+    world = np.concatenate((np.array([[-5.0, 0.7, 40.0, 0.7]]), box_segments(2.5, -0.5, 0.4),
+                            box_segments(4.0, 0.45, 0.3)))
+    cmds = []
+    for pt in (2.0, 0.0):
+        f = WallFollower(FollowerConfig(controller="mpc", mpc=GENEROUS, side=1, desired_distance=0.7,
+                                        velocity=1.5, corridor=CorridorConfig(predict_time=pt)))
+        pose, v, out = np.zeros(3), 1.0, []
+        for k in range(40):
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            r = segments_scan(angles, world, (pose[0] + 0.27 * c, pose[1] + 0.27 * s, pose[2]))
+            cmd = f.step(r, a0, inc, stamp=0.025 * k, speed=v)
+            out.append((cmd.steering_angle, cmd.speed, cmd.source))
+            v = cmd.speed
+            dx, dy, dpsi = arc_motion(v * 0.025, math.tan(cmd.steering_angle) / 0.325)
+            pose = np.array([pose[0] + c * dx - s * dy, pose[1] + s * dx + c * dy, pose[2] + dpsi])
+        cmds.append(out)
+    assert cmds[0] == cmds[1]
+
+
+def test_the_scans_points_take_the_corridors_half_planes_before_the_predicted_ones():
+    fp = Footprint.of(VehicleParams())
+    # one half-plane per pose: a wall point 0.4 m to the left, a predicted point 0.2 m to the right
+    qx, qy = np.array([[0.1, 0.1]]), np.array([[0.4, -0.2]])
+    one = (np.array([0.0]), np.array([0.0]), np.array([0.0]), fp, 1, 1.0, 0.07)
+    nearest = safe_corridor(qx, qy, *one)
+    assert nearest.ay[0, 0] == pytest.approx(1.0)  # nearest first: the predicted point (its normal points left)
+    ranked = safe_corridor(qx, qy, *one, first=1)
+    assert ranked.ay[0, 0] == pytest.approx(-1.0)  # the scan's point first: the wall keeps its half-plane
+    two = safe_corridor(qx, qy, np.array([0.0]), np.array([0.0]), np.array([0.0]), fp, 2, 1.0, 0.07, first=1)
+    assert two.used[0].all()  # a free slot still takes the prediction
