@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -203,11 +204,17 @@ def test_a_stop_at_speed_brakes_on_the_arc_it_can_stop_short_on_over_dds(start_n
         return m
 
     def run(motor: tuple[float, float] | None, n: int, measured: float | None = None) -> list[bool]:
-        """n scans; motor None: the mux's output is the node's own last stop (its echo), the autonomy at full lock."""
+        """n scans; motor None: the mux's output is the node's own last stop (its echo), the autonomy at full lock.
+        In lock step: each scan's verdict is awaited before the next motor command goes out (at the 0.04 s
+        cadence), so the node's wheel estimate has followed the motors' full lock for one step, not for as many
+        as a busy machine's DDS delivers before the node judges a scan (the wheels then reached full lock before
+        the first stop: a flake)."""
         stop.clear()
         for _ in range(n):
             echo = motor is None
             m = (0.0, safety[-1].drive.steering_angle if safety else 0.0) if echo else motor
+            seen = len(stop)
+            t0 = time.monotonic()
             motors.publish(cmd(*m))
             autonomy.publish(cmd(3.0, full if echo or m[1] != 0.0 else 0.0))
             if measured is not None:
@@ -215,7 +222,10 @@ def test_a_stop_at_speed_brakes_on_the_arc_it_can_stop_short_on_over_dds(start_n
                 o.twist.twist.linear.x = measured
                 odom.publish(o)
             scans.publish(scan(box))
-            probe.spin(0.04)
+            probe.spin_until(lambda seen=seen: len(stop) > seen, 2.0)
+            rest = 0.04 - (time.monotonic() - t0)
+            if rest > 0.0:
+                probe.spin(rest)
         return [m.data for m in stop]
 
     assert probe.spin_until(lambda: False in run((3.0, 0.0), 1), 30.0)  # straight at 3 m/s: beside the lane
