@@ -62,8 +62,8 @@ Per scan (`MovingObjects.update`):
    and its centroid's drift along a flat face, which the registration cannot see, must not count as motion).
 
 Everything else returns velocity 0 (static: the behaviour without this module). A gap in the scans (> MAX_GAP), a
-stamp that does not advance, or a motion that is not finite or larger than MAX_STEP starts again from this scan
-(no velocities until BASELINE has passed).
+scan without returns (the car's motion across it is not seen), a stamp that does not advance, or a motion that is
+not finite or larger than MAX_STEP starts again from this scan (no velocities until BASELINE has passed).
 
 Not modelled: objects that merge with a wall (within the link gap of it) move with it (not at all); an object
 that changes direction is predicted straight on; occlusion of one object by another. Without odometry, an error of
@@ -219,8 +219,8 @@ def _nearest_on(px: np.ndarray, py: np.ndarray, seg: np.ndarray) -> tuple[np.nda
 
 
 def _number(value: object) -> float:
-    """A float of any real number (numpy scalars included); NaN for anything else."""
-    if isinstance(value, bool) or value is None:
+    """A float of any real number (numpy scalars included); NaN for anything else (text included)."""
+    if isinstance(value, (bool, str, bytes)) or value is None:
         return math.nan
     try:
         return float(value)
@@ -358,7 +358,7 @@ class MovingObjects:
             self.reset()
             return Motion.still(0)
         n = x.shape[0]
-        if not (y.shape[0] == ranges.shape[0] == angles.shape[0] == n) or not (
+        if n == 0 or not (y.shape[0] == ranges.shape[0] == angles.shape[0] == n) or not (
                 np.all(np.isfinite(x)) and np.all(np.isfinite(y)) and np.all(np.isfinite(ranges))
                 and np.all(np.isfinite(angles))):
             self.reset()

@@ -72,7 +72,8 @@ def _clear_of(segments, pose, margin):
 @pytest.mark.parametrize("speed,curvature", [(2.0, 0.0), (3.5, 0.0), (1.5, 0.12), (1.5, -0.05), (0.0, 0.0)])
 def test_nothing_that_stands_moves(n_beams, speed, curvature):
     # a wall and boxes (people standing, a chair, a panel) that the car drives past: other faces come into
-    # view, occlusion edges slide along what is behind them; none of it is motion
+    # view, occlusion edges slide along what is behind them; none of it is motion (in this noise draw; over other
+    # draws and with dropouts a 100-beam LiDAR gives a standing object a velocity on ~0.1-0.5 % of scans)
     flagged = 0
     for _, pose, _, _, motion in drive(lambda t: STILL, speed, curvature, 2.0, n_beams=n_beams):
         assert _clear_of(STILL, pose, 0.3)
@@ -85,7 +86,7 @@ def test_nothing_that_stands_moves(n_beams, speed, curvature):
 def test_a_wrong_dead_reckoning_does_not_make_the_world_move(n_beams, told):
     # the car drives straight at 2 m/s; it is told it turns at 0.15-0.8 1/m (the wheels' angle lags the command
     # by 0.05-0.25 rad, or the tyres slip): registered on the scan, the car's turn is the true one and nothing
-    # that stands moves (on dead reckoning alone a box 3 m away would seem to move at 0.8 m/s at 0.4 1/m)
+    # that stands moves (on dead reckoning alone a box 3 m away would seem to move at 2.4 m/s at 0.4 1/m)
     flagged = 0
     for _, _, _, _, motion in drive(lambda t: STILL, 2.0, 0.0, 2.0, n_beams=n_beams, told=told):
         flagged += int(motion.moving.sum())
@@ -203,8 +204,12 @@ def _walking_tracker(n_scans: int = 16):
 ])
 def test_bad_input_is_static_and_starts_again(bad):
     tr, t, scan = _walking_tracker()
+    angles, _, _ = beam_angles(1081)
+    fov = (angles[0], angles[-1])
     x, y, r, a = scan(t)
-    args = dict(stamp=t, ds=0.0, curvature=0.0, x=x, y=y, ranges=r, angles=a)
+    twin, _, _ = _walking_tracker()
+    assert twin.update(t, 0.0, 0.0, x, y, r, a, fov).any  # the same scan, good: the box walks
+    args = dict(stamp=t, ds=0.0, curvature=0.0, x=x, y=y, ranges=r, angles=a, fov=fov)
     args.update(bad)
     m = tr.update(**args)
     assert isinstance(m, Motion) and not m.any
@@ -212,7 +217,16 @@ def test_bad_input_is_static_and_starts_again(bad):
     assert tr.tracks <= 1  # started again: at most this scan's own new track
     # and the next good scans are judged afresh: no velocity before a baseline of them has passed
     t2 = (args["stamp"] if isinstance(args["stamp"], float) and math.isfinite(args["stamp"]) else t) + PERIOD
-    assert not tr.update(t2, 0.0, 0.0, *scan(t2)).any
+    assert not tr.update(t2, 0.0, 0.0, *scan(t2), fov=fov).any
+    assert twin.update(t + PERIOD, 0.0, 0.0, *scan(t + PERIOD), fov=fov).any  # (the one that went on: it walks)
+
+
+def test_a_scan_without_returns_starts_again():
+    tr, t, scan = _walking_tracker()
+    angles, _, _ = beam_angles(1081)
+    m = tr.update(t, 0.0, 0.0, np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), (angles[0], angles[-1]))
+    assert m.vx.shape == (0,) and tr.tracks == 0  # the car's motion across it is not seen
+    assert not tr.update(t + PERIOD, 0.0, 0.0, *scan(t + PERIOD), fov=(angles[0], angles[-1])).any
 
 
 def test_numpy_scalars_are_numbers():
