@@ -24,41 +24,33 @@ from mpc_wall.sim.generalise import MAX_STANDSTILL, build_run, plan
 DEFAULT_RUNS = ("people-0043/kinematic/1", "stata-0054/kinematic/1", "track-0007/kinematic/1")
 
 
-def _timed(cls, name: str, sink: list[float]):
-    orig = getattr(cls, name)
-
-    def wrapper(self, *args, **kwargs):
-        t0 = time.perf_counter()
-        out = orig(self, *args, **kwargs)
-        sink.append(time.perf_counter() - t0)
-        return out
-
-    setattr(cls, name, wrapper)
-    return orig
-
-
 def measure(key: str, predict: bool) -> dict[str, float]:
     spec = {s.key: s for s in plan(80, 0, controllers=["mpc"])}[key]
     world, scenario, sim_config, fcfg = build_run(spec)
     if not predict:
         fcfg = replace(fcfg, corridor=replace(fcfg.corridor, predict_time=0.0))
     upd, step, flagged = [], [], []
-    orig_update = _timed(movers.MovingObjects, "update", upd)
-    orig_step = _timed(follower_module.WallFollower, "step", step)
-    orig_inner = movers.MovingObjects.update
+    orig_update, orig_step = movers.MovingObjects.update, follower_module.WallFollower.step
 
-    def counting(self, *args, **kwargs):
-        m = orig_inner(self, *args, **kwargs)
+    def timed_update(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        m = orig_update(self, *args, **kwargs)
+        upd.append(time.perf_counter() - t0)
         flagged.append(m.any)
         return m
 
-    movers.MovingObjects.update = counting
+    def timed_step(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        out = orig_step(self, *args, **kwargs)
+        step.append(time.perf_counter() - t0)
+        return out
+
+    movers.MovingObjects.update, follower_module.WallFollower.step = timed_update, timed_step
     try:
         log = run_episode(scenario, "mpc", sim_config, follower=follower_module.WallFollower(fcfg),
                           measured_speed=True, max_standstill=MAX_STANDSTILL)
     finally:
-        movers.MovingObjects.update = orig_update
-        follower_module.WallFollower.step = orig_step
+        movers.MovingObjects.update, follower_module.WallFollower.step = orig_update, orig_step
     ms = 1e3
     out = {"scans": len(step), "step_med": float(np.median(step)) * ms, "step_p99": float(np.percentile(step, 99)) * ms,
            "outcome_t": float(log.t[-1])}

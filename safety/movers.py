@@ -163,17 +163,19 @@ class Motion:
         return bool(self.moving.any())
 
 
+def _links(x: np.ndarray, y: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Whether each pair of consecutive returns is linked (step 1): within LINK_GAP + LINK_BEAMS r Delta -> (n-1,)."""
+    gap = np.hypot(np.diff(x), np.diff(y))
+    r = np.minimum(ranges[:-1], ranges[1:])
+    return gap <= LINK_GAP + LINK_BEAMS * r * np.abs(np.diff(angles))
+
+
 def clusters(x: np.ndarray, y: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> list[np.ndarray]:
     """Indices of the clusters of step 1 (module docstring), in beam order: consecutive returns (x, y) [m] at
     `ranges` [m] and beam `angles` [rad] linked within LINK_GAP + LINK_BEAMS r Delta."""
-    n = x.shape[0]
-    if n == 0:
+    if x.shape[0] == 0:
         return []
-    gap = np.hypot(np.diff(x), np.diff(y))
-    r = np.minimum(ranges[:-1], ranges[1:])
-    link = gap <= LINK_GAP + LINK_BEAMS * r * np.abs(np.diff(angles))
-    cuts = np.flatnonzero(~link) + 1
-    return np.split(np.arange(n), cuts)
+    return np.split(np.arange(x.shape[0]), np.flatnonzero(~_links(x, y, ranges, angles)) + 1)
 
 
 def _occluded(idx: np.ndarray, ranges: np.ndarray, angles: np.ndarray, spacing: float, lo: float, hi: float
@@ -231,8 +233,9 @@ def _number(value: object) -> float:
 def _register(px: np.ndarray, py: np.ndarray, seg: np.ndarray, dx: float, dy: float) -> tuple[float, float]:
     """The translation (dx, dy) [m] that brings the points p back onto the old surface `seg`, from the given
     start: REGISTER_STEPS rounds of matching each p - d to its nearest surface point q and taking d = the mean
-    p - q over the pairs closer than REGISTER_MATCH (a translation-only ICP, point to surface: a flat face that
-    slides along itself shows only its motion across itself)."""
+    p - q over the pairs closer than REGISTER_MATCH (a translation-only ICP, point to surface: along a flat face
+    only the face's ends pull, so the start's drift along it mostly stays; the acceptance test of step 4 judges
+    the result)."""
     for _ in range(REGISTER_STEPS):
         dist, qx, qy = _nearest_on(px - dx, py - dy, seg)
         close = dist <= REGISTER_MATCH
@@ -367,17 +370,15 @@ class MovingObjects:
         dt = t - self._stamp
         inc = abs(_number(increment))
         spacing = inc if inc > 0.0 else (float(np.median(np.abs(np.diff(angles)))) if n > 1 else 0.0)
-        lo, hi = (float(angles[0]), float(angles[-1])) if n else (0.0, 0.0)
+        lo, hi = float(angles[0]), float(angles[-1])
         try:
             f0, f1 = (_number(v) for v in fov) if fov is not None else (math.nan, math.nan)
         except (TypeError, ValueError):
             f0 = f1 = math.nan
         if math.isfinite(f0) and math.isfinite(f1):
             lo, hi = min(f0, f1), max(f0, f1)
-        parts = clusters(x, y, ranges, angles)
-        link = np.ones(max(n - 1, 0), dtype=bool)
-        for idx in parts[:-1]:
-            link[idx[-1]] = False
+        link = _links(x, y, ranges, angles)
+        parts = np.split(np.arange(n), np.flatnonzero(~link) + 1)
         objects, surface = [], np.ones(n, dtype=bool)
         for idx in parts:
             ext = math.hypot(np.ptp(x[idx]), np.ptp(y[idx]))
@@ -484,6 +485,9 @@ class MovingObjects:
         seg = seg[near]
         if seg.shape[0] == 0:
             return None
+        static = float(np.median(_nearest_on(X, Y, seg)[0]))
+        if static < EXPLAIN_FLOOR:  # on its old surface: no motion can pass step 4's test
+            return None
         # the displacement: registering the returns onto the old scan's surface, from the centroids' shift and
         # from standing still; the better fit of the two
         fits = []
@@ -495,5 +499,4 @@ class MovingObjects:
         u = (dx / el, dy / el)
         if not MIN_SPEED <= math.hypot(*u) <= MAX_SPEED or math.hypot(dx, dy) < SAMPLING * sampled:
             return None
-        static = float(np.median(_nearest_on(X, Y, seg)[0]))
         return u if EXPLAIN_RATIO * moved + EXPLAIN_FLOOR <= static else None
