@@ -316,8 +316,9 @@ def lateral_riccati(lin, cfg: FollowerConfig, dt: float) -> np.ndarray | None:
 @dataclass(frozen=True)
 class Reference:
     """What one solve tracks, in the rear-axle frame: the path (xy (n, 2) [m], s (n,) [m], phi (n-1,) [rad]
-    unwrapped segment angles, v_max (n,) [m/s]), the scan points (qx, qy) (P,) [m] and, of them, the moving
-    objects' points (mx, my) (P_m,) [m] with their velocities (mvx, mvy) [m/s] (safety.movers)."""
+    unwrapped segment angles, v_max (n,) [m/s]), the scan points (qx, qy) (P,) [m] and the moving objects' points
+    (mx, my) (P_m,) [m] with their velocities (mvx, mvy) [m/s] (safety.movers): the moving ones of the scan's, then
+    those predicted on out of sight (Motion.ghost_*: not scan points, so only their predicted places count)."""
 
     xy: np.ndarray
     s: np.ndarray
@@ -758,8 +759,9 @@ class CorridorMPC:
         mo = p.motion
         if mo is None or not mo.any or mo.moving.shape != qx.shape or self.cfg.corridor.predict_time <= 0.0:
             return Reference(xy, path.s, phi, path.v_max, qx, qy)
-        k = mo.moving
-        return Reference(xy, path.s, phi, path.v_max, qx, qy, qx[k], qy[k], mo.vx[k], mo.vy[k])
+        # the moving returns and the moving objects the scan no longer shows moving (safety.movers, step 5)
+        mx, my, mvx, mvy = mo.points(qx, qy)
+        return Reference(xy, path.s, phi, path.v_max, qx, qy, mx, my, mvx, mvy)
 
     def _pursuit_guess(self, x0: np.ndarray, ref: Reference) -> np.ndarray:
         """Inputs (N, 2) of the pure-pursuit rollout on the path from x0 (steering rate and acceleration

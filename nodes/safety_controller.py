@@ -109,6 +109,7 @@ class SafetyControllerNode(Node):
             self.create_subscription(AckermannDriveStamped, p["autonomy_topic"], self._on_autonomy, COMMAND_QOS)
         self._odom_timeout = float(p["odom_timeout"])
         self._odom: tuple[float, float] | None = None  # (speed [m/s], monotonic time [s]) of the last odometry
+        self.speed_measured = False  # was the last speed judged fresh odometry (else the commands' bound)?
         if p["odom_topic"]:
             self.create_subscription(Odometry, p["odom_topic"], self._on_odom, qos_profile_sensor_data)
         self.create_timer(min(0.05, self._scan_timeout / 2.0), self._check_stale)
@@ -217,8 +218,10 @@ class SafetyControllerNode(Node):
         now = time.monotonic()
         if o is not None and now - o[1] <= self._odom_timeout:
             self._bound, self._bound_time, self._slowing_since = o[0], now, None  # a fallback starts from it
+            self.speed_measured = True
             return o[0]
         self._update_bound()
+        self.speed_measured = False
         return self._bound
 
     def _on_scan(self, msg: LaserScan) -> None:
@@ -231,7 +234,8 @@ class SafetyControllerNode(Node):
             speed = self.current_speed()
             verdict = self.monitor.check(ranges, angles, speed, stamp_to_sec(msg.header.stamp),
                                          steering=judged, command_speed=self.command_speed(),
-                                         scan_time=float(msg.scan_time), steering_sent=sent)
+                                         scan_time=float(msg.scan_time), steering_sent=sent,
+                                         speed_measured=self.speed_measured)
             stop, reason = verdict.stop, verdict.reason
             steering = verdict.drive_steering(self.steering if judged is None else judged)
         except Exception as exc:  # never die on a scan; an unreadable scan stops the car

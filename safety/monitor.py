@@ -75,6 +75,35 @@ Only obstacle points enter the zones above. A return at range r is an obstacle p
   called without `previous`) every return counts (in doubt, stop): `check_scan(..., previous=None)`
   is the check without any size rule.
 
+Moving objects (SafetyMonitor, SafetyConfig.predict_movers; the tracker is safety.movers)
+---------------------------------------------------------------------------------------
+The zones above judge each return where it is now: a person who walks into the car's flank at 1 m/s is outside
+the side zone (0.05 m) until 50 ms before the contact, which no brake can use. So the monitor tracks the scan's
+returns (safety.movers: clusters with a velocity, and for COAST_TIME those no longer seen moving -- out of the
+field of view behind the car, occluded -- predicted on, until the scan sees through them) and stops when a moving
+object could meet the car before the car could be at rest (speed and separation monitoring):
+
+    the car:     on at its measured speed v for reaction_time + T (T the scan period: a stop decided on the next
+                 scan comes that much later), then braking at brake_decel to rest, on the braking path of the
+                 command's steering (braking_paths), poses p_k at times t_k (BRAKE_POSE_STEPS x BRAKE_DT apart)
+    the object:  each moving point q (rear-axle frame now) at q + u t_k, u its velocity
+    stop:        some q + u t_k within lateral_margin of the body at p_k, for a pose before the last (the car still
+                 moving): verdict "mover" (mover_contact gives t_k)
+
+A contact only after the car would be at rest (the object walks into the standing car) is no reason to stop yet:
+the next scans judge it again, and stop while braking still ends at rest first. (Letting the car go on when going
+on would miss the object was measured and dropped: one scan of "just misses" made the stop come too late.) Static returns
+(u = 0) are the front zone's: their braking-path test is the same as the zone's (the zone is stricter, d(v)
+includes d0). Causes: "mover", and the side ("left" / "right") of a moving point beside the body (x_min <= x <=
+x_max): someone who walked up and stands there holds the car by the side's rule. Release of "mover": no moving
+point meets the car driven on at v_rel (as the front's: the speed at the stop while the car still moves, the
+command's once at rest). Backing up, nothing is predicted (the rear zone and the memory judge the returns where
+they are). Release of "mover" also needs the tracker to have watched for BASELINE since it last started again
+(after a scan gap it knows no velocity yet). The tracker gets the whole scan's beams (a beam without a return sees
+through a predicted object) and `check(..., speed_measured=False)` when the speed is a bound from the commands,
+not odometry (its registration then trusts the distance driven less). Costs the tracker (~1 ms per scan,
+benchmarks/bench_movers.py) on every scan.
+
 Braking steering (SafetyMonitor: SafetyVerdict.brake_steering)
 --------------------------------------------------------------
 A stop sets the speed to 0; the wheels go on turning towards the steering the drive is given, so the path the car
@@ -113,12 +142,13 @@ without the servo's latency and lag: right after a large step it runs ahead of t
 
 The release (SafetyMonitor), an explicit state machine
 ------------------------------------------------------
-States: CLEAR (driving), STOPPED_FRONT (held; the front zone is among the causes), STOPPED_SIDE (held by
-side zones only), RELEASING (every cause's release condition met, the release timer running). Causes are
-"front", "left", "right": a front, rear or contact stop adds "front" (the zone the car drives into), a side clearance below side_distance on a
+States: CLEAR (driving), STOPPED_FRONT (held; the front zone is among the causes, or a moving object not beside the
+body), STOPPED_SIDE (held by side zones only, or with a mover beside the body), RELEASING (every cause's release
+condition met, the release timer running). Causes are "front", "left", "right", "mover" (Moving objects, above): a front, rear or contact stop adds "front" (the zone the car drives into), a side clearance below side_distance on a
 side (or a contact on it) adds that side, also behind a front stop. Every scan:
 
-    any state  --stop verdict-->             STOPPED_FRONT / STOPPED_SIDE (causes added, timer cleared)
+    any state  --stop verdict-->             STOPPED_FRONT / STOPPED_SIDE (causes added, timer cleared; a
+                                             "mover" stop is STOPPED_SIDE when its mover is beside the body)
     STOPPED_*  --all causes released-->      RELEASING (timer started at this scan)
     RELEASING  --a cause not released-->     STOPPED_* (timer cleared)
     RELEASING  --released for release_time and RELEASE_SCANS scans-->  CLEAR
@@ -177,6 +207,7 @@ from mpc_wall.models import VehicleParams
 from mpc_wall.models.lidar import to_rear_axle
 from mpc_wall.models.validation import require_number
 from mpc_wall.safety.footprint import Footprint, front_clearance, swept_clearances  # noqa: F401 - re-exported
+from mpc_wall.safety.movers import BASELINE, Motion, MovingObjects
 from mpc_wall.safety.rear import RearMemory, arc_motion
 from mpc_wall.safety.stopping import StoppingDistance
 
@@ -295,6 +326,7 @@ class SafetyConfig:
         release_time: the clearance must hold this long before release [s].
         range_max: beams beyond this are ignored [m].
         min_object_width: the narrowest object the car must stop for [m]; a return counts only when it has the beams such an object covers at its range, or persists (0: every return counts).
+        predict_movers: moving objects are tracked (safety.movers) and the car stops before one could meet it while it still moves ("mover"; module docstring, "Moving objects"); False: every return is judged where it is now.
     """
 
     stopping: StoppingDistance = field(default_factory=StoppingDistance)
@@ -305,8 +337,11 @@ class SafetyConfig:
     release_time: float = 0.20
     range_max: float = 30.0
     min_object_width: float = 0.02
+    predict_movers: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.predict_movers, bool):
+            raise ValueError(f"SafetyConfig.predict_movers must be True or False, got {self.predict_movers!r}")
         if not isinstance(self.stopping, StoppingDistance):
             raise ValueError("SafetyConfig.stopping must be a StoppingDistance")
         for name in ("side_distance", "lateral_margin", "blind_fraction", "release_margin",
@@ -326,7 +361,8 @@ class SafetyVerdict:
 
     Attributes:
         stop: True when the car must stop now.
-        reason: "clear", "front", "rear", "side", "contact", "too_close", "blind", "invalid_scan" or "hold".
+        reason: "clear", "front", "rear", "side", "mover", "contact", "too_close", "blind", "invalid_scan" or
+            "hold" ("mover": a moving object could meet the car before it could stop; module docstring).
         front_clearance: free distance ahead of the bumper [m] (inf if nothing seen, or the car does not drive
             forwards: `travel_zones`).
         side_clearance: lateral clearance of the body [m], the smaller side (inf if nothing seen).
@@ -438,6 +474,25 @@ def _servo(now: float, heading_for: float, targets: np.ndarray, n: int, vehicle:
     return out
 
 
+def _brake_steps(v0: float, stopping: StoppingDistance) -> tuple[int, np.ndarray]:
+    """The BRAKE_DT steps of a braking path from v0 [m/s] to rest, and the steps whose end is a checked pose
+    (every BRAKE_POSE_STEPS, and the last)."""
+    n = max(1, int(math.ceil((stopping.reaction_time + v0 / stopping.brake_decel) / BRAKE_DT - 1e-9)))
+    keep = np.arange(BRAKE_POSE_STEPS - 1, n, BRAKE_POSE_STEPS)
+    if keep.size == 0 or keep[-1] != n - 1:
+        keep = np.append(keep, n - 1)
+    return n, keep
+
+
+def braking_times(speed: float, vehicle: VehicleParams, stopping: StoppingDistance) -> np.ndarray:
+    """The times [s] of braking_paths' poses (K,): 0, then the end of every BRAKE_POSE_STEPS-th step, the last at
+    rest (speed as braking_paths takes it)."""
+    v0 = _optional_speed(speed)
+    v0 = min(max(v0, 0.0), vehicle.max_speed) if v0 is not None else vehicle.max_speed
+    _, keep = _brake_steps(v0, stopping)
+    return np.concatenate([[0.0], BRAKE_DT * (keep + 1.0)])
+
+
 def braking_paths(speed: float, steering_now: float, targets: np.ndarray, vehicle: VehicleParams,
                   stopping: StoppingDistance, heading_for: float | None = None
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -456,7 +511,7 @@ def braking_paths(speed: float, steering_now: float, targets: np.ndarray, vehicl
         v0 = math.nan
     v0 = min(max(v0, 0.0), vehicle.max_speed) if math.isfinite(v0) else vehicle.max_speed
     t_r, a = stopping.reaction_time, stopping.brake_decel
-    n = max(1, int(math.ceil((t_r + v0 / a) / BRAKE_DT - 1e-9)))
+    n, keep = _brake_steps(v0, stopping)
     t1 = BRAKE_DT * np.arange(1, n + 1)  # the end of each step [s]
 
     def travelled(t: np.ndarray) -> np.ndarray:
@@ -472,9 +527,6 @@ def braking_paths(speed: float, steering_now: float, targets: np.ndarray, vehicl
     mid = theta - 0.5 * dpsi
     chord = ds * np.sinc(0.5 * dpsi / math.pi)  # np.sinc(x) = sin(pi x) / (pi x)
     x, y = np.cumsum(chord * np.cos(mid), axis=1), np.cumsum(chord * np.sin(mid), axis=1)
-    keep = np.arange(BRAKE_POSE_STEPS - 1, n, BRAKE_POSE_STEPS)
-    if keep.size == 0 or keep[-1] != n - 1:
-        keep = np.append(keep, n - 1)
     zero = np.zeros((tg.shape[0], 1))
     return (np.concatenate([[0.0], s1[keep]]), np.hstack([zero, x[:, keep]]), np.hstack([zero, y[:, keep]]),
             np.hstack([zero, theta[:, keep]]))
@@ -541,6 +593,45 @@ def brake_steering(x: np.ndarray, y: np.ndarray, speed: object, steering: object
         k = int(np.flatnonzero(best)[np.argmin(gap[best])])
     held = float(targets[k])
     return None if abs(held - command) <= 1e-12 else held
+
+
+def mover_contact(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, speed: object, steering: object,
+                  steering_now: object, vehicle: VehicleParams, config: SafetyConfig, lead: float = 0.0,
+                  heading_for: object = None) -> float:
+    """The time [s] of the first predicted contact with a moving object while the car still moves (module
+    docstring, "Moving objects"), inf when none: the car goes on at `speed` [m/s] for `lead` [s] more than the
+    stopping model's reaction time, then brakes to rest (braking_paths: the wheels from `steering_now` towards
+    `heading_for`, then the command `steering` [rad]); each point (x, y) [m] of a moving object (rear-axle frame)
+    goes on at its velocity (vx, vy) [m/s]. A contact: a point within lateral_margin of the body at one of the
+    path's poses before the last (the car at rest). At rest (speed <= REST_SPEED) nothing is predicted: inf."""
+    v = _optional_speed(speed)
+    v = vehicle.max_speed if v is None else min(v, vehicle.max_speed)
+    if v <= REST_SPEED or steering_now is None:
+        return math.inf
+    pts = [np.asarray(q, dtype=float).ravel() for q in (x, y, vx, vy)]
+    if len({q.shape for q in pts}) != 1 or pts[0].size == 0:
+        return math.inf
+    ok = np.logical_and.reduce([np.isfinite(q) for q in pts])
+    px, py, ux, uy = (q[ok] for q in pts)
+    if px.size == 0:
+        return math.inf
+    ld = _optional_speed(lead)  # (a finite float or None)
+    lead = max(ld, 0.0) if ld is not None else 0.0
+    st = replace(config.stopping, reaction_time=config.stopping.reaction_time + lead)
+    now = _steering(steering_now, vehicle)
+    sent = _steering(steering, vehicle) if heading_for is None else _steering(heading_for, vehicle)
+    _, bx, by, bt = braking_paths(v, now, np.array([_steering(steering, vehicle)]), vehicle, st, heading_for=sent)
+    times = braking_times(v, vehicle, st)
+    bx, by, bt = bx[0, :-1], by[0, :-1], bt[0, :-1]  # the last pose is at rest
+    tk = times[:-1, None]
+    qx, qy = px[None, :] + ux[None, :] * tk, py[None, :] + uy[None, :] * tk  # (K, P) where the points will be
+    c, sn = np.cos(bt)[:, None], np.sin(bt)[:, None]
+    dx, dy = qx - bx[:, None], qy - by[:, None]
+    u, w = c * dx + sn * dy, -sn * dx + c * dy
+    body = Footprint.of(vehicle)
+    m = config.lateral_margin
+    hit = ((u >= body.x_min - m) & (u <= body.x_max + m) & (np.abs(w) <= body.half_width + m)).any(axis=1)
+    return float(times[int(np.argmax(hit))]) if hit.any() else math.inf
 
 
 def beam_spacing(angles: np.ndarray) -> float:
@@ -632,9 +723,11 @@ class _Points:
     x: np.ndarray
     y: np.ndarray
     obstacle: np.ndarray
+    ranges: np.ndarray  # [m] and the beam angles [rad] of the returns (the tracker of moving objects clusters them)
+    angles: np.ndarray
 
 
-_NO_POINTS = _Points(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
+_NO_POINTS = _Points(np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool), np.zeros(0), np.zeros(0))
 
 
 def travel_zones(speed: object, command_speed: object = None) -> tuple[bool, bool]:
@@ -744,7 +837,7 @@ def _check(ranges, angles, speed, vehicle, config, steering, steering_now, previ
         except (TypeError, ValueError):
             rad = PERSIST_RADIUS
         obstacle[cand] = _near_any(x[cand], y[cand], prev[0], prev[1], rad if math.isfinite(rad) else 1e9)
-    points = _Points(x, y, obstacle)
+    points = _Points(x, y, obstacle, r, a)
     xo, yo = x[obstacle], y[obstacle]
 
     body = Footprint.of(vehicle)
@@ -795,7 +888,7 @@ class SafetyMonitor:
     docstring for the rules, the states and the timers).
 
     `state` is one of STATES; `stopped` is state != "clear"; `causes` the zones that caused the held stop
-    ("front", "left", "right"); `scan_period` the scan period T [s] the timers use.
+    ("front", "left", "right", "mover"); `scan_period` the scan period T [s] the timers use.
     """
 
     def __init__(self, vehicle: VehicleParams, config: SafetyConfig | None = None) -> None:
@@ -820,6 +913,7 @@ class SafetyMonitor:
         self._scan_time: float | None = None  # the last scan_time the caller gave [s]
         self._prev: tuple[np.ndarray, np.ndarray, float, float, float] | None = None  # x, y, t, speed, wheels
         self._rear = RearMemory(vehicle)  # what the LiDAR no longer sees behind the car (safety.rear)
+        self._movers = MovingObjects()  # the velocities of moving objects (module docstring, "Moving objects")
 
     @property
     def stopped(self) -> bool:
@@ -870,7 +964,9 @@ class SafetyMonitor:
     def _hold(self) -> None:
         """Back from releasing to the stopped state of the causes (the release timer cleared)."""
         if self._state != STATE_CLEAR:
-            self._state = STATE_STOPPED_FRONT if "front" in self._causes else STATE_STOPPED_SIDE
+            # a mover stop is a side stop when its mover is beside the body (its side is a cause then)
+            travel = "front" in self._causes or ("mover" in self._causes and not self._causes & set(SIDES))
+            self._state = STATE_STOPPED_FRONT if travel else STATE_STOPPED_SIDE
         self._clear_since = None
         self._clear_scans = 0
         self._last_clear = None
@@ -989,7 +1085,8 @@ class SafetyMonitor:
 
     def check(self, ranges: np.ndarray, angles: np.ndarray, speed: float, stamp: float,
               steering: float | None = 0.0, command_speed: float | None = None,
-              scan_time: float | None = None, steering_sent: bool = True) -> SafetyVerdict:
+              scan_time: float | None = None, steering_sent: bool = True, speed_measured: bool = True
+              ) -> SafetyVerdict:
         """Check one scan at speed [m/s] (measured), time stamp [s] and commanded steering [rad]; returns the
         latched verdict. The front zone covers the arcs between the wheels' estimated angle and the command.
         steering None: no command seen yet (judged as 0; the wheel estimate does not count as known for it).
@@ -1000,7 +1097,9 @@ class SafetyMonitor:
         command_speed [m/s] (optional): the speed the autonomy commands (not the safety-overridden one): once
         the car is at rest a front stop releases against d(command_speed) instead of d(speed at the stop).
         None: the speed at the stop (the rule before it existed). scan_time [s] (optional): the LaserScan's
-        scan_time; None or <= 0: the period is estimated from the stamps. Never raises on scan content."""
+        scan_time; None or <= 0: the period is estimated from the stamps. speed_measured: `speed` is measured
+        (odometry), not a bound from the commands (the tracker of moving objects then trusts the distance driven
+        less when it registers the car's motion on the scan). Never raises on scan content."""
         t = _stamp(stamp)
         gap = self._period_and_gap(t, scan_time)
         wheels_before = self._wheels
@@ -1021,6 +1120,10 @@ class SafetyMonitor:
             points.x[points.obstacle], points.y[points.obstacle], t, v_now, wheels)
         self._rear.remember(points.x[points.obstacle], points.y[points.obstacle])
         period = self.scan_period
+        motion = self._track_movers(points, t, ds, kappa, angles, ranges, speed_measured is not False)
+        if not verdict.stop and motion.any:
+            if math.isfinite(self._mover_contact(points, motion, v_now, steering, wheels, heading_for, period)):
+                verdict = replace(verdict, stop=True, reason="mover")
         gap_s = GAP_PERIODS * period
         if gap:
             self._hold()  # no scans in between: no evidence that it stayed clear (nor that a wall stayed put)
@@ -1034,7 +1137,12 @@ class SafetyMonitor:
         if verdict.stop:
             if self._state == STATE_CLEAR:
                 self._stop_speed = abs(v_now) if math.isfinite(v_now) else self.vehicle.max_speed
-            if verdict.reason != "side":
+            if verdict.reason == "mover":
+                # and the side of a mover beside the body: its release is the side's (someone who walked up and
+                # stands there keeps the car stopped)
+                self._causes.add("mover")
+                self._causes.update(self._mover_sides(points, motion))
+            elif verdict.reason != "side":
                 self._causes.add("front")
             # check_scan names the front first: a side intrusion behind a front stop counts too
             self._causes.update(s for s, c in sides.items() if c < cfg.side_distance)
@@ -1051,13 +1159,22 @@ class SafetyMonitor:
                 self._before[s].add(t, c, gap_s, span)
             return verdict
         release = True
+        v_rel = self._stop_speed
+        cmd = _optional_speed(command_speed)
+        if cmd is not None and math.isfinite(v_now) and abs(v_now) <= REST_SPEED:
+            v_rel = min(abs(cmd), self.vehicle.max_speed)
         if "front" in self._causes:
-            v_rel = self._stop_speed
-            cmd = _optional_speed(command_speed)
-            if cmd is not None and math.isfinite(v_now) and abs(v_now) <= REST_SPEED:
-                v_rel = min(abs(cmd), self.vehicle.max_speed)
             # the zone the command drives into: ahead, or behind for a reverse one (travel_zones)
             release = verdict.travel_clearance >= cfg.stopping.distance(v_rel) + cfg.release_margin
+        if "mover" in self._causes:
+            # driven on at the speed it will be driven at, no moving object may meet the car before it could stop;
+            # and the tracker has watched for a velocity's baseline since it last started again (after a gap it
+            # knows nothing yet)
+            at_rest = math.isfinite(v_now) and abs(v_now) <= REST_SPEED
+            drive = -v_rel if at_rest and cmd is not None and cmd < 0.0 else v_rel
+            watched = t is not None and t - self._movers.since >= BASELINE - _TIME_EPS
+            release = release and watched and (not motion.any or math.isinf(
+                self._mover_contact(points, motion, drive, steering, wheels, heading_for, period)))
         bars: dict[str, float] = {}
         patience_span = max(SIDE_PATIENCE, PATIENCE_PERIODS * period) + period
         for s in SIDES:
@@ -1089,6 +1206,52 @@ class SafetyMonitor:
                                            verdict.stopping_distance, verdict.left_clearance,
                                            verdict.right_clearance, verdict.rear_clearance),
                              points, v_now, wheels, heading_for)
+
+    def _track_movers(self, points: _Points, t: float | None, ds: float, kappa: float, angles: object,
+                      ranges: object, measured: bool) -> Motion:
+        """This scan's returns given to the tracker (safety.movers), in ascending beam order, with the car's motion
+        since the previous scan (ds [m] signed, on an arc of kappa [1/m]; not finite: it starts again; `measured`:
+        from a measured speed) and the whole scan's beams (`angles`, `ranges`: a beam without a return sees through
+        a predicted object) -> the returns' Motion in `points`' order. A scan that was not analysed (no points)
+        starts it again."""
+        n = points.x.shape[0]
+        if points is _NO_POINTS or t is None or n == 0 or not self.config.predict_movers:
+            self._movers.reset()
+            return Motion.still(n)
+        order = np.argsort(points.angles, kind="stable")
+        a = points.angles[order]
+        try:
+            all_a = np.asarray(angles, dtype=float).ravel()
+            all_r = np.asarray(ranges, dtype=float).ravel()
+            beams = (all_a, np.where(all_r > self.config.range_max, np.inf, all_r)) if all_a.shape == all_r.shape \
+                else None
+            m = self._movers.update(t, ds, kappa, points.x[order], points.y[order], points.ranges[order], a,
+                                    _field_of_view(angles), measured=measured, increment=beam_spacing(all_a),
+                                    beams=beams)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # never on scan content: in doubt, static
+            self._movers.reset()
+            return Motion.still(n)
+        if not m.any:
+            return Motion.still(n)
+        vx, vy, moving = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
+        vx[order], vy[order], moving[order] = m.vx, m.vy, m.moving
+        return replace(m, vx=vx, vy=vy, moving=moving)
+
+    def _mover_sides(self, points: _Points, motion: Motion) -> set[str]:
+        """The sides with a moving point beside the body (x_min <= x <= x_max)."""
+        x, y, _, _ = motion.points(points.x, points.y)
+        body = Footprint.of(self.vehicle)
+        beside = body.alongside(x)
+        return {s for s, on in (("left", beside & (y > body.half_width)), ("right", beside & (y < -body.half_width)))
+                if on.any()}
+
+    def _mover_contact(self, points: _Points, motion: Motion, speed: float, steering: object, wheels: float,
+                       heading_for: float, period: float) -> float:
+        """mover_contact of this scan's moving returns, the car driven on for one more scan period first (the
+        next scan could only stop it then)."""
+        x, y, vx, vy = motion.points(points.x, points.y)
+        return mover_contact(x, y, vx, vy, speed, steering, wheels, self.vehicle, self.config, lead=period,
+                             heading_for=heading_for)
 
     def _braking(self, verdict: SafetyVerdict, points: _Points, speed: float, wheels: float,
                  heading_for: float) -> SafetyVerdict:

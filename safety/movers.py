@@ -1,8 +1,9 @@
 r"""Moving objects: clusters of returns tracked from scan to scan, with a velocity where the scan shows one.
 
-What it is for. The safety monitor and the MPC's corridor see each scan as a still picture: a person who walks
-towards the path the car is about to take is a constraint where they stand now, not where they will be. The MPC
-predicts its own body over a 2 s horizon; this module gives it the objects' motion to predict theirs
+What it is for. Seen as a still picture, each scan makes a person who walks towards the path the car is about to
+take a constraint where they stand now, not where they will be. The MPC predicts its own body over a 2 s horizon;
+this module gives it the objects' motion to predict theirs, and the safety monitor the same to stop before a
+moving object could meet the car (safety.monitor, "Moving objects")
 (mpc_wall.corridor_mpc: a moving object's points are kept where they are AND added at their predicted place at
 every stage, so a prediction only ever adds constraints).
 
@@ -61,12 +62,21 @@ Per scan (`MovingObjects.update`):
    EXPLAIN_FLOOR = 5 mm: and gain more than that (a noise-free return of a standing object lies on its old surface,
    and its centroid's drift along a flat face, which the registration cannot see, must not count as motion).
 
+5. Predicted on. A track last seen moving (its velocity believed) less than COAST_TIME ago that is not seen moving
+   on this scan -- it left the field of view (a person walking into the car's flank from behind a 270 deg LiDAR),
+   is occluded, its cluster merged or its velocity failed step 4 -- is predicted on: its last moving returns moved
+   at its last velocity, into the current frame (`Motion.ghost_*`). It is dropped when the scan sees through it:
+   more than half of its predicted points lie on beams (within the field of view, a return within one beam
+   spacing of their bearing from the LiDAR; given the whole scan's `beams`, a beam without a return sees through
+   too) whose return is more than SEEN_THROUGH beyond them. A person walks on for a second; one who stopped in
+   view is seen through once most of the prediction has walked off their own silhouette (~0.2-0.4 s at 1 m/s).
+
 Everything else returns velocity 0 (static: the behaviour without this module). A gap in the scans (> MAX_GAP), a
 scan without returns (the car's motion across it is not seen), a stamp that does not advance, or a motion that is
 not finite or larger than MAX_STEP starts again from this scan (no velocities until BASELINE has passed).
 
 Not modelled: objects that merge with a wall (within the link gap of it) move with it (not at all); an object
-that changes direction is predicted straight on; occlusion of one object by another. Without odometry, an error of
+that changes direction is predicted straight on (also out of sight: one that turns behind the car is not seen); occlusion of one object by another. Without odometry, an error of
 the speed estimate along walls that show nothing along themselves is not seen: small objects then seem to move
 at that error (the MPC keeps clear of where they would be: more room taken, never less clearance).
 """
@@ -131,6 +141,10 @@ TRACK_TIMEOUT = 0.3
 #: a scan more than this after the previous one starts again [s]; a larger motion per scan is no estimate [m]
 MAX_GAP = 0.5
 MAX_STEP = 1.0
+#: a moving object no longer seen moving is predicted on at its last velocity for this long [s] (step 5) ...
+COAST_TIME = 1.0
+#: ... until the scan sees this far beyond it [m] on the beams of most of its points
+SEEN_THROUGH = 0.1
 
 
 @dataclass
@@ -139,20 +153,32 @@ class _Track:
 
     samples: deque = field(default_factory=deque)  # (t, cx, cy, n)
     u: tuple[float, float] = (0.0, 0.0)
+    #: the last time it was seen moving: its returns (X, Y) in O [m], its velocity in O [m/s] and the time [s]
+    moved: tuple[np.ndarray, np.ndarray, tuple[float, float], float] | None = None
 
     @property
     def last(self) -> tuple[float, float, float, int]:
         return self.samples[-1]
 
 
+def _empty() -> np.ndarray:
+    return np.zeros(0)
+
+
 @dataclass(frozen=True)
 class Motion:
     """Per return of the scan given to `update`: the velocity [m/s] in the scan's rear-axle frame (0 for a
-    static return) and whether it belongs to a moving object."""
+    static return) and whether it belongs to a moving object; and the points of moving objects the scan no
+    longer shows moving, where they are predicted to be now (ghost_x, ghost_y [m], rear-axle frame), with the
+    velocity they were last seen at (ghost_vx, ghost_vy [m/s]; step 5)."""
 
     vx: np.ndarray
     vy: np.ndarray
     moving: np.ndarray
+    ghost_x: np.ndarray = field(default_factory=_empty)
+    ghost_y: np.ndarray = field(default_factory=_empty)
+    ghost_vx: np.ndarray = field(default_factory=_empty)
+    ghost_vy: np.ndarray = field(default_factory=_empty)
 
     @staticmethod
     def still(n: int) -> Motion:
@@ -160,7 +186,15 @@ class Motion:
 
     @property
     def any(self) -> bool:
-        return bool(self.moving.any())
+        """Whether anything moves: a moving return or a predicted one."""
+        return bool(self.moving.any()) or self.ghost_x.shape[0] > 0
+
+    def points(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The moving points now (x, y [m], vx, vy [m/s]): the moving ones of the returns (x, y) this Motion is of,
+        then the predicted ones."""
+        k = self.moving
+        return (np.concatenate((x[k], self.ghost_x)), np.concatenate((y[k], self.ghost_y)),
+                np.concatenate((self.vx[k], self.ghost_vx)), np.concatenate((self.vy[k], self.ghost_vy)))
 
 
 def _links(x: np.ndarray, y: np.ndarray, ranges: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -335,10 +369,18 @@ class MovingObjects:
     def reset(self) -> None:
         """Forget everything (the next scan starts again)."""
         self._stamp = math.nan
+        self._since = math.nan  # the stamp of the first scan since the tracker started again
         self._pose = (0.0, 0.0, 0.0)  # the current rear-axle frame in O
         self._scans: deque = deque()  # (t, surface (S, 4)) the recent scans' surfaces in O
         self._tracks: list[_Track] = []
+        self._coasting: list[_Track] = []  # tracks dropped (not seen for TRACK_TIMEOUT) still predicted (step 5)
         self._prev: tuple | None = None  # the previous scan (x, y, clusters), for the motion's registration
+
+    @property
+    def since(self) -> float:
+        """The stamp [s] of the first scan since the tracker last started again (nan: none yet): no velocity comes
+        before BASELINE after it."""
+        return self._since
 
     @property
     def tracks(self) -> int:
@@ -347,12 +389,15 @@ class MovingObjects:
 
     def update(self, stamp: float, ds: float, curvature: float, x: np.ndarray, y: np.ndarray,
                ranges: np.ndarray, angles: np.ndarray, fov: tuple[float, float] | None = None,
-               measured: bool = True, increment: float | None = None) -> Motion:
+               measured: bool = True, increment: float | None = None,
+               beams: tuple[np.ndarray, np.ndarray] | None = None) -> Motion:
         """A new scan at `stamp` [s] after the car drove ds [m] (signed) on an arc of `curvature` [1/m]: its
         valid returns (x, y) [m] in the rear-axle frame, their `ranges` [m] and beam `angles` [rad] (ascending),
         the field of view (first, last beam angle) [rad] (None: the first and last return's); `measured`: ds
         comes from a measured speed (odometry), not one estimated from the commands; `increment`: the scan's
-        beam spacing [rad] (None: the median angle between the valid returns).
+        beam spacing [rad] (None: the median angle between the valid returns); `beams`: the whole scan's beam
+        angles [rad] and ranges [m] (inf: no return, free; NaN: unknown), which step 5 looks through (None: the
+        returns only, so a beam without a return is no evidence).
         Never raises on bad values: they start the tracker again (every return static)."""
         try:
             x, y = np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel()
@@ -392,6 +437,7 @@ class MovingObjects:
             self.reset()
             if not math.isfinite(t):
                 return Motion.still(n)
+            self._since = t
         else:
             guess = arc_motion(ds, curvature)
             dx, dy, dpsi = guess
@@ -408,7 +454,10 @@ class MovingObjects:
         X, Y = px + c * x - s * y, py + s * x + c * y
         while self._scans and t - self._scans[0][0] > BASELINE_MAX:
             self._scans.popleft()
-        self._tracks = [tr for tr in self._tracks if t - tr.last[0] <= TRACK_TIMEOUT]
+        live = [tr for tr in self._tracks if t - tr.last[0] <= TRACK_TIMEOUT]
+        self._coasting = [tr for tr in self._coasting + [tr for tr in self._tracks if t - tr.last[0] > TRACK_TIMEOUT]
+                          if tr.moved is not None and t - tr.moved[3] <= COAST_TIME]
+        self._tracks = live
         cands = [(idx, float(X[idx].mean()), float(Y[idx].mean())) for idx in objects]
         assigned = self._associate(cands, t)
         vx, vy, moving = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
@@ -423,9 +472,64 @@ class MovingObjects:
                 vx[idx] = c * u[0] + s * u[1]
                 vy[idx] = -s * u[0] + c * u[1]
                 moving[idx] = True
+                tr.moved = (X[idx].copy(), Y[idx].copy(), u, t)
         self._scans.append((t, _surface(X, Y, link)))
         self._prev = (x, y, parts)  # the reference for the next scan's registration, built when it is needed
-        return Motion(vx, vy, moving)
+        ghosts = self._coast(t, x, y, ranges, angles, spacing, lo, hi, beams)
+        if ghosts is None:
+            return Motion(vx, vy, moving)
+        return Motion(vx, vy, moving, *ghosts)
+
+    def _coast(self, t: float, x: np.ndarray, y: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
+               spacing: float, lo: float, hi: float, beams: object = None) -> tuple[np.ndarray, ...] | None:
+        """Step 5: the tracks last seen moving within COAST_TIME but not on this scan, their last moving returns
+        moved on at their velocity, in the current rear-axle frame -> (x, y, vx, vy) or None. A track whose
+        predicted points lie, for the most part, where this scan's beams (within the field of view lo..hi [rad],
+        a return within one beam `spacing` of the point's bearing; with `beams`, the scan's beam nearest the
+        bearing, a beam without a return seeing through) see more than SEEN_THROUGH beyond them is dropped: it is
+        not there."""
+        if not (self._tracks or self._coasting):
+            return None
+        out = []
+        px, py, pth = self._pose
+        c, s = math.cos(pth), math.sin(pth)
+        # the LiDAR in the rear-axle frame (each return is r (cos a, sin a) from it)
+        lx = float(np.median(x - ranges * np.cos(angles)))
+        ly = float(np.median(y - ranges * np.sin(angles)))
+        look_a, look_r = angles, ranges
+        try:
+            ba, br = (np.asarray(b, dtype=float).ravel() for b in beams) if beams is not None else (None, None)
+        except (TypeError, ValueError):
+            ba = br = None
+        if ba is not None and ba.shape == br.shape and ba.shape[0] > 0 and np.all(np.isfinite(ba)):
+            order = np.argsort(ba, kind="stable")
+            look_a = ba[order]
+            look_r = np.where(br[order] > 0.0, br[order], np.nan)  # <= 0, NaN: unknown; +inf: free
+        for tr in self._tracks + self._coasting:
+            if tr.moved is None or tr.moved[3] >= t:
+                continue
+            X, Y, u, t0 = tr.moved
+            if t - t0 > COAST_TIME:
+                tr.moved = None
+                continue
+            gx, gy = X + u[0] * (t - t0) - px, Y + u[1] * (t - t0) - py
+            qx, qy = c * gx + s * gy, -s * gx + c * gy
+            bearing = np.arctan2(qy - ly, qx - lx)
+            rho = np.hypot(qx - lx, qy - ly)
+            na = look_a.shape[0]
+            j = np.clip(np.searchsorted(look_a, bearing), 1, na - 1) if na > 1 else np.zeros(bearing.shape[0], int)
+            if na > 1:
+                j = np.where(np.abs(look_a[j - 1] - bearing) < np.abs(look_a[j] - bearing), j - 1, j)
+            seen = (bearing >= lo) & (bearing <= hi) & (np.abs(look_a[j] - bearing) <= spacing)
+            with np.errstate(invalid="ignore"):
+                through = seen & (look_r[j] > rho + SEEN_THROUGH)  # (NaN: unknown, never through)
+            if 2 * int(through.sum()) > qx.shape[0]:
+                tr.moved = None
+                continue
+            out.append((qx, qy, np.full(qx.shape[0], c * u[0] + s * u[1]), np.full(qx.shape[0], -s * u[0] + c * u[1])))
+        if not out:
+            return None
+        return tuple(np.concatenate([o[i] for o in out]) for i in range(4))
 
     def _associate(self, cands: list, t: float) -> list[_Track]:
         """Step 2: a track for every candidate (existing or new)."""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mpc_wall.models import mit_racecar
-from mpc_wall.safety.movers import BASELINE, MAX_GAP, Motion, MovingObjects, clusters
+from mpc_wall.safety.movers import BASELINE, COAST_TIME, MAX_GAP, Motion, MovingObjects, clusters
 from mpc_wall.safety.rear import arc_motion
 from tests.scans import beam_angles, box_segments, segments_scan
 
@@ -77,7 +77,7 @@ def test_nothing_that_stands_moves(n_beams, speed, curvature):
     flagged = 0
     for _, pose, _, _, motion in drive(lambda t: STILL, speed, curvature, 2.0, n_beams=n_beams):
         assert _clear_of(STILL, pose, 0.3)
-        flagged += int(motion.moving.sum())
+        flagged += int(motion.moving.sum()) + motion.ghost_x.shape[0]  # nor is anything predicted on
     assert flagged == 0
 
 
@@ -244,7 +244,7 @@ def test_an_odd_field_of_view_is_the_returns_own_extent(fov):
     tr, t, scan = _walking_tracker()
     x, y, r, a = scan(t)
     m = tr.update(t, 0.0, 0.0, x, y, r, a, fov=fov)
-    assert isinstance(m, Motion) and m.vx.shape == x.shape and not m.any
+    assert isinstance(m, Motion) and m.vx.shape == x.shape and not m.moving.any()
 
 
 def test_an_object_in_noise_free_scans_stands_still_too():
@@ -272,3 +272,68 @@ def test_clusters_link_neighbours_and_cut_at_jumps():
     x, y = r * np.cos(a), r * np.sin(a)
     assert [c.tolist() for c in clusters(x, y, r, a)] == [[0, 1, 2], [3, 4, 5, 6], [7, 8, 9]]
     assert clusters(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0)) == []
+
+
+def _walk_then(stop_at: float, u=(0.0, 1.0), start=(2.0, -1.0)):
+    """A 0.4 m box walking at u [m/s] from `start` until `stop_at` [s], then standing: the world of drive()."""
+    def world(t):
+        k = min(t, stop_at)
+        return np.concatenate((WALL, box_segments(start[0] + u[0] * k, start[1] + u[1] * k, 0.4)))
+    return world
+
+
+def test_a_walker_who_stops_in_view_is_not_predicted_on():
+    # walking at 1 m/s, then standing: their prediction walks on into free space, where the beams see the wall
+    # beyond it; dropped within a few scans (step 5), and nothing moves afterwards
+    ghosts_after = []
+    for t, _, _, _, motion in drive(_walk_then(0.6), 0.0, 0.0, 1.6):
+        if t > 0.6:
+            ghosts_after.append((t, motion.ghost_x.shape[0] > 0))
+    predicted = [t for t, g in ghosts_after if g]
+    # the velocity over the baseline (0.2 s) still shows motion for ~0.2 s after they stop; then the prediction
+    # walks across the beams of their own face (seen there, not through) until most of it is beyond the box
+    assert predicted and max(predicted) <= 0.6 + 0.5, predicted
+    assert not any(g for t, g in ghosts_after if t > 1.1)
+
+
+def test_a_walker_who_leaves_the_field_of_view_is_predicted_on_then_forgotten():
+    # walking backwards past the car on its left (world x decreasing): out of a 270 deg field of view behind the
+    # LiDAR they are predicted on at their velocity for COAST_TIME, then forgotten
+    left_at, seen_ghost, last_ghost = None, [], None
+    u = (-1.0, 0.0)
+    for t, _, _, _, motion in drive(_walk_then(10.0, u=u, start=(1.5, 0.6)), 0.0, 0.0, 3.5):
+        cx = 1.5 + u[0] * t
+        if left_at is None and math.atan2(0.6, cx - VEH.lidar_x) > 0.75 * math.pi + 0.3:
+            left_at = t  # the whole box is behind the field of view's edge
+        if motion.ghost_x.shape[0]:
+            last_ghost = t
+            if left_at is not None:
+                # the prediction is where the box is (within its half size and the velocity's error)
+                seen_ghost.append(abs(float(np.mean(motion.ghost_x)) - cx) <= 0.35)
+    assert left_at is not None and seen_ghost and np.mean(seen_ghost) >= 0.9
+    assert last_ghost is not None and last_ghost <= left_at + COAST_TIME
+
+
+@pytest.mark.parametrize("with_beams", [True, False])
+def test_in_open_space_the_beams_without_a_return_see_through_a_prediction(with_beams):
+    # a walker stops in open space (nothing behind them): only the beams without a return can tell that the
+    # prediction walking on is not there; given the whole scan they do, within ~0.5 s, else it lasts COAST_TIME
+    tr = MovingObjects()
+    angles, _, inc = beam_angles(1081)
+    fov = (float(angles[0]), float(angles[-1]))
+    last = None
+    t = 0.0
+    while t <= 1.8:
+        k = min(t, 0.6)
+        r = segments_scan(angles, box_segments(2.0, -1.0 + 1.0 * k, 0.4), (VEH.lidar_x, 0.0, 0.0))
+        ok = np.isfinite(r)
+        m = tr.update(t, 0.0, 0.0, r[ok] * np.cos(angles[ok]) + VEH.lidar_x, r[ok] * np.sin(angles[ok]), r[ok],
+                      angles[ok], fov, increment=inc, beams=(angles, r) if with_beams else None)
+        if m.ghost_x.shape[0]:
+            last = t
+        t += PERIOD
+    assert last is not None  # it was predicted on for a while
+    if with_beams:
+        assert last <= 0.6 + 0.5
+    else:
+        assert last > 0.6 + COAST_TIME - 0.3  # (no evidence: the prediction runs its time)

@@ -367,7 +367,9 @@ def test_someone_standing_beside_the_car_keeps_it_stopped():
         t = t + 0.025
         c = c - 0.01 * 0.025 if k < 160 else c
         assert mon.check(_beside(a, c), a, 0.0, t).reason == "hold", (t, c)
-    assert mon.state == "stopped-side" and mon.causes == {"right"}
+    # the person who runs up is a moving object on a course to meet the car before it could stop: the stop comes
+    # first from that ("mover"), with the side they are on; standing, they hold it by the side's rule
+    assert mon.state == "stopped-side" and mon.causes == {"mover", "right"}
     assert _hold_time(mon, _beside(a, 0.16), a, t + 0.025) == pytest.approx(0.2, abs=0.03)
 
 
