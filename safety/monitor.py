@@ -93,8 +93,7 @@ object could meet the car before the car could be at rest (speed and separation 
 A contact only after the car would be at rest (the object walks into the standing car) is no reason to stop yet:
 the next scans judge it again, and stop while braking still ends at rest first. (Letting the car go on when going
 on would miss the object was measured and dropped: one scan of "just misses" made the stop come too late.) Static returns
-(u = 0) are the front zone's: their braking-path test is the same as the zone's (the zone is stricter, d(v)
-includes d0). Causes: "mover", and the side ("left" / "right") of a moving point beside the body (x_min <= x <=
+(u = 0) are the front zone's (their braking-path test is nearly the zone's: d(v) adds d0, the test the lead v T). Causes: "mover", and the side ("left" / "right") of a moving point beside the body (x_min <= x <=
 x_max): someone who walked up and stands there holds the car by the side's rule. Release of "mover": no moving
 point meets the car driven on at v_rel (as the front's: the speed at the stop while the car still moves, the
 command's once at rest). Backing up, nothing is predicted (the rear zone and the memory judge the returns where
@@ -147,8 +146,9 @@ body), STOPPED_SIDE (held by side zones only, or with a mover beside the body), 
 condition met, the release timer running). Causes are "front", "left", "right", "mover" (Moving objects, above): a front, rear or contact stop adds "front" (the zone the car drives into), a side clearance below side_distance on a
 side (or a contact on it) adds that side, also behind a front stop. Every scan:
 
-    any state  --stop verdict-->             STOPPED_FRONT / STOPPED_SIDE (causes added, timer cleared; a
-                                             "mover" stop is STOPPED_SIDE when its mover is beside the body)
+    any state  --stop verdict-->             STOPPED_FRONT / STOPPED_SIDE (causes added, timer cleared; with
+                                             "mover" and no "front" among the causes: STOPPED_SIDE when a side
+                                             is among them, e.g. the mover's beside the body)
     STOPPED_*  --all causes released-->      RELEASING (timer started at this scan)
     RELEASING  --a cause not released-->     STOPPED_* (timer cleared)
     RELEASING  --released for release_time and RELEASE_SCANS scans-->  CLEAR
@@ -1120,7 +1120,7 @@ class SafetyMonitor:
             points.x[points.obstacle], points.y[points.obstacle], t, v_now, wheels)
         self._rear.remember(points.x[points.obstacle], points.y[points.obstacle])
         period = self.scan_period
-        motion = self._track_movers(points, t, ds, kappa, angles, ranges, speed_measured is not False)
+        motion = self._track_movers(points, t, ds, kappa, angles, ranges, bool(speed_measured))
         if not verdict.stop and motion.any:
             if math.isfinite(self._mover_contact(points, motion, v_now, steering, wheels, heading_for, period)):
                 verdict = replace(verdict, stop=True, reason="mover")
@@ -1172,7 +1172,8 @@ class SafetyMonitor:
             # knows nothing yet)
             at_rest = math.isfinite(v_now) and abs(v_now) <= REST_SPEED
             drive = -v_rel if at_rest and cmd is not None and cmd < 0.0 else v_rel
-            watched = t is not None and t - self._movers.since >= BASELINE - _TIME_EPS
+            since = self._movers.since  # nan: nothing tracked since it started again (no returns, prediction off)
+            watched = t is not None and (math.isnan(since) or t - since >= BASELINE - _TIME_EPS)
             release = release and watched and (not motion.any or math.isinf(
                 self._mover_contact(points, motion, drive, steering, wheels, heading_for, period)))
         bars: dict[str, float] = {}

@@ -514,7 +514,7 @@ class MovingObjects:
                 continue
             gx, gy = X + u[0] * (t - t0) - px, Y + u[1] * (t - t0) - py
             qx, qy = c * gx + s * gy, -s * gx + c * gy
-            bearing = np.arctan2(qy - ly, qx - lx)
+            bearing = lo + np.mod(np.arctan2(qy - ly, qx - lx) - lo, 2.0 * math.pi)  # (a 0..2 pi scan too)
             rho = np.hypot(qx - lx, qy - ly)
             na = look_a.shape[0]
             j = np.clip(np.searchsorted(look_a, bearing), 1, na - 1) if na > 1 else np.zeros(bearing.shape[0], int)

@@ -35,8 +35,6 @@ def drive(person_at, speed: float, duration: float, *, period: float = 0.025, co
     descending: the beams in clockwise order (a negative angle increment)."""
     rng = np.random.default_rng(seed)
     angles = beam_angles(n_beams)[0]
-    if descending:
-        angles = angles[::-1].copy()
     mon = SafetyMonitor(CAR, config)
     st = config.stopping
     x, v, t = 0.0, speed, 0.0
@@ -53,7 +51,10 @@ def drive(person_at, speed: float, duration: float, *, period: float = 0.025, co
         segs = np.concatenate((WALL_RIGHT, box_segments(cx, cy, PERSON)))
         r = segments_scan(angles, segs, (x + CAR.lidar_x, 0.0, 0.0))
         r = r + rng.normal(0.0, noise, r.shape)
-        verdict = mon.check(r, angles, v, t, steering=0.0, command_speed=speed)
+        if descending:  # the same beams, clockwise
+            verdict = mon.check(r[::-1].copy(), angles[::-1].copy(), v, t, steering=0.0, command_speed=speed)
+        else:
+            verdict = mon.check(r, angles, v, t, steering=0.0, command_speed=speed)
         out["reasons"].append(verdict.reason)
         if states:
             out["states"].append(mon.state)
@@ -238,3 +239,51 @@ def test_after_a_gap_a_mover_stop_waits_for_the_tracker_to_see_again():
     for _ in range(6):  # 0.15 s of scans at rest, less than the tracker's baseline (0.2 s)
         assert mon.check(scan(t), angles, 0.0, t, command_speed=1.0).stop, t
         t += 0.025
+
+
+def _held_by_a_walker(config: SafetyConfig):
+    """A monitor that stopped ("mover") for a person walking at the car's flank at 1 m/s -> (monitor, stamp, angles)."""
+    angles = beam_angles(1081)[0]
+    mon = SafetyMonitor(CAR, config)
+    t = 0.0
+    while t < 0.6:
+        r = segments_scan(angles, np.concatenate((WALL_RIGHT, box_segments(0.3, 1.2 - 1.0 * t, PERSON))),
+                          (CAR.lidar_x, 0.0, 0.0))
+        if mon.check(r, angles, 1.0, t).stop:
+            return mon, t, angles
+        t += 0.025
+    raise AssertionError("no stop")
+
+
+@pytest.mark.parametrize("how", ["prediction_off", "no_returns"])
+def test_a_mover_hold_is_not_kept_for_ever_when_the_tracker_cannot_watch(how):
+    # turned off at runtime (the node's `ros2 param set`), or scans without any return: nothing can show the
+    # walker any more, so the hold does not wait for a tracker that never starts; the person has gone
+    mon, t, angles = _held_by_a_walker(SafetyConfig(release_time=0.05))
+    if how == "prediction_off":
+        mon.configure(SafetyConfig(release_time=0.05, predict_movers=False))
+        scan = segments_scan(angles, WALL_RIGHT, (CAR.lidar_x, 0.0, 0.0))
+    else:
+        scan = np.full(angles.shape, np.inf)
+    released = None
+    for k in range(1, 40):
+        if not mon.check(scan, angles, 0.0, t + 0.025 * k, command_speed=1.0).stop:
+            released = 0.025 * k
+            break
+    assert released is not None and released <= 0.3, released
+
+
+@pytest.mark.parametrize("measured", [np.False_, 0, None])
+def test_speed_measured_reads_falsy_values_as_not_measured(measured, monkeypatch):
+    seen = []
+    mon = SafetyMonitor(CAR, CFG)
+    orig = mon._movers.update
+
+    def spy(*a, **k):
+        seen.append(k.get("measured"))
+        return orig(*a, **k)
+
+    monkeypatch.setattr(mon._movers, "update", spy)
+    angles = beam_angles(1081)[0]
+    mon.check(segments_scan(angles, WALL_RIGHT, (CAR.lidar_x, 0.0, 0.0)), angles, 1.0, 0.0, speed_measured=measured)
+    assert seen == [False]
