@@ -213,7 +213,8 @@ class WallFollower:
         front = detect_front_wall(scan, cfg.perception)
         motion = None
         if self._predicts():
-            motion = self._track_movers(scan, t, v_signed, dt_speed, float(angle_min), float(angle_increment))
+            motion = self._track_movers(scan, t, v_signed, dt_speed, float(angle_min), float(angle_increment),
+                                        _beams(ranges, float(angle_min), float(angle_increment), range_min, range_max))
         else:
             self._movers.reset()  # a law that does not predict: a later one starts afresh
         percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v, motion=motion)
@@ -317,16 +318,18 @@ class WallFollower:
         """Whether the law uses the objects' motion (the corridor MPC with CorridorConfig.predict_time > 0)."""
         return self._mpc is not None and self.config.corridor.predict_time > 0.0
 
-    def _track_movers(self, scan, t: float, speed: float, dt: float, angle_min: float, inc: float):
+    def _track_movers(self, scan, t: float, speed: float, dt: float, angle_min: float, inc: float,
+                      beams: tuple[np.ndarray, np.ndarray] | None = None):
         """The velocities of this scan's returns (safety.movers), the car's motion since the last scan taken out
         as the memory behind the car takes it (speed [m/s] signed, for dt [s], on the arc of the last steering);
-        the field of view from the first to the last beam."""
+        the field of view from the first to the last beam; `beams` (_beams): the whole scan, whose beams without
+        a return see through a predicted object that is not there (open space)."""
         veh = self.config.vehicle
         kappa = math.tan(self._last_steering) / veh.wheelbase
         x, y = scan.rear_axle_points(veh.lidar_x, veh.lidar_y)
         a_end = angle_min + (scan.n_beams - 1) * inc
         return self._movers.update(t, speed * dt, kappa, x, y, scan.ranges, scan.angles, (angle_min, a_end),
-                                   measured=self._speed_measured, increment=inc)
+                                   measured=self._speed_measured, increment=inc, beams=beams)
 
     def _stopped(self, source: str, stamp: float) -> DriveCommand:
         self._v_cmd = 0.0
@@ -342,3 +345,20 @@ class WallFollower:
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)
+
+
+def _beams(ranges, angle_min: float, inc: float, range_min: float, range_max: float | None
+           ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The whole scan for the tracker's look-through (safety.movers step 5): every beam's angle [rad] and range
+    [m], +inf where the beam saw nothing within the sensor's range_max (free: a beam without a return sees
+    through), NaN where it tells nothing (NaN, below range_min, <= 0). None if the ranges are not numbers
+    (parse_scan has accepted the scan by then, so only a caller bypassing it meets that)."""
+    try:
+        r = np.asarray(ranges, dtype=float).ravel()
+        lo, hi = float(range_min), (math.inf if range_max is None else float(range_max))
+    except (TypeError, ValueError):
+        return None
+    with np.errstate(invalid="ignore"):
+        out = np.where(r > hi, math.inf, r)
+        out = np.where(np.isnan(r) | (r <= 0.0) | (r < lo), math.nan, out)
+    return angle_min + inc * np.arange(r.shape[0]), out

@@ -719,3 +719,39 @@ def test_the_scans_points_take_the_corridors_half_planes_before_the_predicted_on
     assert ranked.ay[0, 0] == pytest.approx(-1.0)  # the scan's point first: the wall keeps its half-plane
     two = safe_corridor(qx, qy, np.array([0.0]), np.array([0.0]), np.array([0.0]), fp, 2, 1.0, 0.07, first=1)
     assert two.used[0].all()  # a free slot still takes the prediction
+
+
+@pytest.mark.parametrize("look_through", [True, False])
+def test_the_followers_tracker_sees_through_a_walker_who_stopped_in_open_space(look_through, monkeypatch):
+    # a person walks away from the wall into open space and stops: their prediction walks on where the beams
+    # return nothing. Given the whole scan (follower._beams) the tracker drops it within ~0.5 s, so the plan does
+    # not avoid a phantom; without the beams (the follower's tracker before) it lasted COAST_TIME
+    import mpc_wall.follower as follower_module
+    from mpc_wall.safety.movers import COAST_TIME
+    from tests.scans import beam_angles, box_segments, segments_scan
+
+    if not look_through:
+        monkeypatch.setattr(follower_module, "_beams", lambda *a: None)
+    angles, a0, inc = beam_angles(1081)
+    f = WallFollower(FollowerConfig(controller="mpc", mpc=GENEROUS, side=1, desired_distance=0.7, velocity=1.0,
+                                    corridor=CorridorConfig(predict_time=2.0)))
+    ghosts = []
+    orig = f._mpc.command
+
+    def spy(p):
+        ghosts.append((p.stamp, p.motion is not None and p.motion.ghost_x.shape[0] > 0))
+        return orig(p)
+
+    f._mpc.command = spy
+    t = 0.0
+    while t <= 1.8:
+        k = min(t, 0.6)
+        world = np.concatenate((np.array([[-5.0, 0.7, 40.0, 0.7]]), box_segments(2.0, -0.5 - 1.0 * k, 0.4)))
+        f.step(segments_scan(angles, world, (0.27, 0.0, 0.0)), a0, inc, stamp=t, speed=0.0)
+        t += 0.025
+    predicted = [s for s, g in ghosts if g]
+    assert predicted  # predicted on for a while after they stopped
+    if look_through:
+        assert max(predicted) <= 0.6 + 0.65, max(predicted)
+    else:
+        assert max(predicted) > 0.6 + COAST_TIME - 0.2, max(predicted)

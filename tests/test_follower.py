@@ -343,3 +343,15 @@ def test_the_applied_steering_is_what_the_follower_holds_and_dead_reckons_with()
         assert f.step([], a0, inc, 0.075).steering_angle == pytest.approx(cfg.vehicle.max_steering_angle), bad
     f.applied(0.0, -0.1)
     assert f.step([], a0, inc, 0.1).steering_angle == pytest.approx(-0.1)
+
+
+def test_the_scan_given_to_the_trackers_look_through_marks_free_and_unknown_beams():
+    from mpc_wall.follower import _beams
+
+    a, r = _beams([1.0, 40.0, math.inf, math.nan, 0.0, -math.inf, 0.05, 3.0], -1.0, 0.25, 0.1, 30.0)
+    np.testing.assert_allclose(a, -1.0 + 0.25 * np.arange(8))
+    assert r[0] == 1.0 and r[7] == 3.0
+    assert r[1] == math.inf and r[2] == math.inf  # nothing within range_max: free, a beam that sees through
+    assert np.all(np.isnan(r[3:7]))  # NaN, <= 0, below range_min: tells nothing
+    assert _beams([1.0, 2.0], 0.0, 0.1, 0.0, None)[1].tolist() == [1.0, 2.0]
+    assert _beams([[1.0, "x"]], 0.0, 0.1, 0.0, None) is None

@@ -239,6 +239,15 @@ def test_after_a_gap_a_mover_stop_waits_for_the_tracker_to_see_again():
     for _ in range(6):  # 0.15 s of scans at rest, less than the tracker's baseline (0.2 s)
         assert mon.check(scan(t), angles, 0.0, t, command_speed=1.0).stop, t
         t += 0.025
+    # ... and once they have gone and the tracker has watched for its baseline, it drives on
+    wall_only = segments_scan(angles, WALL_RIGHT, (CAR.lidar_x, 0.0, 0.0))
+    released = None
+    for _ in range(40):
+        if not mon.check(wall_only, angles, 0.0, t, command_speed=1.0).stop:
+            released = t
+            break
+        t += 0.025
+    assert released is not None
 
 
 def _held_by_a_walker(config: SafetyConfig):
