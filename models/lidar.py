@@ -80,11 +80,28 @@ def beam_angles(angle_min: float, angle_increment: float, n: int) -> np.ndarray:
 def _finite_number(value: object, name: str) -> float:
     try:
         out = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ScanError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(out):
         raise ScanError(f"{name} must be finite, got {value!r}")
     return out
+
+
+def sensor_limits(range_min: object, range_max: object) -> tuple[float, float]:
+    """The LaserScan's range limits as parse_scan applies them -> (rmin, rmax) [m]: rmin at least MIN_RANGE (a
+    missing or non-finite range_min: MIN_RANGE), rmax the range_max when it is a finite number > 0, else inf (a
+    driver that leaves it at 0 or NaN sets no limit). Never raises."""
+    try:
+        lo = float(range_min)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        lo = math.nan
+    try:
+        hi = float(range_max)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        hi = math.nan
+    rmin = max(lo, MIN_RANGE) if math.isfinite(lo) else MIN_RANGE
+    rmax = hi if math.isfinite(hi) and hi > 0.0 else math.inf
+    return rmin, rmax
 
 
 def parse_scan(
@@ -104,7 +121,7 @@ def parse_scan(
     """
     try:
         r = np.asarray(ranges, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ScanError("ranges must be a sequence of numbers") from None
     if r.ndim != 1:
         raise ScanError(f"ranges must be 1-D, got shape {r.shape}")
@@ -134,12 +151,11 @@ def parse_scan(
         r = r[::-1]
         a0 = a0 + inc * (n - 1)
         inc = -inc
-    rmin = max(float(range_min), MIN_RANGE) if math.isfinite(float(range_min)) else MIN_RANGE
-    rmax = float(range_max) if math.isfinite(float(range_max)) and range_max > 0 else math.inf
+    rmin, rmax = sensor_limits(range_min, range_max)
 
     angles, c, s = _beam_table(a0, inc, n)
     with np.errstate(invalid="ignore"):
-        valid = (r > rmin) & (r <= rmax)  # NaN compares False; +inf > rmax
+        valid = (r > rmin) & (r <= rmax) & np.isfinite(r)  # NaN compares False; +inf is no return, whatever rmax
     if valid.all():
         rv = r
         return Scan(ranges=rv, angles=angles, x=rv * c, y=rv * s, n_beams=n)

@@ -32,7 +32,7 @@ from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-e
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law, wait_for_arc
 from mpc_wall.models.bicycle import arc_step
-from mpc_wall.models.lidar import ScanError, parse_scan
+from mpc_wall.models.lidar import ScanError, parse_scan, sensor_limits
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
 from mpc_wall.reference import reference_path
@@ -195,10 +195,10 @@ class WallFollower:
         dt_speed = self._speed_dt(t)
         v_signed = self._update_speed(t, speed)
         v = abs(v_signed)  # the laws plan from the speed's magnitude (as before backing up existed)
-        rmax = cfg.perception.range_max if range_max is None else range_max
+        rmin, rmax = sensor_limits(range_min, range_max)  # (no limit given, 0 or NaN: none but perception's)
         try:
             scan = parse_scan(ranges, angle_min, angle_increment, angle_max=angle_max,
-                              range_min=range_min, range_max=min(rmax, cfg.perception.range_max))
+                              range_min=rmin, range_max=min(rmax, cfg.perception.range_max))
         except ScanError:
             self._rear.clear()  # no evidence of the motion in between
             self._movers.reset()
@@ -214,7 +214,7 @@ class WallFollower:
         motion = None
         if self._predicts():
             motion = self._track_movers(scan, t, v_signed, dt_speed, float(angle_min), float(angle_increment),
-                                        _beams(ranges, float(angle_min), float(angle_increment), range_min, range_max))
+                                        _beams(ranges, float(angle_min), float(angle_increment), rmin, rmax))
         else:
             self._movers.reset()  # a law that does not predict: a later one starts afresh
         percept = Percept(scan=scan, wall=wall, front=front, stamp=t, speed=v, motion=motion)
@@ -347,16 +347,17 @@ class WallFollower:
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)
 
 
-def _beams(ranges, angle_min: float, inc: float, range_min: float, range_max: float | None
+def _beams(ranges, angle_min: float, inc: float, range_min: float, range_max: float
            ) -> tuple[np.ndarray, np.ndarray] | None:
     """The whole scan for the tracker's look-through (safety.movers step 5): every beam's angle [rad] and range
-    [m], +inf where the beam saw nothing within the sensor's range_max (free: a beam without a return sees
-    through), NaN where it tells nothing (NaN, below range_min, <= 0). None if the ranges are not numbers
-    (parse_scan has accepted the scan by then, so only a caller bypassing it meets that)."""
+    [m], +inf where the beam saw nothing within the sensor's range_max (sensor_limits': inf when the scan sets
+    none) (free: a beam without a return sees through), NaN where it tells nothing (NaN, below range_min, <= 0).
+    None if the ranges are not numbers (parse_scan has accepted the scan by then, so only a caller bypassing it
+    meets that)."""
     try:
         r = np.asarray(ranges, dtype=float).ravel()
-        lo, hi = float(range_min), (math.inf if range_max is None else float(range_max))
-    except (TypeError, ValueError):
+        lo, hi = float(range_min), float(range_max)
+    except (TypeError, ValueError, OverflowError):
         return None
     with np.errstate(invalid="ignore"):
         out = np.where(r > hi, math.inf, r)

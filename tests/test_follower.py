@@ -353,5 +353,24 @@ def test_the_scan_given_to_the_trackers_look_through_marks_free_and_unknown_beam
     assert r[0] == 1.0 and r[7] == 3.0
     assert r[1] == math.inf and r[2] == math.inf  # nothing within range_max: free, a beam that sees through
     assert np.all(np.isnan(r[3:7]))  # NaN, <= 0, below range_min: tells nothing
-    assert _beams([1.0, 2.0], 0.0, 0.1, 0.0, None)[1].tolist() == [1.0, 2.0]
-    assert _beams([[1.0, "x"]], 0.0, 0.1, 0.0, None) is None
+    assert _beams([1.0, 2.0], 0.0, 0.1, 0.0, math.inf)[1].tolist() == [1.0, 2.0]
+    np.testing.assert_allclose(_beams([1.0, 2.0, 3.0], 1.0, -0.5, 0.0, math.inf)[0], [1.0, 0.5, 0.0])  # clockwise
+    assert _beams([[1.0, "x"]], 0.0, 0.1, 0.0, math.inf) is None
+    assert _beams([1.0], 0.0, 0.1, 0.0, 10 ** 400) is None
+
+
+@pytest.mark.parametrize("limits", [dict(range_max=0.0), dict(range_max=math.nan), dict(range_max=None, range_min=None),
+                                    dict(range_max=10 ** 400), dict(range_max="x", range_min="y")])
+def test_a_scan_with_unset_or_bad_range_limits_is_followed_like_one_without(limits):
+    # the LaserScan's range_max left at 0 (its default), NaN, huge or not a number: no limit but perception's; the
+    # follower never raises and answers exactly as it does to the same scan without limits
+    angles, a0, inc = beam_angles(1081)
+    r = np.minimum(ray_to_line(angles, 0.0, 1.0, 0.8), 40.0)
+    r[::7] = math.inf  # beams without a return
+    cfg = FollowerConfig(controller="mpc", side=1, desired_distance=0.8, velocity=1.0)
+    a, b = WallFollower(cfg), WallFollower(cfg)
+    for k in range(4):
+        ca = a.step(r, a0, inc, stamp=0.025 * k, speed=1.0, **limits)
+        cb = b.step(r, a0, inc, stamp=0.025 * k, speed=1.0)
+        assert (ca.steering_angle, ca.speed, ca.source) == (cb.steering_angle, cb.speed, cb.source)
+    assert ca.source == "mpc"

@@ -143,9 +143,23 @@ def test_invalid_beams_dropped():
     assert s.x == pytest.approx([1.0, 2 * math.cos(0.2)])
 
 
+@pytest.mark.parametrize("range_max", [0.0, math.nan, math.inf, -1.0, None, "x", 10 ** 400])
+def test_a_scan_without_a_range_limit_keeps_no_return_beams_out(range_max):
+    # a driver that leaves range_max at 0 (the message's default) or NaN sets no limit: a beam without a return
+    # (+inf) is still no point (it was one at infinity, which reset the moving-object tracker on every scan)
+    from mpc_wall.models.lidar import MIN_RANGE, sensor_limits
+
+    s = parse_scan([1.0, math.inf, 2.0, 500.0], 0.0, 0.1, range_max=range_max, range_min=None)
+    assert s.ranges.tolist() == [1.0, 2.0, 500.0]
+    assert sensor_limits(None, range_max) == (MIN_RANGE, math.inf)
+    assert sensor_limits(0.2, 12.5) == (0.2, 12.5)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        (dict(ranges=[10 ** 400, 1.0], angle_min=0.0, angle_increment=0.01), "numbers"),
+        (dict(ranges=[1.0, 1.0], angle_min=10 ** 400, angle_increment=0.01), "angle_min"),
         (dict(ranges=[], angle_min=0.0, angle_increment=0.01), "empty"),
         (dict(ranges=[1.0, 1.0], angle_min=0.0, angle_increment=0.0), "non-zero"),
         (dict(ranges=[1.0, 1.0], angle_min=math.nan, angle_increment=0.01), "angle_min"),

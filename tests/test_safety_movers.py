@@ -236,6 +236,7 @@ def test_after_a_gap_a_mover_stop_waits_for_the_tracker_to_see_again():
         t += 0.025
     assert verdict is not None and verdict.reason == "mover"
     t += 0.3  # the gap
+    resumed = t
     for _ in range(6):  # 0.15 s of scans at rest, less than the tracker's baseline (0.2 s)
         assert mon.check(scan(t), angles, 0.0, t, command_speed=1.0).stop, t
         t += 0.025
@@ -247,7 +248,7 @@ def test_after_a_gap_a_mover_stop_waits_for_the_tracker_to_see_again():
             released = t
             break
         t += 0.025
-    assert released is not None
+    assert released is not None and released >= resumed + movers_module.BASELINE - 1e-9
 
 
 def _held_by_a_walker(config: SafetyConfig):
