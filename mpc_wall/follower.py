@@ -32,7 +32,7 @@ from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-e
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law, wait_for_arc
 from mpc_wall.models.bicycle import arc_step
-from mpc_wall.models.lidar import ScanError, parse_scan, sensor_limits
+from mpc_wall.models.lidar import ScanError, beam_angles, parse_scan, sensor_limits
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
 from mpc_wall.reference import reference_path
@@ -362,4 +362,4 @@ def _beams(ranges, angle_min: float, inc: float, range_min: float, range_max: fl
     with np.errstate(invalid="ignore"):
         out = np.where(r > hi, math.inf, r)
         out = np.where(np.isnan(r) | (r <= 0.0) | (r < lo), math.nan, out)
-    return angle_min + inc * np.arange(r.shape[0]), out
+    return beam_angles(angle_min, inc, r.shape[0]), out  # (the cached table parse_scan uses)
