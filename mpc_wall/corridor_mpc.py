@@ -10,21 +10,44 @@ CasADi, RK4 over the N steps dt_k of MPCConfig.steps, linearised around a guess 
 Guess (the linearisation trajectory) \bar s_k: the previous plan's inputs shifted by the time since its scan and
 rolled out from the current state (real-time iteration); without a plan (first scan, after a failure or a seek)
 the pure-pursuit rollout on the path: a trajectory that already turns with it (no straight-line guess, no second
-QP). The guess's LiDAR points \bar l_k project onto the path polyline (stage k among the segments within
-PROJECTION_WINDOW of the guess's travelled length: a path that bends back past its start is followed along
-it) with feet r_k, unit tangents t_k, left normals n_k; phi_k is the path's tangent angle there, unwrapped
+QP). A guess faster than its own speed bound (below) at some stage, by more than RETIME_TOL, is retimed first
+(CorridorQP.retimed): the same track, driven within the bound its poses set along it (the bound before braking
+at the limit from v_0 is allowed for; nothing beyond a pose the guess drives into that is bound to rest; braking
+at the limit before each bound), never faster than the guess at the same time, the steering the guess's at the
+progress reached (by arc length where the guess moves, by time where it stands: it turns its wheels there, and
+its bound there is that of its wheels, not of a position). A plan must keep to that bound; linearised around
+poses it cannot reach in time, its lateral errors were measured against stations far ahead along the path, and it
+cut bends by metres (a guess that drives on through a wall across a bend: 1.7 m; retimed: 1 cm). Only what stands
+still retimes the guess (the bound without the moving objects, then for the QP the bound with them): a moving
+object's bound belongs to the stage's time, not to the position.
+The guess's LiDAR points \bar l_k project onto the path polyline (stage k among the segments within
+PROJECTION_WINDOW of the guess's travelled length: a path that bends back past its start is followed along it)
+with feet r_k, unit tangents t_k, left normals n_k; phi_k is the path's tangent angle there, unwrapped
 continuously along the path from its start (never modulo 2 pi: a plan that loops pays for the loop). The
 feet's arc lengths, made non-decreasing in k, are \bar s_k: the LiDAR's stations (the speed profile, the rear
 axle's, is read lidar_x behind them).
 
 Cost (stage weights per second, times dt_k; 0.5 z'Pz + q'z in the QP):
 
-    sum_{k=1}^{N-1} dt_k [ w_lat e_k^2 + w_head (theta_k - phi_k)^2 + w_steer delta_k^2 + w_speed (v_k - vbar_k)^2 ]
+    sum_{k=1}^{N-1} dt_k [ w_lat (e_k - ê_k)^2 + w_head (theta_k - phi_k - psi_k)^2 + w_steer delta_k^2
+                           + w_speed (v_k - vbar_k)^2 ]
   + sum_{k=0}^{N-1} dt_k [ w_rate delta_dot_k^2 + w_acc a_k^2 ]
-  + (e_N, theta_N - phi_N, delta_N)' P_T (e_N, theta_N - phi_N, delta_N) + terminal_factor w_speed dt (v_N - vbar_N)^2
+  + r_N' P_T r_N,  r_N = (e_N - ê_N, theta_N - phi_N - psi_N, delta_N),  + terminal_factor w_speed dt (v_N - vbar_N)^2
   + sum_k (rho_1 sigma_k + rho_2 sigma_k^2)                                    (exact L1 + L2 slack penalty)
 
     e_k = n_k . (l_k - r_k),  l_k = p_k + R(theta_k) (lidar_x, lidar_y)   (linearised in theta at \bar theta_k)
+
+The lead-in (ê_k, psi_k) (lead_in): the path as the car can join it from its lateral error e_0 now,
+
+    ê_k = e_0 exp(-sigma_k / L),  psi_k = -atan(ê_k / L),  sigma_k = \bar s_k - \bar s_0,  L = sqrt(|e_0| R_min)
+
+(R_min = wheelbase / tan(max_steering_angle)): it bends no more sharply than the minimum turning radius (its second
+derivative at the car, e_0 / L^2, is 1 / R_min; its curvature, e'' / (1 + e'^2)^1.5, is at most that). It starts
+parallel-offset, whatever the car's own heading (the heading cost and the plan take that). A tracking error is
+gone within centimetres (e_0 = 5 cm: L = 0.2 m); a start 2 m off joins over metres. Measured to the path itself
+the quadratic lateral cost outweighed everything else far from the path: the plan turned at full lock towards it,
+the wall it followed left the followed side and the car followed another (generalisation suite: corridor-100053,
+a 360 deg loop and the far wall, 1.7-2.5 m mean error in all four runs; 0.06-0.07 m with the lead-in).
 
 P_T: the discrete Riccati cost-to-go of the lateral dynamics (e, psi, delta) along a straight path at the
 commanded velocity (MPCConfig.terminal = "riccati").
@@ -131,6 +154,8 @@ PROJECTION_WINDOW = 1.0
 ARC_PROBE = 0.05
 #: ... with a clearance shorter by more than this [m] keep the plan on the guess's steering on that side
 ARC_PROBE_TOL = 0.005
+#: a guess faster than its own speed bound by more than this [m/s] at any stage is retimed (CorridorQP.retimed)
+RETIME_TOL = 0.05
 #: a point closer than this to the body counts as touching it: the half-plane's normal then comes from the
 #: body's centre [m]
 _TOUCH = 1e-6
@@ -286,6 +311,21 @@ class _Layout:
         return self.g0 + np.asarray(k) - 1
 
 
+def lead_in(e0: float, sigma: np.ndarray, r_min: float) -> tuple[np.ndarray, np.ndarray]:
+    """The lead-in from a lateral error e0 [m] onto the path (module docstring, "Cost"): its lateral reference
+    e0 exp(-sigma / L) at the stations sigma [m] along the path from the car's, and the heading relative to the
+    path's tangent that follows it, -atan(e / L) [rad], with L = sqrt(|e0| r_min) [m] (r_min the minimum turning
+    radius [m]: the lead-in's second derivative at the car, e0 / L^2, is 1 / r_min, its curvature at most that)
+    -> (e_ref, psi_ref), both (K,)."""
+    length = math.sqrt(abs(e0) * r_min)
+    sigma = np.maximum(np.asarray(sigma, dtype=float), 0.0)
+    if length < 1e-9:
+        z = np.zeros(sigma.shape)
+        return z, z.copy()
+    e_ref = e0 * np.exp(-sigma / length)
+    return e_ref, -np.arctan(e_ref / length)
+
+
 def lateral_riccati(lin, cfg: FollowerConfig, dt: float) -> np.ndarray | None:
     """P_T on (e, psi, delta) of a straight path at the commanded velocity (None at standstill): the DARE of
     the model's Jacobian in (y, theta, delta) mapped to e = y + lidar_x theta (+ lidar_y), psi = theta, with
@@ -318,7 +358,8 @@ class Reference:
     """What one solve tracks, in the rear-axle frame: the path (xy (n, 2) [m], s (n,) [m], phi (n-1,) [rad]
     unwrapped segment angles, v_max (n,) [m/s]), the scan points (qx, qy) (P,) [m] and the moving objects' points
     (mx, my) (P_m,) [m] with their velocities (mvx, mvy) [m/s] (safety.movers): the moving ones of the scan's, then
-    those predicted on out of sight (Motion.ghost_*: not scan points, so only their predicted places count)."""
+    those predicted on out of sight (Motion.ghost_*: not scan points, so only their predicted places count);
+    `moving` (P,) which of the scan's points are the moving ones (None: none)."""
 
     xy: np.ndarray
     s: np.ndarray
@@ -330,17 +371,30 @@ class Reference:
     my: np.ndarray = field(default_factory=lambda: np.zeros(0))
     mvx: np.ndarray = field(default_factory=lambda: np.zeros(0))
     mvy: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    moving: np.ndarray | None = None
+
+
+def _without_movers(ref: Reference) -> Reference:
+    """The reference of what stands still: without the moving objects, where they are now and where they will be
+    (`moving`: which of the scan's points move)."""
+    empty = np.zeros(0)
+    qx, qy = ref.qx, ref.qy
+    if ref.moving is not None:
+        qx, qy = qx[~ref.moving], qy[~ref.moving]
+    return replace(ref, qx=qx, qy=qy, mx=empty, my=empty, mvx=empty, mvy=empty, moving=None)
 
 
 @dataclass(frozen=True)
 class Linearised:
-    """The per-stage references of one solve (for inspection and tests): e, phi, vbar along the guess."""
+    """The per-stage references of one solve (for inspection and tests): phi (the path's tangent plus the
+    lead-in's heading), vbar, the corridor and the lead-in's lateral reference along the guess."""
 
     guess: np.ndarray     # (N+1, 5) the guess states
     s_ref: np.ndarray     # (N+1,) arc length of each stage's projection [m]
     phi: np.ndarray       # (N+1,) heading reference [rad]
     v_bar: np.ndarray     # (N,) speed bound of stages 1..N [m/s]
     corridor: Corridor
+    e_ref: np.ndarray | None = None  # (N+1,) the lead-in's lateral reference [m]
 
 
 class CorridorQP:
@@ -361,6 +415,7 @@ class CorridorQP:
         self.arc_margin = cfg.safety.release_margin + cc.arc_margin
         self.zone_w = 0.5 * veh.width + cfg.safety.lateral_margin
         self.decel = min(m.max_decel, veh.max_decel)
+        self.r_min = veh.wheelbase / math.tan(veh.max_steering_angle)
         self.predict_time = cc.predict_time
         self.backend: QPBackend = backend if backend is not None else make_backend(m.solver)
         self._build_pattern()
@@ -446,6 +501,8 @@ class CorridorQP:
         self.q_const = np.zeros(L.nz)
         self.q_const[L.g0:L.nz] = m.slack_l1
         self._w_head = d[L.state(np.arange(n + 1), ITH)]
+        self._w_lat = d[L.lateral(np.arange(n + 1))]
+        self._i_e = L.lateral(np.arange(n + 1))
         self._i_th = L.state(np.arange(n + 1), ITH)
         self._i_v = L.state(np.arange(n + 1), IV)
         self._i_x_last = L.state(n, IX)
@@ -482,10 +539,11 @@ class CorridorQP:
         """vbar_k, k = 1..N [m/s] (module docstring)."""
         return self.arc_bounds(S, ref, s_ref)[0]
 
-    def arc_bounds(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray
+    def arc_bounds(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray, floor: bool = True
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(vbar_k, delta_lo_k, delta_hi_k), k = 1..N: the speed bound [m/s] and the steering box [rad] that keeps
-        the plan where that bound holds (module docstring: the arc clearance is the guess's)."""
+        the plan where that bound holds (module docstring: the arc clearance is the guess's). `floor` False: the
+        bound before braking at the limit from v_0 is allowed for (max(vbar, v_0 - decel t_k) is the QP's)."""
         cfg, veh = self.cfg, self.cfg.vehicle
         n = self.n
         dmax = veh.max_steering_angle
@@ -495,7 +553,6 @@ class CorridorQP:
         # only points within the longest zone of any stage can limit it
         reach = veh.front_overhang + cfg.safety.stopping.distance(cfg.velocity) + self.arc_margin + self.zone_w
         qx, qy = _near(ref.qx, ref.qy, S[:, IX], S[:, IY], reach)
-        floor = S[0, IV] - self.decel * self.times[1:]
         if qx.shape[0] or ref.mx.shape[0]:
             # the monitor's zone covers the arcs between the wheels' angle and the command: at stage k those of
             # the steering at stages k - 1 and k
@@ -517,7 +574,8 @@ class CorridorQP:
                         box[worse] = S[worse + 1, IDL]
                     np.clip(hi_d, -dmax, dmax, out=hi_d)
                     np.clip(lo_d, -dmax, hi_d, out=lo_d)
-        return np.maximum(np.maximum(v, floor), 0.0), lo_d, hi_d
+        v = np.maximum(v, 0.0)
+        return (np.maximum(v, S[0, IV] - self.decel * self.times[1:]) if floor else v), lo_d, hi_d
 
     def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float, ref: Reference,
                        stages: np.ndarray | None = None) -> np.ndarray:
@@ -550,9 +608,75 @@ class CorridorQP:
         return (np.concatenate((np.broadcast_to(qx, (m, qx.shape[0])), px), axis=1),
                 np.concatenate((np.broadcast_to(qy, (m, qy.shape[0])), py), axis=1))
 
+    def project(self, S: np.ndarray, ref: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The guess's LiDAR points projected onto the path (module docstring: "Guess") -> (s_ref (N+1,) [m]
+        non-decreasing, feet r_x, r_y (N+1,) [m], tangent angles phi (N+1,) [rad])."""
+        veh = self.cfg.vehicle
+        x, y, th = S[:, IX], S[:, IY], S[:, ITH]
+        ct, st = np.cos(th), np.sin(th)
+        lx, ly = veh.lidar_x, veh.lidar_y
+        plx, ply = x + lx * ct - ly * st, y + lx * st + ly * ct
+        # the path starts beside the car (s = 0); stage k looks within PROJECTION_WINDOW of the guess's arc
+        # length travelled so far
+        travelled = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(plx), np.diff(ply)))))
+        s_ref, rx, ry, phi, _ = project_on_path(ref.xy, ref.phi, ref.s, plx, ply, travelled, PROJECTION_WINDOW)
+        return np.maximum.accumulate(s_ref), rx, ry, phi
+
+    def retimed(self, S: np.ndarray, U: np.ndarray, bound: np.ndarray) -> np.ndarray | None:
+        """Inputs (N, 2) that drive the guess S's own track within a speed bound (module docstring: "Guess"), or
+        None when S already keeps to it (within RETIME_TOL [m/s]).
+
+        `bound` (N,) [m/s]: the bound of the guess's stage poses 1..N before braking at the limit from v_0 is
+        allowed for (arc_bounds(..., floor=False)); the trigger compares with the floored one, the QP's. The
+        retimed guess is the guess's track at a progress p_j (a fractional stage index of the guess, never ahead of
+        its time, p_j <= j): by arc length where the guess moves, by time where it stands (it turns its wheels
+        there). Its speed is at most the guess's at that time and the bound at that progress (v^2 interpolated;
+        braking at the limit before each bound along the track; nothing beyond a pose the guess drives into that
+        is bound to rest), within the acceleration limits; its steering is the guess's at p_j."""
+        veh, dt, n = self.cfg.vehicle, self.dt, self.n
+        floor = S[0, IV] - self.decel * self.times[1:]
+        if not np.any(S[1:, IV] > np.maximum(bound, floor) + RETIME_TOL):
+            return None
+        s_old = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(S[:, IX]), np.diff(S[:, IY])))))
+        b = np.maximum(np.array(bound, dtype=float), 0.0)
+        rest = np.flatnonzero((b <= 0.0) & (S[1:, IV] > 0.0))  # a pose bound to rest that the guess drives into
+        if rest.shape[0]:
+            b[rest[0]:] = 0.0
+        for k in range(n - 2, -1, -1):
+            b[k] = min(b[k], math.sqrt(b[k + 1] ** 2 + 2.0 * self.decel * (s_old[k + 2] - s_old[k + 1])))
+        b2 = b * b  # braking at a constant rate is linear in v^2 along s
+        stages = np.arange(1, n + 1, dtype=float)
+
+        def progress(s: float, k: int) -> float:
+            i = int(np.searchsorted(s_old, s, side="right")) - 1
+            p = float(n) if i >= n else i + (s - s_old[i]) / (s_old[i + 1] - s_old[i])
+            return min(p, float(k))
+
+        v = np.empty(n + 1)
+        v[0] = S[0, IV]
+        s_new = np.zeros(n + 1)
+        p_new = np.zeros(n + 1)
+        acc = np.empty(n)
+        for k in range(n):
+            a = 0.0
+            for _ in range(2):  # the progress the step reaches with its own acceleration
+                ahead = progress(s_new[k] + (v[k] + 0.5 * a * dt[k]) * dt[k], k + 1)
+                target = min(S[k + 1, IV], math.sqrt(float(np.interp(ahead, stages, b2))))
+                a = min(max((target - v[k]) / dt[k], -self.decel, -v[k] / dt[k]), veh.max_accel)
+            acc[k] = a
+            v[k + 1] = max(v[k] + a * dt[k], 0.0)
+            s_new[k + 1] = s_new[k] + 0.5 * (v[k] + v[k + 1]) * dt[k]
+            p_new[k + 1] = progress(s_new[k + 1], k + 1)
+        delta = np.interp(p_new, np.arange(n + 1, dtype=float), S[:, IDL])
+        rate = np.clip(np.diff(delta) / dt, -veh.max_steering_rate, veh.max_steering_rate)
+        out = U.copy()
+        out[:, IRATE], out[:, IACC] = rate, acc
+        return out
+
     def assemble(self, x0: np.ndarray, S: np.ndarray, Anz: np.ndarray, Bnz: np.ndarray, C: np.ndarray,
-                 ref: Reference):
-        """QP values (Ax in CSC order), q, l, u around the guess S."""
+                 ref: Reference, bounds: tuple | None = None):
+        """QP values (Ax in CSC order), q, l, u around the guess S (`bounds`: project() and arc_bounds() of S
+        when already computed: (project(S, ref), vbar, delta_lo, delta_hi))."""
         cfg, L, n, sl = self.cfg, self.L, self.n, self._slices
         veh, cc = cfg.vehicle, cfg.corridor
         v = self._vals
@@ -568,11 +692,7 @@ class CorridorQP:
         lx, ly = veh.lidar_x, veh.lidar_y
         plx, ply = x + lx * ct - ly * st, y + lx * st + ly * ct
         dpx, dpy = -lx * st - ly * ct, lx * ct - ly * st
-        # the path starts beside the car (s = 0); stage k looks within PROJECTION_WINDOW of the guess's arc
-        # length travelled so far
-        travelled = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(plx), np.diff(ply)))))
-        s_ref, rx, ry, phi, _ = project_on_path(ref.xy, ref.phi, ref.s, plx, ply, travelled, PROJECTION_WINDOW)
-        s_ref = np.maximum.accumulate(s_ref)
+        s_ref, rx, ry, phi = self.project(S, ref) if bounds is None else bounds[0]
         nx, ny = -np.sin(phi), np.cos(phi)
         e = nx * (plx - rx) + ny * (ply - ry)
         gth = nx * dpx + ny * dpy
@@ -597,29 +717,49 @@ class CorridorQP:
         # box, with the speed bound
         lo[L.r_box:] = self.box_l
         hi[L.r_box:] = self.box_u
-        vbar, d_lo, d_hi = self.arc_bounds(S, ref, s_ref)
+        if bounds is None:
+            vbar, d_lo, d_hi = self.arc_bounds(S, ref, s_ref)
+        else:
+            vbar, d_lo, d_hi = bounds[1:]
         hi[self._r_vbox] = vbar
         lo[self._r_dbox], hi[self._r_dbox] = d_lo, d_hi
-        # linear cost: heading and speed references, terminal heading offset
-        phi_full = phi
+        # linear cost: the lead-in's lateral and heading references, speed references, the terminal offsets
+        e_ref, psi_ref = lead_in(float(e[0]), s_ref - s_ref[0], self.r_min)
+        phi_full = phi + psi_ref
         q = self.q_const.copy()
         q[self._i_th] -= 2.0 * self._w_head * phi_full
+        q[self._i_e] -= 2.0 * self._w_lat * e_ref
         vref = np.concatenate(([S[0, IV]], vbar))
         q[self._i_v] -= 2.0 * self.w_speed * vref
-        q[self._terminal_idx] -= 2.0 * self.PT @ np.array([0.0, phi_full[-1], 0.0])
-        if cc.w_progress > 0.0:  # reward progress along the path's tangent at the horizon's end
+        r_T = np.array([e_ref[-1], phi_full[-1], 0.0])
+        q[self._terminal_idx] -= 2.0 * self.PT @ r_T
+        if cc.w_progress > 0.0:  # reward progress along the lead-in's heading at the horizon's end
             q[self._i_x_last] -= cc.w_progress * math.cos(phi_full[-1])
             q[self._i_y_last] -= cc.w_progress * math.sin(phi_full[-1])
-        self._const = float(self._w_head @ (phi_full * phi_full) + self.PT[1, 1] * phi_full[-1] ** 2
-                            + self.w_speed @ (vref * vref))
-        self.last = Linearised(S, s_ref, phi_full, vbar, cor)
+        self._const = float(self._w_head @ (phi_full * phi_full) + self._w_lat @ (e_ref * e_ref)
+                            + r_T @ self.PT @ r_T + self.w_speed @ (vref * vref))
+        self.last = Linearised(S, s_ref, phi_full, vbar, cor, e_ref)
         return v[self._perm], q, lo, hi
 
     def solve(self, x0: np.ndarray, U: np.ndarray, ref: Reference, y_warm: np.ndarray | None
               ) -> tuple[QPResult, MPCPlan | None]:
         """One real-time iteration: rollout + linearise + QP (warm-started from the guess)."""
         S, Anz, Bnz, C = self.linearise(x0, U)
-        Ax, q, lo, hi = self.assemble(x0, S, Anz, Bnz, C, ref)
+        proj = self.project(S, ref)
+        raw, d_lo, d_hi = self.arc_bounds(S, ref, proj[0], floor=False)
+        vbar = np.maximum(raw, S[0, IV] - self.decel * self.times[1:])
+        U2 = None
+        if np.any(S[1:, IV] > vbar + RETIME_TOL):
+            # retimed for what stands still only: a moving object's bound belongs to the stage's time, not to the
+            # position on the track (the retimed guess gets there later, when the object is elsewhere)
+            static = raw if ref.mx.shape[0] == 0 else self.arc_bounds(S, _without_movers(ref), proj[0], floor=False)[0]
+            U2 = self.retimed(S, U, static)
+        if U2 is None:
+            Ax, q, lo, hi = self.assemble(x0, S, Anz, Bnz, C, ref, (proj, vbar, d_lo, d_hi))
+        else:  # linearise around the guess's track driven within its speed bound
+            U = U2
+            S, Anz, Bnz, C = self.linearise(x0, U)
+            Ax, q, lo, hi = self.assemble(x0, S, Anz, Bnz, C, ref)
         z = np.zeros(self.L.nz)
         z[self.L.s0:self.L.u0] = S.ravel()
         z[self.L.u0:self.L.e0] = U.ravel()
@@ -761,7 +901,7 @@ class CorridorMPC:
             return Reference(xy, path.s, phi, path.v_max, qx, qy)
         # the moving returns and the moving objects the scan no longer shows moving (safety.movers, step 5)
         mx, my, mvx, mvy = mo.points(qx, qy)
-        return Reference(xy, path.s, phi, path.v_max, qx, qy, mx, my, mvx, mvy)
+        return Reference(xy, path.s, phi, path.v_max, qx, qy, mx, my, mvx, mvy, mo.moving)
 
     def _pursuit_guess(self, x0: np.ndarray, ref: Reference) -> np.ndarray:
         """Inputs (N, 2) of the pure-pursuit rollout on the path from x0 (steering rate and acceleration

@@ -416,13 +416,12 @@ def test_the_fault_campaign_counts_a_negative_speed_as_unsafe_unless_it_is_the_b
     assert unsafe_commands(log(0.3, "reverse"), 2.0) == 1  # a back-up that drives forwards
 
 
-@pytest.mark.parametrize("key", ["texture-0006/kinematic/0", "people-0023/single_track/0"])
+@pytest.mark.parametrize("key", ["people-0023/kinematic/0", "people-0033/kinematic/0"])
 def test_the_mpc_backs_out_of_where_it_stood_and_finishes(key):
-    """Generalisation-suite runs (nose-in at a wall of a textured corridor; a person the car stopped for nose-in to
-    a wall): before the back-up the MPC stood there until the run ended; now it backs up and finishes. (Both back
-    up and finish with the wheels of fe0a547's session and with those of a fresh bootstrap at 0564871 (numpy
-    2.4.6, scipy 1.17.1, piqp 0.7.0); corridor-0015/single_track/1, used before, finishes without a back-up with
-    the latter.)"""
+    """Generalisation-suite runs where the car stops for a person nose-in to a wall: it backs up and finishes.
+    (texture-0006/kinematic/0 and people-0023/single_track/0, used before, finish without a back-up since the
+    corridor MPC retimes its guess and joins the path along its lead-in: they no longer end nose-in; before them
+    corridor-0015/single_track/1 did the same with a fresh bootstrap's wheels at 0564871.)"""
     from mpc_wall.sim import generalise as gen
 
     spec = next(s for s in gen.plan(80, 0, controllers=("mpc",)) if s.key == key)

@@ -339,6 +339,217 @@ def test_the_speed_bound_reads_the_profile_at_the_rear_axles_station():
     np.testing.assert_allclose(vbar, np.maximum(want, floor), atol=1e-9)
 
 
+def test_the_lead_in_joins_the_path_within_the_minimum_turning_radius():
+    """ê(sigma) = e0 exp(-sigma / L), L = sqrt(|e0| R_min): it starts at the car's error, decays monotonically to the
+    path, its second derivative at the car is 1 / R_min whatever e0 (its curvature at most that), its heading turns
+    towards the path and follows its slope; no error, no lead-in."""
+    from mpc_wall.corridor_mpc import lead_in
+
+    r_min = 0.92
+    sigma = np.linspace(0.0, 6.0, 6001)
+    h = sigma[1]
+    for e0 in (-2.0, -0.3, 0.05, 1.0, 2.5):
+        e, psi = lead_in(e0, sigma, r_min)
+        assert e[0] == pytest.approx(e0)
+        assert np.all(np.diff(np.abs(e)) < 0.0) and abs(e[-1]) < 0.02 * abs(e0) + 1e-3
+        curvature = (e[2] - 2.0 * e[1] + e[0]) / h ** 2
+        assert abs(curvature) == pytest.approx(1.0 / r_min, rel=1e-2)
+        assert np.all(np.sign(psi) == -np.sign(e0))
+        np.testing.assert_allclose(np.tan(psi[1:-1]), np.gradient(e, h)[1:-1], atol=2e-3)
+    e, psi = lead_in(0.0, sigma, r_min)
+    assert not e.any() and not psi.any()
+
+
+@pytest.mark.parametrize("velocity", [0.7, 2.0])
+def test_a_start_far_from_the_path_is_planned_along_the_lead_in(velocity):
+    """Two metres farther from the wall than desired, parallel to it: the first plan approaches the path no more
+    steeply than the lead-in (atan(sqrt(e0 / R_min)) ~ 56 deg); measured to the path itself (no lead-in) it heads
+    for it at 75 deg."""
+    from mpc_wall import corridor_mpc as cm
+    from tests.scans import beam_angles, wall_scan
+
+    angles, a0, inc = beam_angles(1081)
+    cfg = _cfg(velocity=velocity, desired_distance=1.0, side=-1)
+    veh = cfg.vehicle
+    r_min = veh.wheelbase / math.tan(veh.max_steering_angle)
+    steepest = math.atan(math.sqrt(2.0 / r_min))
+
+    def plan_heading(lead_in):
+        saved = cm.lead_in
+        try:
+            cm.lead_in = lead_in
+            cmd = WallFollower(cfg).step(wall_scan(angles, 3.0, 0.0, -1), a0, inc, stamp=0.0, speed=velocity)
+        finally:
+            cm.lead_in = saved
+        assert cmd.source == "mpc"
+        plan = cmd.predicted_path
+        return np.abs(np.arctan2(np.diff(plan[:, 1]), np.diff(plan[:, 0]))).max()
+
+    assert plan_heading(cm.lead_in) < steepest + 0.1
+    assert plan_heading(lambda e0, sigma, r: (np.zeros(np.shape(sigma)), np.zeros(np.shape(sigma)))) > steepest + 0.2
+
+
+def _bend_with_a_wall_across(cfg, radius: float = 3.0, wall_angle: float = 1.6):
+    """A left bend of `radius` [m] as the path, a wall across it at `wall_angle` [rad] along it (4.8 m), and a
+    guess that drives the bend at 3 m/s as if the wall were not there: (qp, x0, U, S, ref)."""
+    from mpc_wall.corridor_mpc import Reference
+
+    qp = CorridorMPC(cfg).qp
+    a = np.linspace(0.0, 2.5, 400)
+    xy = np.column_stack((radius * np.sin(a), radius * (1.0 - np.cos(a))))
+    cx, cy = radius * math.sin(wall_angle), radius * (1.0 - math.cos(wall_angle))
+    t = np.linspace(-1.0, 1.0, 101)
+    ref = Reference(xy, radius * a, a[:-1] + 0.5 * np.diff(a), np.full(a.shape, 3.0),
+                    cx + t * math.sin(wall_angle), cy - t * math.cos(wall_angle))
+    x0 = np.array([0.0, 0.0, 0.0, math.atan(cfg.vehicle.wheelbase / radius), 3.0])
+    U = np.zeros((qp.n, 2))
+    S = qp.linearise(x0, U)[0]
+    return qp, x0, U, S, ref
+
+
+def test_a_guess_faster_than_its_speed_bound_is_driven_slower_along_its_own_track():
+    """The guess drives through a wall its own speed bound stops for: retimed, it keeps to the bound of the
+    positions it reaches (braking in time, never past the pose bound to rest) on exactly its own track (the
+    bend's circle), and the speed bound of the poses it then reaches is met; a guess within its bound is left as
+    it is."""
+    cfg = _cfg(velocity=3.0)
+    radius = 3.0
+    qp, x0, U, S, ref = _bend_with_a_wall_across(cfg, radius)
+    vbar = qp.arc_bounds(S, ref, qp.project(S, ref)[0], floor=False)[0]
+    assert vbar.min() == 0.0 and np.any(S[1:, IV] > vbar + 1.0)  # the guess ignores its bound
+    U2 = qp.retimed(S, U, vbar)
+    assert U2 is not None
+    S2 = qp.linearise(x0, U2)[0]
+    np.testing.assert_allclose(np.hypot(S2[:, 0], S2[:, 1] - radius), radius, atol=2e-3)  # the same circle
+    travelled = radius * S2[:, 2]
+    stop = radius * S[1 + np.flatnonzero(vbar == 0.0)[0], 2]  # the first guess pose bound to rest
+    assert travelled[-1] < stop
+    assert np.all(np.diff(S2[:, IV]) <= 1e-9) and S2[-1, IV] < 1.0  # braking for it, not after it
+    vbar2 = qp.arc_bounds(S2, ref, qp.project(S2, ref)[0])[0]
+    # the poses driven keep their own speed bound: closely where it is well above rest, within the bound's
+    # sampling (a pose every 0.1-0.3 s) near the stop
+    fast = vbar2 >= 1.0
+    assert fast.sum() >= 10 and np.all(S2[1:, IV][fast] <= vbar2[fast] + 0.05)
+    assert np.all(S2[1:, IV] <= vbar2 + 0.5)
+    within = S.copy()
+    within[1:, IV] = vbar  # (its poses are the fast guess's: only the speeds are compared)
+    assert qp.retimed(within, U, vbar) is None
+
+
+def test_a_retimed_guess_keeps_to_its_track_waits_where_it_waited_and_brakes_at_the_limit():
+    """Three guesses on the bend: one whose wheels sweep left and right (retimed, its poses stay on the guess's
+    track: the steering is taken by arc length); one at rest that turns its wheels for 0.4 s before it drives off
+    (retimed, it stands while the guess stands, with the guess's wheels at each time, then moves: at rest a
+    position has no single bound); one with a pose bound to rest within its braking distance (it brakes at the
+    limit from the first step on, where the bound with its braking floor would let it drive through)."""
+    from mpc_wall.corridor_mpc import project_on_path
+    from mpc_wall.qp import IACC, IRATE
+
+    cfg = _cfg(velocity=3.0)
+    qp, x0, _, _, ref = _bend_with_a_wall_across(cfg)
+    n, t = qp.n, qp.times[:-1]
+    dmax = cfg.vehicle.max_steering_rate
+
+    x = x0.copy()
+    x[IDL] = 0.0
+    sweep = np.zeros((n, 2))
+    sweep[:, IRATE] = np.clip(1.2 * np.cos(4.0 * t), -dmax, dmax)
+    S = qp.linearise(x, sweep)[0]
+    bound = np.full(n, 3.0)
+    bound[12:] = 0.0  # at rest from the 12th pose on
+    S2 = qp.linearise(x, qp.retimed(S, sweep, bound))[0]
+    xy = S[:, :2]
+    d = np.diff(xy, axis=0)
+    sk, rx, ry, _, _ = project_on_path(xy, np.unwrap(np.arctan2(d[:, 1], d[:, 0])),
+                                       np.concatenate(([0.0], np.cumsum(np.hypot(*d.T)))), S2[:, 0], S2[:, 1])
+    assert np.hypot(S2[:, 0] - rx, S2[:, 1] - ry).max() < 0.01
+    assert np.ptp(S2[:, IDL]) > 0.3 and S2[-1, IV] < 0.05
+
+    x = x0.copy()
+    x[IDL], x[IV] = 0.0, 0.0
+    start = np.zeros((n, 2))
+    standing = t < 0.4
+    start[standing, IRATE] = 0.6  # the wheels turn at rest ...
+    start[~standing, IACC] = 3.0  # ... then it drives off
+    S = qp.linearise(x, start)[0]
+    bound = np.full(n, 3.0)
+    bound[0] = 0.0  # the wheels as they are: bound to rest
+    bound[-4:] = 0.5
+    U2 = qp.retimed(S, start, bound)
+    assert U2 is not None
+    S2 = qp.linearise(x, U2)[0]
+    waits = np.flatnonzero(qp.times <= 0.4)
+    np.testing.assert_allclose(S2[waits, IV], 0.0, atol=1e-12)
+    np.testing.assert_allclose(S2[waits, IDL], S[waits, IDL], atol=1e-9)
+    assert S2[-1, IV] == pytest.approx(0.5, abs=0.05) and np.hypot(*S2[-1, :2]) > 0.5  # drove off, to the bound
+
+    wall_near = _bend_with_a_wall_across(cfg, wall_angle=0.35)  # 1.05 m along the bend
+    qp, x0, U, S, ref = wall_near
+    bound = qp.arc_bounds(S, ref, qp.project(S, ref)[0], floor=False)[0]
+    floored = qp.arc_bounds(S, ref, qp.project(S, ref)[0])[0]
+    assert bound.min() == 0.0 and floored.min() > 0.0  # the floor hides the pose bound to rest
+    U2 = qp.retimed(S, U, bound)
+    np.testing.assert_allclose(U2[:12, IACC], -qp.decel)
+
+
+def test_only_what_stands_still_retimes_the_guess():
+    """A moving object whose predicted place bounds the guess's later stages (it will cross the lane there) bounds
+    the QP's speed but does not retime the guess (when the retimed guess got there the object would be elsewhere);
+    the same points standing still do."""
+    from dataclasses import replace
+
+    from mpc_wall.corridor_mpc import Reference
+
+    cfg = _cfg(velocity=3.0)
+    qp = CorridorMPC(cfg).qp
+    x0 = np.array([0.0, 0.0, 0.0, 0.0, 3.0])
+    U = np.zeros((qp.n, 2))
+    S = qp.linearise(x0, U)[0]
+    wy = np.linspace(-0.4, 0.4, 9)
+    # a wall segment across the lane 5 m ahead, moving at 1 m/s along +y: in 2 s it is 2 m to the left
+    mx, my = np.full(wy.shape, 5.0), wy - 2.0
+    path = np.array([[0.0, 0.0], [10.0, 0.0]])
+    ref = Reference(path, np.array([0.0, 10.0]), np.array([0.0]), np.array([3.0, 3.0]), np.zeros(0), np.zeros(0),
+                    mx, my, np.zeros(wy.shape), np.ones(wy.shape), None)
+    res, _ = qp.solve(x0, U, ref, None)
+    assert res.ok
+    assert np.any(qp.last.v_bar < S[1:, IV] - 0.5)  # the prediction bounds the QP ...
+    np.testing.assert_allclose(qp.last.guess, S)  # ... and the guess is not retimed for it
+    standing = replace(ref, qx=np.full(wy.shape, 5.0), qy=wy, mx=np.zeros(0), my=np.zeros(0), mvx=np.zeros(0),
+                       mvy=np.zeros(0))
+    res, _ = qp.solve(x0, U, standing, None)
+    assert res.ok and qp.last.guess[-1, IV] < S[-1, IV] - 1.0  # standing there, it is
+
+
+def test_the_plan_of_a_guess_that_ignored_its_speed_bound_stays_on_the_path():
+    """Linearised around the guess that drives through the wall, the plan (which must slow down for it) lags the
+    stations it is measured against and cuts the bend by more than a metre; linearised around the retimed guess
+    it stays within a few centimetres of the path while braking."""
+    from mpc_wall import corridor_mpc as cm
+
+    cfg = _cfg(velocity=3.0)
+    radius = 3.0
+    qp, x0, U, S, ref = _bend_with_a_wall_across(cfg, radius)
+
+    def plan_offset(tol):
+        saved = cm.RETIME_TOL
+        try:
+            cm.RETIME_TOL = tol
+            res, plan = qp.solve(x0, U, ref, None)
+        finally:
+            cm.RETIME_TOL = saved
+        assert res.ok, res.status
+        st = plan.states
+        lx = cfg.vehicle.lidar_x
+        px, py = st[:, 0] + lx * np.cos(st[:, 2]), st[:, 1] + lx * np.sin(st[:, 2])
+        return np.abs(np.hypot(px, py - radius) - radius).max(), st[:, IV]
+
+    offset, speed = plan_offset(cm.RETIME_TOL)
+    assert offset < 0.05 and speed[-1] < 0.5 * speed[0]
+    offset_unretimed, _ = plan_offset(math.inf)
+    assert offset_unretimed > 1.0
+
+
 @pytest.mark.parametrize("ahead", [1.0, 1.4, 1.8, 2.2])
 def test_at_rest_after_a_stop_the_mpc_commands_only_what_the_monitor_releases(ahead):
     """Stopped at rest in front of an obstacle (a box ahead on the lane, the wall on the right), the MPC's command
@@ -359,7 +570,7 @@ def test_at_rest_after_a_stop_the_mpc_commands_only_what_the_monitor_releases(ah
         t += 0.025
         cmd = fol.step(r, a0, inc, t, speed=0.0)
         verdict = mon.check(r, angles, 0.0, t, steering=cmd.steering_angle, command_speed=cmd.speed)
-        moved += cmd.speed > 0.0
+        moved += cmd.speed > 0.01
     assert moved > 0  # room to go round the box: the MPC wants to move
     assert not verdict.stop  # ... and the monitor lets it
 
