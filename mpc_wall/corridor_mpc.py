@@ -15,7 +15,8 @@ QP). A guess faster than its own speed bound (below) at some stage, by more than
 at the limit from v_0 is allowed for; nothing beyond a pose the guess drives into that is bound to rest; braking
 at the limit before each bound), never faster than the guess at the same time, the steering the guess's at the
 progress reached (by arc length where the guess moves, by time where it stands: it turns its wheels there, and
-its bound there is that of its wheels, not of a position). A plan must keep to that bound; linearised around
+its bound there is that of its wheels, not of a position; a retimed guess that would stand for the whole
+horizon is not used). A plan must keep to that bound; linearised around
 poses it cannot reach in time, its lateral errors were measured against stations far ahead along the path, and it
 cut bends by metres (a guess that drives on through a wall across a bend: 1.7 m; retimed: 1 cm). Only what stands
 still retimes the guess (the bound without the moving objects, then for the QP the bound with them): a moving
@@ -41,10 +42,11 @@ The lead-in (ê_k, psi_k) (lead_in): the path as the car can join it from its la
 
     ê_k = e_0 exp(-sigma_k / L),  psi_k = -atan(ê_k / L),  sigma_k = \bar s_k - \bar s_0,  L = sqrt(|e_0| R_min)
 
-(R_min = wheelbase / tan(max_steering_angle)): it bends no more sharply than the minimum turning radius (its second
-derivative at the car, e_0 / L^2, is 1 / R_min; its curvature, e'' / (1 + e'^2)^1.5, is at most that). It starts
-parallel-offset, whatever the car's own heading (the heading cost and the plan take that). A tracking error is
-gone within centimetres (e_0 = 5 cm: L = 0.2 m); a start 2 m off joins over metres. Measured to the path itself
+(R_min = wheelbase / tan(max_steering_angle)): along a straight path it bends no more sharply than the minimum
+turning radius (its second derivative at the car, e_0 / L^2, is +-1 / R_min; its curvature, e'' / (1 + e'^2)^1.5,
+is at most that). Its heading at the car, -atan(e_0 / L) from the path's (56 deg at 2 m off, 13 deg at 5 cm), does
+not depend on the car's own heading (the heading cost and the plan take that). A tracking error decays within
+centimetres (e_0 = 5 cm: L = 0.2 m); a start 2 m off joins over metres. Measured to the path itself
 the quadratic lateral cost outweighed everything else far from the path: the plan turned at full lock towards it,
 the wall it followed left the followed side and the car followed another (generalisation suite: corridor-100053,
 a 360 deg loop and the far wall, 1.7-2.5 m mean error in all four runs; 0.06-0.07 m with the lead-in).
@@ -632,14 +634,20 @@ class CorridorQP:
         its time, p_j <= j): by arc length where the guess moves, by time where it stands (it turns its wheels
         there). Its speed is at most the guess's at that time and the bound at that progress (v^2 interpolated;
         braking at the limit before each bound along the track; nothing beyond a pose the guess drives into that
-        is bound to rest), within the acceleration limits; its steering is the guess's at p_j."""
+        is bound to rest), within the acceleration limits; its steering is the guess's at p_j. Within RETIME_TOL
+        of rest counts as rest (a standing guess's speeds are round-off, +-1e-17 m/s). A retimed guess that would
+        stand for the whole horizon is none (None): at rest a pose's bound is that of its wheels, which the guess
+        turns there, not of a place; the QP's bounds at the guess's own poses decide."""
         veh, dt, n = self.cfg.vehicle, self.dt, self.n
         floor = S[0, IV] - self.decel * self.times[1:]
         if not np.any(S[1:, IV] > np.maximum(bound, floor) + RETIME_TOL):
             return None
-        s_old = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(S[:, IX]), np.diff(S[:, IY])))))
+        # where the guess stands (within RETIME_TOL of rest over a step) its track does not advance
+        step = np.hypot(np.diff(S[:, IX]), np.diff(S[:, IY]))
+        step[step <= RETIME_TOL * dt] = 0.0
+        s_old = np.concatenate(([0.0], np.cumsum(step)))
         b = np.maximum(np.array(bound, dtype=float), 0.0)
-        rest = np.flatnonzero((b <= 0.0) & (S[1:, IV] > 0.0))  # a pose bound to rest that the guess drives into
+        rest = np.flatnonzero((b <= 0.0) & (S[1:, IV] > RETIME_TOL))  # a pose bound to rest the guess drives into
         if rest.shape[0]:
             b[rest[0]:] = 0.0
         for k in range(n - 2, -1, -1):
@@ -648,12 +656,12 @@ class CorridorQP:
         stages = np.arange(1, n + 1, dtype=float)
 
         def progress(s: float, k: int) -> float:
-            i = int(np.searchsorted(s_old, s, side="right")) - 1
+            i = max(int(np.searchsorted(s_old, s, side="right")) - 1, 0)
             p = float(n) if i >= n else i + (s - s_old[i]) / (s_old[i + 1] - s_old[i])
             return min(p, float(k))
 
         v = np.empty(n + 1)
-        v[0] = S[0, IV]
+        v[0] = max(S[0, IV], 0.0)
         s_new = np.zeros(n + 1)
         p_new = np.zeros(n + 1)
         acc = np.empty(n)
@@ -667,6 +675,11 @@ class CorridorQP:
             v[k + 1] = max(v[k] + a * dt[k], 0.0)
             s_new[k + 1] = s_new[k] + 0.5 * (v[k] + v[k + 1]) * dt[k]
             p_new[k + 1] = progress(s_new[k + 1], k + 1)
+        if s_new[-1] <= RETIME_TOL * self.times[-1]:
+            # retimed, it would stand for the whole horizon: a track it never drives is no linearisation point (at
+            # rest a pose's bound is that of its wheels, which the guess turns there); the QP's bounds at the
+            # guess's own poses decide
+            return None
         delta = np.interp(p_new, np.arange(n + 1, dtype=float), S[:, IDL])
         rate = np.clip(np.diff(delta) / dt, -veh.max_steering_rate, veh.max_steering_rate)
         out = U.copy()

@@ -482,6 +482,20 @@ def test_a_retimed_guess_keeps_to_its_track_waits_where_it_waited_and_brakes_at_
     np.testing.assert_allclose(S2[waits, IV], 0.0, atol=1e-12)
     np.testing.assert_allclose(S2[waits, IDL], S[waits, IDL], atol=1e-9)
     assert S2[-1, IV] == pytest.approx(0.5, abs=0.05) and np.hypot(*S2[-1, :2]) > 0.5  # drove off, to the bound
+    for roundoff in (-5.6e-17, 5.6e-17, 1e-6):  # a guess "at rest" from a rollout: the same
+        still = S.copy()
+        still[waits, IV] = roundoff
+        S3 = qp.linearise(x, qp.retimed(still, start, bound))[0]
+        np.testing.assert_allclose(S3[waits, IDL], S[waits, IDL], atol=1e-9)
+        assert S3[-1, IV] == pytest.approx(0.5, abs=0.05)
+    # driving off at once into the pose its wheels bind to rest: retimed it would stand the whole horizon, with
+    # the wheels it has now; no retimed guess then (the QP decides at the guess's own poses)
+    at_once = np.zeros((n, 2))
+    at_once[:, IACC] = 3.0
+    at_once[:8, IRATE] = 0.6
+    S = qp.linearise(x, at_once)[0]
+    assert S[1, IV] > 0.05
+    assert qp.retimed(S, at_once, np.full(n, 3.0) * (np.arange(n) > 0)) is None
 
     wall_near = _bend_with_a_wall_across(cfg, wall_angle=0.35)  # 1.05 m along the bend
     qp, x0, U, S, ref = wall_near
