@@ -541,6 +541,11 @@ class CorridorQP:
         """vbar_k, k = 1..N [m/s] (module docstring)."""
         return self.arc_bounds(S, ref, s_ref)[0]
 
+    def braking_floor(self, S: np.ndarray) -> np.ndarray:
+        """v_0 - decel t_k, k = 1..N [m/s]: braking at the limit from the guess's initial speed, the most any plan can
+        do (the speed bound is never below it: the QP stays feasible)."""
+        return S[0, IV] - self.decel * self.times[1:]
+
     def arc_bounds(self, S: np.ndarray, ref: Reference, s_ref: np.ndarray, floor: bool = True
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(vbar_k, delta_lo_k, delta_hi_k), k = 1..N: the speed bound [m/s] and the steering box [rad] that keeps
@@ -577,7 +582,7 @@ class CorridorQP:
                     np.clip(hi_d, -dmax, dmax, out=hi_d)
                     np.clip(lo_d, -dmax, hi_d, out=lo_d)
         v = np.maximum(v, 0.0)
-        return (np.maximum(v, S[0, IV] - self.decel * self.times[1:]) if floor else v), lo_d, hi_d
+        return (np.maximum(v, self.braking_floor(S)) if floor else v), lo_d, hi_d
 
     def _arc_clearance(self, qx: np.ndarray, qy: np.ndarray, S: np.ndarray, turn: float, ref: Reference,
                        stages: np.ndarray | None = None) -> np.ndarray:
@@ -639,8 +644,7 @@ class CorridorQP:
         stand for the whole horizon is none (None): at rest a pose's bound is that of its wheels, which the guess
         turns there, not of a place; the QP's bounds at the guess's own poses decide."""
         veh, dt, n = self.cfg.vehicle, self.dt, self.n
-        floor = S[0, IV] - self.decel * self.times[1:]
-        if not np.any(S[1:, IV] > np.maximum(bound, floor) + RETIME_TOL):
+        if not np.any(S[1:, IV] > np.maximum(bound, self.braking_floor(S)) + RETIME_TOL):
             return None
         # where the guess stands (within RETIME_TOL of rest over a step) its track does not advance
         step = np.hypot(np.diff(S[:, IX]), np.diff(S[:, IY]))
@@ -760,7 +764,7 @@ class CorridorQP:
         S, Anz, Bnz, C = self.linearise(x0, U)
         proj = self.project(S, ref)
         raw, d_lo, d_hi = self.arc_bounds(S, ref, proj[0], floor=False)
-        vbar = np.maximum(raw, S[0, IV] - self.decel * self.times[1:])
+        vbar = np.maximum(raw, self.braking_floor(S))
         U2 = None
         if np.any(S[1:, IV] > vbar + RETIME_TOL):
             # retimed for what stands still only: a moving object's bound belongs to the stage's time, not to the
