@@ -39,6 +39,9 @@ class Scan:
         angles: their beam angles in the laser frame [rad], shape (k,).
         x, y: the points in the laser frame [m], shape (k,).
         n_beams: number of beams in the raw scan (valid or not).
+        first_angle, last_angle: the raw scan's lowest and highest beam angle [rad] (its field of view's limits,
+            valid or not; NaN: not known, as in a Scan built without them: then no return is taken to lie at a
+            limit of the field of view).
     """
 
     ranges: np.ndarray
@@ -46,10 +49,23 @@ class Scan:
     x: np.ndarray
     y: np.ndarray
     n_beams: int
+    first_angle: float = math.nan
+    last_angle: float = math.nan
 
     @property
     def n_valid(self) -> int:
         return int(self.ranges.shape[0])
+
+    def beams_outside(self, lo: float, hi: float) -> tuple[float, float]:
+        """How many of the raw scan's beams lie below the angle lo [rad] and above hi [rad] (typically the first and
+        the last return kept), in beam increments [-]: (0, 0) when those are its first and last beam; inf when its
+        field of view is not known."""
+        if not (math.isfinite(self.first_angle) and math.isfinite(self.last_angle)):
+            return math.inf, math.inf
+        inc = abs(self.last_angle - self.first_angle) / max(self.n_beams - 1, 1)
+        if inc <= 0.0:  # one beam: it is both limits
+            return (0.0 if lo == self.first_angle else math.inf), (0.0 if hi == self.last_angle else math.inf)
+        return max(0.0, (lo - self.first_angle) / inc), max(0.0, (self.last_angle - hi) / inc)
 
     def rear_axle_points(self, lidar_x: float, lidar_y: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """The valid points in the rear-axle frame [m], for a LiDAR mounted at (lidar_x, lidar_y) [m]."""
@@ -156,8 +172,10 @@ def parse_scan(
     angles, c, s = _beam_table(a0, inc, n)
     with np.errstate(invalid="ignore"):
         valid = (r > rmin) & (r <= rmax) & np.isfinite(r)  # NaN compares False; +inf is no return, whatever rmax
+    lo, hi = float(angles[0]), float(angles[-1])
     if valid.all():
         rv = r
-        return Scan(ranges=rv, angles=angles, x=rv * c, y=rv * s, n_beams=n)
+        return Scan(ranges=rv, angles=angles, x=rv * c, y=rv * s, n_beams=n, first_angle=lo, last_angle=hi)
     rv = r[valid]
-    return Scan(ranges=rv, angles=angles[valid], x=rv * c[valid], y=rv * s[valid], n_beams=n)
+    return Scan(ranges=rv, angles=angles[valid], x=rv * c[valid], y=rv * s[valid], n_beams=n, first_angle=lo,
+                last_angle=hi)

@@ -49,12 +49,13 @@ tol = min(clearance_tolerance, d / 2).
    The walk ends: at max_length; where its nearest point is beyond max_range, or is a surface's end that is no
    wall end (stage 1: the scan's next return lies on its line ahead, a wall that goes on unseen beyond max_range +
    2 d or seen ever more obliquely; for the walk a surface of one return takes its line from the previous return),
-   walked past along that surface -- both open ends, no stop (ends next to beams without a return and the scan's
-   own ends are wall ends: rounded); after rounding one point by more than fan_angle (nothing seen beyond a wall
-   end); where its direction points backwards (t_x < -BACKWARDS) behind the rear axle (the far wall of a dead end
-   or a box, walked back past the car); after turning by 1.5 pi in all (it would loop); when no return on the
-   wall's side is within 2 d + h_w; when it stops advancing, or turns back on itself (> 150 deg in a step of at
-   least h_w / 2; an acute inside corner turns less, a step pulled back at a corner's cusp is shorter). Its first
+   walked past along that surface -- both open ends, no stop (ends next to beams without a return are wall ends:
+   rounded; a return at the field of view's limit is not: the wall goes on unseen there); after rounding one
+   point by more than fan_angle (nothing seen beyond a wall end); where its direction points backwards
+   (t_x < -BACKWARDS) behind the rear axle (the far wall of a dead end or a box, walked back past the car);
+   after turning by 1.5 pi in all (it would loop); when no return on the wall's side is within 2 d + h_w; when it
+   stops advancing, or turns back on itself (> 150 deg in a step of at least h_w / 2; an acute inside corner turns
+   less, a step pulled back at a corner's cusp is shorter). Its first
    point within `body` of any return cuts it (an obstacle on the path: the end there is no open end). Then 5-6, with the returns and the virtual walls' samples as the outline.
 2. Offsets (method "offsets", the default). The samples of the followed side (side * bearing in
    [-ahead_angle, sector_max], range <= max_range), in path order (key -side * bearing ascending: from behind
@@ -64,7 +65,11 @@ tol = min(clearance_tolerance, d / 2).
    sample is skipped). Where the normals of neighbouring samples turn (a convex bend) the offset's arc
    between them is filled in (normals interpolated, spacing <= h).
    Around a visible wall end e (the nearer side of a depth jump, or a surface end next to beams
-   without a return) the end's offset is also taken in the directions towards the free space beyond
+   without a return, the scan's first or last return when beams without a return lie beyond it; not a return
+   at the limit of the field of view, at most UNKNOWN_GAP - 1 beam increments from the raw scan's first or last
+   beam (a dropout or two at the limit, as between returns, is no gap): the wall goes on unseen there, and a
+   fan there curled the offsets of a wall behind the car forwards, a run that then looked like the way on) the
+   end's offset is also taken in the directions towards the free space beyond
    it:  q = e + d (cos phi n + sin phi t_out),  0 < phi <= fan_angle  (t_out along the surface, out of
    it). This fan, rather than an added arc, rounds an outside wall end with radius d, and the
    clearance test below cuts it like any other offset.
@@ -616,11 +621,14 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     starts = np.concatenate(([0], jumps + 1))
     ends = np.concatenate((jumps, [n - 1]))
     # a surface end is a wall end (an edge) on the nearer side of a jump, either side of beams without a
-    # return, and at the scan's own ends
+    # return, and at the scan's own first or last return kept where beams without a usable return lie beyond it,
+    # as many as make a gap (UNKNOWN_GAP) between two returns; not at the limit of the field of view (the wall
+    # goes on unseen beyond it)
     unk = unknown[jumps]
     near = r0[jumps] < r1[jumps]
-    edge_end = np.concatenate((near | unk, [True]))      # segment ends towards higher bearings
-    edge_start = np.concatenate(([True], ~near | unk))   # segment starts towards lower bearings
+    out_lo, out_hi = scan.beams_outside(float(a[0]), float(a[-1]))
+    edge_end = np.concatenate((near | unk, [out_hi > UNKNOWN_GAP - 1.0]))    # segment ends towards higher bearings
+    edge_start = np.concatenate(([out_lo > UNKNOWN_GAP - 1.0], ~near | unk))  # segment starts towards lower ones
     u = np.concatenate(([0.0], np.where(jump, 1.0, c + 1e-9).cumsum()))
     seg_len = u[ends] - u[starts]
     m = np.where(seg_len > 1e-6, np.ceil(seg_len / h).astype(np.intp) + 1, 1)

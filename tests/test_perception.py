@@ -143,6 +143,23 @@ def test_invalid_beams_dropped():
     assert s.x == pytest.approx([1.0, 2 * math.cos(0.2)])
 
 
+def test_a_scan_knows_its_field_of_view_and_how_many_beams_lie_beyond_its_returns():
+    r = np.array([1.0, 2.0, np.nan, 3.0, 4.0])
+    s = parse_scan(r, -0.2, 0.1, range_max=30.0)
+    assert (s.first_angle, s.last_angle) == pytest.approx((-0.2, 0.2))
+    assert s.beams_outside(s.angles[0], s.angles[-1]) == pytest.approx((0.0, 0.0))
+    s = parse_scan(r[::-1], 0.2, -0.1, range_max=30.0)  # clockwise: the same field of view, ascending
+    assert (s.first_angle, s.last_angle) == pytest.approx((-0.2, 0.2))
+    assert s.beams_outside(s.angles[0], s.angles[-1]) == pytest.approx((0.0, 0.0))
+    # beams without a return beyond the first (last) return, counted in beam increments
+    s = parse_scan([np.inf, np.nan, 3.0, 4.0, 5.0], -0.2, 0.1)
+    assert s.beams_outside(s.angles[0], s.angles[-1]) == pytest.approx((2.0, 0.0))
+    s = parse_scan([1.0, 2.0, 3.0, 4.0, 99.0], -0.2, 0.1, range_max=30.0)
+    assert s.beams_outside(s.angles[0], s.angles[-1]) == pytest.approx((0.0, 1.0))
+    one = parse_scan([1.0], 0.3, 0.1)
+    assert one.beams_outside(one.angles[0], one.angles[-1]) == (0.0, 0.0)
+
+
 @pytest.mark.parametrize("range_max", [0.0, math.nan, math.inf, -1.0, None, "x", 10 ** 400])
 def test_a_scan_without_a_range_limit_keeps_no_return_beams_out(range_max):
     # a driver that leaves range_max at 0 (the message's default) or NaN sets no limit: a beam without a return

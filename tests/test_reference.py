@@ -467,3 +467,66 @@ def test_heading_into_the_other_wall_at_an_angle_the_path_starts_on_the_followed
     off = p.xy @ np.array([nx, ny])  # signed offset across the corridor
     assert np.all(np.abs(off - (c_right + d)) < 0.1)  # at d from the right wall all along
     assert p.s[-1] > 2.0
+
+
+#: a loop corridor (outer and inner polygon, world frame [m]) and a start in it facing the outer wall, which it
+#: follows on its right, at 70 deg to it; the inner wall runs 1.4 m behind the car, cut by the 270 deg field of view
+LOOP_WALLS = [(-10.055, -3.548, 3.303, -10.315), (3.303, -10.315, 7.804, -1.429), (7.804, -1.429, 6.292, 3.187),
+              (6.292, 3.187, -1.583, 7.176), (-1.583, 7.176, -5.227, 5.983), (-5.227, 5.983, -10.055, -3.548),
+              (-6.22, -2.292, 2.047, -6.48), (2.047, -6.48, 4.725, -1.194), (4.725, -1.194, 3.949, 1.175),
+              (3.949, 1.175, -1.818, 4.097), (-1.818, 4.097, -3.216, 3.639), (-3.216, 3.639, -6.22, -2.292)]
+LOOP_START = (-0.948, -5.400, -1.692)  # rear axle x, y [m], heading [rad]
+
+
+@pytest.mark.parametrize("edge", ["clean", "dropouts", "far_spike"])
+def test_the_field_of_view_ends_no_wall_the_path_follows_the_wall_ahead_not_the_one_behind(edge, method_cfg):
+    # where the scan stops (the LiDAR's field of view) the wall behind the car goes on unseen: no wall end to
+    # round. Rounded there, its offsets curled forwards round the last beam's return, that run led "forward" and,
+    # nearest to the car, became the path: the wall behind, followed backwards (a full turn on the suite's
+    # corridor-0040, both controllers; the walk never took that run: for it a regression check). A beam or two
+    # lost at the limit (a dropout, a return on the car's own body, one far spike) is no wall end either: fewer
+    # beams than make a gap between two returns (UNKNOWN_GAP)
+    x, y, th = LOOP_START
+    lx, ly = x + VEH.lidar_x * math.cos(th), y + VEH.lidar_x * math.sin(th)
+    c, s = math.cos(th), math.sin(th)
+
+    def to_laser(px, py):
+        return (c * (px - lx) + s * (py - ly), -s * (px - lx) + c * (py - ly))
+
+    segs = [(*to_laser(x0, y0), *to_laser(x1, y1)) for x0, y0, x1, y1 in LOOP_WALLS]
+    angles, a0, inc = beam_angles(1081)
+    r = ray_to_segments(angles, segs)
+    if edge == "dropouts":
+        r[:2] = np.nan
+    elif edge == "far_spike":
+        r[0] = 20.0
+    p = path_of(r, a0, inc, -1, 0.99)
+    assert p.valid
+    i = int(np.searchsorted(p.s, 1.0))
+    heading = math.atan2(*(p.xy[i] - p.xy[0])[::-1]) + th  # the path's first metre, world frame
+    wall = math.atan2(-10.315 + 3.548, 3.303 + 10.055)  # the outer wall's direction (the route's)
+    assert abs(math.remainder(heading - wall, 2.0 * math.pi)) < math.radians(15.0)
+    x0, y0 = p.xy[0]
+    assert x0 > 0.5  # it starts ahead, on the wall the car faces
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_a_return_with_no_returns_beyond_it_ends_its_wall_even_at_the_scans_own_end(side):
+    # a box ahead in the lane, nothing else on the far side of the car: the box's far corner is the scan's first
+    # (or last) return, and the beams beyond it see nothing. That is a wall end (rounded), not the field of
+    # view's limit: the path goes round the box
+    from tests.scans import box_segments, segments_scan
+
+    angles, a0, inc = beam_angles(1081)
+    segs = np.concatenate((np.array([[-5.0, side * 0.7, 40.0, side * 0.7]]), box_segments(2.7, -side * 0.1, 0.4)))
+    r = segments_scan(angles, segs)
+    scan = parse_scan(r, a0, inc, range_max=30.0)
+    lo, hi = scan.beams_outside(float(scan.angles[0]), float(scan.angles[-1]))
+    assert (lo > 100.0, hi > 100.0) == ((True, False) if side > 0 else (False, True))  # nothing beyond the box
+    p = path_of(r, a0, inc, side, 0.7)
+    assert p.valid
+    # it bends round the box's near corner, away from the wall (cut there, not rounded, it stopped in front of the
+    # box 0.27 m off the line), at d from the corner
+    assert -side * p.xy[-1, 1] > 0.5
+    corner = np.array([2.5, -side * 0.3])
+    assert np.min(np.hypot(*(p.xy - corner).T)) > 0.7 - TOL - 0.01
