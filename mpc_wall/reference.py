@@ -65,11 +65,10 @@ tol = min(clearance_tolerance, d / 2).
    sample is skipped). Where the normals of neighbouring samples turn (a convex bend) the offset's arc
    between them is filled in (normals interpolated, spacing <= h).
    Around a visible wall end e (the nearer side of a depth jump, or a surface end next to beams
-   without a return, the scan's first or last return when beams without a return lie beyond it; not a return
-   at the limit of the field of view, at most UNKNOWN_GAP - 1 beam increments from the raw scan's first or last
-   beam (a dropout or two at the limit, as between returns, is no gap): the wall goes on unseen there, and a
-   fan there curled the offsets of a wall behind the car forwards, a run that then looked like the way on) the
-   end's offset is also taken in the directions towards the free space beyond
+   without a return, the scan's first or last return kept when more than UNKNOWN_GAP - 1 beam increments lie
+   beyond it without a usable return (dropouts, or returns beyond max_range + 2 d); not a return at the limit
+   of the field of view: the wall goes on unseen there, and a fan there curled the offsets of a wall behind the
+   car forwards, a run that then looked like the way on) the end's offset is also taken in the directions towards the free space beyond
    it:  q = e + d (cos phi n + sin phi t_out),  0 < phi <= fan_angle  (t_out along the surface, out of
    it). This fan, rather than an added arc, rounds an outside wall end with radius d, and the
    clearance test below cuts it like any other offset.
@@ -621,9 +620,11 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     starts = np.concatenate(([0], jumps + 1))
     ends = np.concatenate((jumps, [n - 1]))
     # a surface end is a wall end (an edge) on the nearer side of a jump, either side of beams without a
-    # return, and at the scan's own first or last return kept where beams without a usable return lie beyond it,
-    # as many as make a gap (UNKNOWN_GAP) between two returns; not at the limit of the field of view (the wall
-    # goes on unseen beyond it)
+    # return, and at the scan's own first or last return kept where more than UNKNOWN_GAP - 1 beam increments
+    # without a usable return lie beyond it (the dropouts between two returns that make a gap); not at the limit
+    # of the field of view (the wall goes on unseen beyond it). Unlike between two returns, one or two far returns
+    # (beyond max_range + 2 d) at the limit count as dropouts there: a depth edge within two beams of the limit is
+    # not rounded
     unk = unknown[jumps]
     near = r0[jumps] < r1[jumps]
     out_lo, out_hi = scan.beams_outside(float(a[0]), float(a[-1]))

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from mpc_wall.models.lidar import ScanError, parse_scan
+from mpc_wall.models.lidar import Scan, ScanError, parse_scan
 from mpc_wall.perception import (
     PerceptionConfig,
     detect_front_wall,
@@ -158,6 +158,9 @@ def test_a_scan_knows_its_field_of_view_and_how_many_beams_lie_beyond_its_return
     assert s.beams_outside(s.angles[0], s.angles[-1]) == pytest.approx((0.0, 1.0))
     one = parse_scan([1.0], 0.3, 0.1)
     assert one.beams_outside(one.angles[0], one.angles[-1]) == (0.0, 0.0)
+    # a Scan built without its field of view: no return is taken to lie at a limit of it
+    bare = Scan(ranges=np.array([1.0]), angles=np.array([0.0]), x=np.array([1.0]), y=np.array([0.0]), n_beams=1)
+    assert bare.beams_outside(0.0, 0.0) == (math.inf, math.inf)
 
 
 @pytest.mark.parametrize("range_max", [0.0, math.nan, math.inf, -1.0, None, "x", 10 ** 400])

@@ -478,32 +478,35 @@ LOOP_WALLS = [(-10.055, -3.548, 3.303, -10.315), (3.303, -10.315, 7.804, -1.429)
 LOOP_START = (-0.948, -5.400, -1.692)  # rear axle x, y [m], heading [rad]
 
 
+@pytest.mark.parametrize("side", [-1, 1])
 @pytest.mark.parametrize("edge", ["clean", "dropouts", "far_spike"])
-def test_the_field_of_view_ends_no_wall_the_path_follows_the_wall_ahead_not_the_one_behind(edge, method_cfg):
+def test_the_field_of_view_ends_no_wall_the_path_follows_the_wall_ahead_not_the_one_behind(edge, side, method_cfg):
     # where the scan stops (the LiDAR's field of view) the wall behind the car goes on unseen: no wall end to
     # round. Rounded there, its offsets curled forwards round the last beam's return, that run led "forward" and,
     # nearest to the car, became the path: the wall behind, followed backwards (a full turn on the suite's
     # corridor-0040, both controllers; the walk never took that run: for it a regression check). A beam or two
     # lost at the limit (a dropout, a return on the car's own body, one far spike) is no wall end either: fewer
-    # beams than make a gap between two returns (UNKNOWN_GAP)
+    # beams than make a gap between two returns (UNKNOWN_GAP). side +1: the world mirrored (y -> -y), the wall
+    # behind the car then at the scan's last return
     x, y, th = LOOP_START
     lx, ly = x + VEH.lidar_x * math.cos(th), y + VEH.lidar_x * math.sin(th)
     c, s = math.cos(th), math.sin(th)
 
     def to_laser(px, py):
-        return (c * (px - lx) + s * (py - ly), -s * (px - lx) + c * (py - ly))
+        return (c * (px - lx) + s * (py - ly), -side * (-s * (px - lx) + c * (py - ly)))
 
     segs = [(*to_laser(x0, y0), *to_laser(x1, y1)) for x0, y0, x1, y1 in LOOP_WALLS]
     angles, a0, inc = beam_angles(1081)
     r = ray_to_segments(angles, segs)
+    limit = slice(0, 2) if side < 0 else slice(-2, None)  # the beams at the limit behind the car, on its side
     if edge == "dropouts":
-        r[:2] = np.nan
+        r[limit] = np.nan
     elif edge == "far_spike":
-        r[0] = 20.0
-    p = path_of(r, a0, inc, -1, 0.99)
+        r[limit.start if side < 0 else -1] = 20.0
+    p = path_of(r, a0, inc, side, 0.99)
     assert p.valid
     i = int(np.searchsorted(p.s, 1.0))
-    heading = math.atan2(*(p.xy[i] - p.xy[0])[::-1]) + th  # the path's first metre, world frame
+    heading = -side * math.atan2(*(p.xy[i] - p.xy[0])[::-1]) + th  # the path's first metre, world frame
     wall = math.atan2(-10.315 + 3.548, 3.303 + 10.055)  # the outer wall's direction (the route's)
     assert abs(math.remainder(heading - wall, 2.0 * math.pi)) < math.radians(15.0)
     x0, y0 = p.xy[0]
