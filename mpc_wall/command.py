@@ -19,7 +19,7 @@ if TYPE_CHECKING:  # the tracker's module imports scipy; the commands need only 
     from mpc_wall.safety.movers import Motion
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
-           "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc", "reverse")
+           "mpc", "mpc_wait", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc", "reverse")
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,8 @@ given: without odometry, a caller that does not report the applied speed (WallFo
 held by a stop downstream look as if it moved, and it is then not judged stuck). One state per follower, whichever law answers (kept per law, a path that came and went scan to scan
 reset it); a scan gap (> ARC_WAIT_GAP), a stamp backwards, or a law that does not wait starts it again.
 Seeking ("no_wall") and the MPC's "stop" never take a free arc: round a blocked seek arc it drove in circles in
-the open (7 runs of the suite).
+the open (7 runs of the suite). Nor does the MPC's "mpc_wait": it waits for a person who stopped on its path (for
+at most safety.movers.MOVER_MEMORY), and a free arc drove round them.
 
 Back-up (the supervisor's "recover" state). A stuck car none of whose FREE_ARC_CANDIDATES forward arcs lets it
 drive at the walking pace (nose-in at a wall, in a dead end, in the tip of an acute corner: it stood there for

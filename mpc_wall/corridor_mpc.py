@@ -98,6 +98,9 @@ Supervisor (one state machine, the command's source says which state answered):
     "mpc"          track: the QP solved (status checked, finite); the command is the plan's stage 1, its speed
                    at most the speed bound above for the command's own arcs (from the current steering to the
                    planned one: the QP's steering may differ from the guess's);
+    "mpc_wait"     the same, on a path that ends before a person who stopped in it (ReferencePath.held): the
+                   plan stops there and waits for them to go (not stuck: no free arc; safety.movers step 6
+                   bounds the wait by MOVER_MEMORY);
     "mpc_shifted"  the QP failed, or the path was lost (a noisy scan): the last good plan, shifted, for up to
                    MPCConfig.max_shifted_steps scans;
     "pd_fallback"  then the seed's law (seek / front turn / PD) for up to MPCConfig.max_pd_steps scans;
@@ -105,7 +108,7 @@ Supervisor (one state machine, the command's source says which state answered):
     "no_wall" / "front_turn" / "pd"  no usable path (no wall on the followed side, a path too short to drive):
                    the seed's law, warm start forgotten (the next path starts from the pursuit guess);
     "free_arc"     (WallFollower's supervisor, controllers.wait_for_arc) any of these but "stop" and "no_wall"
-                   answering while the car got nowhere for FREE_ARC_WAIT: the nearest free arc at a walking pace
+                   answering (not "mpc_wait") while the car got nowhere for FREE_ARC_WAIT: the nearest free arc at a walking pace
                    for a body length; the law is told (`overridden`) and forgets the plan that stood.
 """
 
@@ -869,8 +872,11 @@ class CorridorMPC:
         veh = cfg.vehicle
         elapsed = self._elapsed(p.stamp)
         error = p.wall.distance - cfg.desired_distance if p.wall.valid else math.nan
+        # an object seen moving that stands is an obstacle to wait for, not a wall to walk round (safety.movers
+        # step 6); one that moves is predicted (_reference), and its returns shape the path as a wall's do
+        standing = p.motion.standing if p.motion is not None and cfg.corridor.predict_time > 0.0 else None
         path = reference_path(p.scan, cfg.side, cfg.desired_distance, veh, cfg.reference,
-                              stopping=cfg.safety.stopping, velocity=cfg.velocity)
+                              stopping=cfg.safety.stopping, velocity=cfg.velocity, obstacles=standing)
         self.last_path = path
         if not path.valid:
             # a path lost for a scan or two (noise, a dropout burst) keeps the last plan, as a failed solve does;
@@ -901,7 +907,8 @@ class CorridorMPC:
             hold = min(max(elapsed, 0.0) or NOMINAL_PERIOD, float(self.qp.dt[0]))
             delta = float(plan.state_at(hold)[IDL])
             speed = min(float(plan.states[1, IV]), self._arc_speed(p, delta))
-            return self._emit(DriveCommand(delta, speed, "mpc", p.stamp, error, p.wall, p.front, plan.solve_time,
+            source = "mpc_wait" if path.held else "mpc"
+            return self._emit(DriveCommand(delta, speed, source, p.stamp, error, p.wall, p.front, plan.solve_time,
                                            plan.iterations, plan.slack, plan.states[:, :2].copy()))
         return self._emit(self._fallback(p, error, elapsed))
 

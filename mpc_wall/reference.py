@@ -62,7 +62,8 @@ tol = min(clearance_tolerance, d / 2).
    the car forwards), move by d along their local normal:  q = p + d n,  n perpendicular to the chord between
    the samples normal_points either side (clipped to the surface; an isolated return: perpendicular to its beam),
    oriented into the free space, towards the sensor (n . p < 0; |n . p| < 0.02 |p| is ambiguous and the
-   sample is skipped). Where the normals of neighbouring samples turn (a convex bend) the offset's arc
+   sample is skipped; so is a sample of a return `obstacles` marks: a person who stopped is no wall, and stays in
+   the outline as an obstacle, 3 and 6). Where the normals of neighbouring samples turn (a convex bend) the offset's arc
    between them is filled in (normals interpolated, spacing <= h).
    Around a visible wall end e (the nearer side of a depth jump, or a surface end next to beams
    without a return, the scan's first or last return kept when more than UNKNOWN_GAP - 1 beam increments lie
@@ -123,7 +124,9 @@ valid False with the reason: no returns ("no_returns"), fewer than MIN_SIDE_POIN
 followed side within max_range ("no_wall"), no surviving offset from the followed side
 ("no_offset"), a path shorter than min_length, or one whose end (a stop point) leaves the car at its own
 station (its rear axle's foot on the path's first STATION_WINDOW) less than MIN_PATH_SPEED ("too_short":
-it ends where the car stands). The follower then uses the seed's
+it ends where the car stands), except a held path: one whose nearest outline sample ahead of its end (within
+d + h along its last step, within `body` across its line) is an obstacle's (`obstacles`: a person who stopped;
+the car waits for them to go; still "too_short" below min_length). The follower then uses the seed's
 law (seek / front turn / PD). Vectorised numpy (distances by broadcasting, a few hundred samples).
 """
 
@@ -218,6 +221,8 @@ class ReferencePath:
         reason: "ok" or why not (REASONS).
         stop_s: arc length of the stop point (first obstacle on the path, or the path's end within the
             reliable range) [m]; inf if none.
+        held: the path ends before an obstacle that is no wall (`reference_path`'s obstacles: a person who
+            stopped): the car waits there for it to go, it is not stuck.
     """
 
     xy: np.ndarray
@@ -227,6 +232,7 @@ class ReferencePath:
     valid: bool
     reason: str
     stop_s: float = math.inf
+    held: bool = False
 
     def __post_init__(self) -> None:
         xy = self.xy
@@ -245,6 +251,8 @@ class ReferencePath:
             raise ValueError("ReferencePath.xy: a valid path needs at least 2 points")
         if not isinstance(self.stop_s, float) or math.isnan(self.stop_s) or self.stop_s < 0.0:
             raise ValueError(f"ReferencePath.stop_s must be a float >= 0 (or inf) [m], got {self.stop_s!r}")
+        if not isinstance(self.held, bool):
+            raise ValueError(f"ReferencePath.held must be a bool, got {self.held!r}")
 
     @property
     def length(self) -> float:
@@ -574,11 +582,19 @@ def _level_walk(X: np.ndarray, Y: np.ndarray, chord: np.ndarray, limit: np.ndarr
 
 
 def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: VehicleParams, cfg: ReferenceConfig,
-                   *, stopping: StoppingDistance | None = None, velocity: float | None = None) -> ReferencePath:
+                   *, stopping: StoppingDistance | None = None, velocity: float | None = None,
+                   obstacles: np.ndarray | None = None) -> ReferencePath:
     """The path at desired_distance [m] from the wall on `side` (+1 left / -1 right), in the laser frame.
 
     stopping: the follower's stopping-distance model (FollowerConfig.safety.stopping; default StoppingDistance()).
     velocity: the configured speed [m/s], the profile's cap (default vehicle.max_speed).
+    obstacles: per return of the scan (scan.x's order), whether it belongs to an object that is no wall (the
+        corridor MPC passes Motion.standing: a person seen moving who stopped, safety.movers step 6). The offsets
+        take no path from them (stage 2: their samples are no sources), but they stay in the outline: they cut
+        the offsets of the wall behind them (stage 3), so the path ends before them (a stop within
+        reliable_range, stage 6) instead of walking round a person standing in the lane at d, where they will
+        walk next; such a path is `held` (see the valid-False paragraph of the module docstring). None, or not
+        one bool per return: none. The walk ignores it.
     Never raises on scan content: a scan without a usable wall gives valid=False with a reason.
     """
     if isinstance(side, bool) or side not in (-1, 1):
@@ -676,7 +692,20 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     rho2 = X * X + Y * Y
     bearing = np.arctan2(Y, X)
     sb = side * bearing
-    idx = np.flatnonzero((sb >= -cfg.ahead_angle) & (sb <= cfg.sector_max) & (rho2 <= cfg.max_range ** 2))
+    source = (sb >= -cfg.ahead_angle) & (sb <= cfg.sector_max) & (rho2 <= cfg.max_range ** 2)
+    held_by: _Outline | None = None  # the obstacles' samples
+    if obstacles is not None and not walk:
+        ob = np.asarray(obstacles)
+        if ob.shape == r_all.shape and ob.dtype == bool and ob.any():
+            # a sample takes the kind of the return nearest to it along its surface (u jumps between surfaces)
+            lo_r = np.clip(np.searchsorted(u, uq, "right") - 1, 0, n - 1)
+            hi_r = np.minimum(lo_r + 1, n - 1)
+            near_r = np.where(uq - u[lo_r] <= u[hi_r] - uq, lo_r, hi_r)
+            ob_s = ob[kept][near_r]
+            if ob_s.any():  # (marked returns may all lie beyond max_range + 2 d: none kept)
+                source &= ~ob_s
+                held_by = _Outline(X[ob_s], Y[ob_s])
+    idx = np.flatnonzero(source)
     if idx.shape[0] == 0:
         return invalid_path("no_wall")
     if side > 0:
@@ -936,14 +965,33 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     tail_src = src_a[tail]
     # a path cut by max_range (not by the scene) ends where we stopped looking, not at a stop
     open_end = not fan_a[tail] and pr[tail_src] >= cfg.max_range - 2.0 * h
+    # a path that ends before an obstacle ends at it: a stop to wait at, even where the car stands (the obstacle
+    # will move), not a path too short to drive on. Before it: of the outline's samples ahead of the path's end
+    # (within d + h along its last step, within `body` across its line: in the car's way) the nearest is one of
+    # the obstacle's. A path that ends for another reason (a wall across it, a dead end) is not held, also with a
+    # person beside it
+    held = False
+    if held_by is not None and cx.shape[0] >= 2:
+        ex, ey = cx[-1] - cx[-2], cy[-1] - cy[-2]
+        el = math.hypot(ex, ey)
+        if el > 1e-9:
+            ox_, oy_ = outline.x - cx[-1], outline.y - cy[-1]
+            along = (ox_ * ex + oy_ * ey) / el
+            across = np.abs(ox_ * ey - oy_ * ex) / el
+            way = np.flatnonzero((along > 0.0) & (along <= d + h) & (across < body))
+            if way.shape[0]:
+                marked = np.concatenate((ob_s, np.zeros(outline.x.shape[0] - ob_s.shape[0], dtype=bool)))
+                held = bool(marked[way[np.argmin(along[way])]])
 
-    return _finish(cx, cy, open_end, outline, side, clear, body, vehicle, cfg, model, v_cap)
+    return _finish(cx, cy, open_end and not held, outline, side, clear, body, vehicle, cfg, model, v_cap, held)
 
 
 def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, side: int, clear: float, body: float,
-            vehicle: VehicleParams, cfg: ReferenceConfig, model: StoppingDistance, v_cap: float) -> ReferencePath:
+            vehicle: VehicleParams, cfg: ReferenceConfig, model: StoppingDistance, v_cap: float,
+            held: bool = False) -> ReferencePath:
     """Stages 5-6 (module docstring) of the chain (cx, cy) [m]: resample, smooth, limit the curvature, push out,
-    speed profile."""
+    speed profile. held: the chain ends at an obstacle (`reference_path`'s obstacles): a stop the car waits at,
+    also where it stands (never "too_short" for that)."""
     # -- 5. resample, smooth, limit the curvature -----------------------------------------------------------------
     L = _arc_length(cx, cy) + np.arange(cx.shape[0]) * 1e-12
     total = min(float(L[-1]), cfg.max_length)
@@ -1020,7 +1068,7 @@ def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, s
         stop_s = float(s[-1])
         # where the car stands on it: the rear axle's station (the path is the LiDAR's, lidar_x ahead of it)
         s_car = _station(qx, qy, s, -vehicle.lidar_x, -vehicle.lidar_y)
-        if float(stop_speed(model, np.array([stop_s - s_car - bumper]))[0]) < MIN_PATH_SPEED:
+        if not held and float(stop_speed(model, np.array([stop_s - s_car - bumper]))[0]) < MIN_PATH_SPEED:
             return invalid_path("too_short")  # it ends where the car stands: no path to drive on
     v = np.minimum(v_cap, np.sqrt(cfg.lateral_accel / np.maximum(np.abs(kappa), 1e-9)))
     if math.isfinite(stop_s):
@@ -1028,7 +1076,7 @@ def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, s
         v[s >= stop_s] = 0.0
     w2 = v * v + 2.0 * cfg.decel * s
     v = np.sqrt(np.maximum(np.minimum.accumulate(w2[::-1])[::-1] - 2.0 * cfg.decel * s, 0.0))
-    return ReferencePath(np.column_stack((qx, qy)), s, kappa, v, True, "ok", stop_s)
+    return ReferencePath(np.column_stack((qx, qy)), s, kappa, v, True, "ok", stop_s, held)
 
 
 def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, sid: np.ndarray, idx: np.ndarray,

@@ -80,7 +80,7 @@ from mpc_wall.nodes.ros_common import (
     stamp_to_sec,
 )
 
-NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc",),
+NOMINAL = {"pd": ("pd", "front_turn", "no_wall"), "mpc": ("mpc", "mpc_wait"),
            "pp": ("pp", "pp_no_path", "front_turn", "no_wall")}
 DEGRADED = ("mpc_shifted", "pd_fallback", "stop", "free_arc", "invalid_scan", "no_returns", "exception", "stale_scan")
 

@@ -71,6 +71,19 @@ Per scan (`MovingObjects.update`):
    too) whose return is more than SEEN_THROUGH beyond them. A person walks on for a second; one who stopped in
    view is seen through once most of the prediction has walked off their own silhouette (~0.2-0.4 s at 1 m/s).
 
+6. A person who stops is still a person. Each return of a track's cluster carries the time since the track was
+   last seen moving (step 4; `Motion.stood` [s], inf: never): a person who stops in the lane may walk on any
+   moment, and is no piece of the wall to follow round (the corridor MPC's reference path takes them for an
+   obstacle to wait for: mpc_wall.reference, `obstacles`). `Motion.movers`: seen moving within MOVER_MEMORY;
+   `Motion.standing`: a mover not moving now and not seen moving for STAND_AFTER (a walker whose velocity fails
+   step 4 on one scan is not standing). After MOVER_MEMORY without motion the object is part of the scene again:
+   a false velocity on something that stands (a few scans in a thousand with a 100-beam LiDAR driving past boxes)
+   must not hold the car for ever, and the car waits for a standing person at most that long. The mark is the
+   track's: on a scan where its cluster is no candidate (an end occluded, too few returns) the returns carry none,
+   and a track that is lost (not seen for TRACK_TIMEOUT), or a tracker that starts again, takes it with it. Only
+   what the tracker sees moving gets it: a person who walked in while too far away for their cluster to be
+   tracked (>= MIN_POINTS returns: ~3 m for a 100-beam LiDAR on a 0.4 m person) stands like any other object.
+
 Everything else returns velocity 0 (static: the behaviour without this module). A gap in the scans (> MAX_GAP), a
 scan without returns (the car's motion across it is not seen), a stamp that does not advance, or a motion that is
 not finite or larger than MAX_STEP starts again from this scan (no velocities until BASELINE has passed).
@@ -145,6 +158,10 @@ MAX_STEP = 1.0
 COAST_TIME = 1.0
 #: ... until the scan sees this far beyond it [m] on the beams of most of its points
 SEEN_THROUGH = 0.1
+#: an object seen moving is a mover for this long after [s], standing once not seen moving for STAND_AFTER [s]
+#: (step 6)
+MOVER_MEMORY = 10.0
+STAND_AFTER = BASELINE
 
 
 @dataclass
@@ -155,6 +172,8 @@ class _Track:
     u: tuple[float, float] = (0.0, 0.0)
     #: the last time it was seen moving: its returns (X, Y) in O [m], its velocity in O [m/s] and the time [s]
     moved: tuple[np.ndarray, np.ndarray, tuple[float, float], float] | None = None
+    #: the last time it was seen moving [s] (step 6; -inf: never)
+    moving_at: float = -math.inf
 
     @property
     def last(self) -> tuple[float, float, float, int]:
@@ -170,7 +189,9 @@ class Motion:
     """Per return of the scan given to `update`: the velocity [m/s] in the scan's rear-axle frame (0 for a
     static return) and whether it belongs to a moving object; and the points of moving objects the scan no
     longer shows moving, where they are predicted to be now (ghost_x, ghost_y [m], rear-axle frame), with the
-    velocity they were last seen at (ghost_vx, ghost_vy [m/s]; step 5)."""
+    velocity they were last seen at (ghost_vx, ghost_vy [m/s]; step 5). `stood`: per return, the time [s] since
+    its object was last seen moving (step 6; 0 moving now, inf never or no tracked object; None: 0 for the moving
+    returns, inf for the rest); `movers` and `standing` read it."""
 
     vx: np.ndarray
     vy: np.ndarray
@@ -179,10 +200,24 @@ class Motion:
     ghost_y: np.ndarray = field(default_factory=_empty)
     ghost_vx: np.ndarray = field(default_factory=_empty)
     ghost_vy: np.ndarray = field(default_factory=_empty)
+    stood: np.ndarray | None = None
 
     @staticmethod
     def still(n: int) -> Motion:
         return Motion(np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool))
+
+    @property
+    def movers(self) -> np.ndarray:
+        """Per return: it belongs to an object seen moving within MOVER_MEMORY, moving now or standing (step 6)."""
+        return self.moving if self.stood is None else self.moving | (self.stood <= MOVER_MEMORY)
+
+    @property
+    def standing(self) -> np.ndarray:
+        """Per return: it belongs to an object seen moving within MOVER_MEMORY, not for STAND_AFTER (step 6: a
+        person who stopped)."""
+        if self.stood is None:
+            return np.zeros(self.moving.shape, dtype=bool)
+        return ~self.moving & (self.stood >= STAND_AFTER) & (self.stood <= MOVER_MEMORY)
 
     @property
     def any(self) -> bool:
@@ -460,7 +495,7 @@ class MovingObjects:
         self._tracks = live
         cands = [(idx, float(X[idx].mean()), float(Y[idx].mean())) for idx in objects]
         assigned = self._associate(cands, t)
-        vx, vy, moving = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
+        vx, vy, moving, stood = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool), np.full(n, math.inf)
         for (idx, cx, cy), tr in zip(cands, assigned, strict=True):
             tr.samples.append((t, cx, cy, idx.shape[0]))
             while t - tr.samples[0][0] > BASELINE_MAX:
@@ -473,12 +508,14 @@ class MovingObjects:
                 vy[idx] = -s * u[0] + c * u[1]
                 moving[idx] = True
                 tr.moved = (X[idx].copy(), Y[idx].copy(), u, t)
+                tr.moving_at = t
+            stood[idx] = t - tr.moving_at
         self._scans.append((t, _surface(X, Y, link)))
         self._prev = (x, y, parts)  # the reference for the next scan's registration, built when it is needed
         ghosts = self._coast(t, x, y, ranges, angles, spacing, lo, hi, beams)
         if ghosts is None:
-            return Motion(vx, vy, moving)
-        return Motion(vx, vy, moving, *ghosts)
+            return Motion(vx, vy, moving, stood=stood)
+        return Motion(vx, vy, moving, *ghosts, stood=stood)
 
     def _coast(self, t: float, x: np.ndarray, y: np.ndarray, ranges: np.ndarray, angles: np.ndarray,
                spacing: float, lo: float, hi: float, beams: object = None) -> tuple[np.ndarray, ...] | None:

@@ -199,7 +199,7 @@ def run_campaign(names: Sequence[str], controllers: Sequence[str], jobs: int, se
     return rows
 
 
-SOURCE_ORDER = ("pd", "front_turn", "no_wall", "mpc", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path",
+SOURCE_ORDER = ("pd", "front_turn", "no_wall", "mpc", "mpc_wait", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path",
                 "free_arc", "reverse", "invalid_scan",
                 "no_returns", "scan_lost", "stale_scan")
 

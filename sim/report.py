@@ -395,8 +395,8 @@ def _mpc_vs_pd(by: Mapping, common: Sequence[str], judged: Mapping, suite: Seque
     mpc_runs = [m for m in suite if m["controller"] == "mpc" and "error" not in m]
     pd_runs = [m for m in suite if m["controller"] == "pd" and "error" not in m]
     ms, ps = _law_shares(mpc_runs), _law_shares(pd_runs)
-    fresh = ms.get("mpc", 0.0)
-    fb = {k: v for k, v in ms.items() if k != "mpc"}
+    fresh = ms.get("mpc", 0.0) + ms.get("mpc_wait", 0.0)  # (a wait for a person: a fresh QP solution too)
+    fb = {k: v for k, v in ms.items() if k not in ("mpc", "mpc_wait")}
     txt = (f"- **Law shares** over the suite (scans, weighted by run length): MPC {_shares_text(ms)}; PD "
            f"{_shares_text(ps)}. The MPC answered {100.0 * fresh:.1f} % of its scans with a fresh QP solution")
     if fb:

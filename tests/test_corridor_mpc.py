@@ -980,3 +980,30 @@ def test_the_followers_tracker_sees_through_a_walker_who_stopped_in_open_space(l
         assert max(predicted) <= 0.6 + 0.65, max(predicted)
     else:
         assert max(predicted) > 0.6 + COAST_TIME - 0.2, max(predicted)
+
+
+def test_a_person_who_stops_in_the_lane_is_waited_for_not_driven_round():
+    # a person steps out of the far wall's side into the car's lane (at d from the followed wall), stands 8 s and
+    # walks back the way they came. Seen moving, they are a mover while they stand (safety.movers step 6) and the
+    # reference path stops before them (mpc_wall.reference, `obstacles`): the car waits behind them ("mpc_wait":
+    # the supervisor does not take it for stuck, no free arc after FREE_ARC_WAIT) and drives on when they have
+    # gone. Taken for a piece of the wall, the path walked round them at d, on the far side, where they would walk
+    # next (the car passed them while they stood)
+    from mpc_wall.sim.env import run_episode
+    from mpc_wall.sim.scenarios import make_scenario
+    from mpc_wall.sim.world import MovingBox, Scene
+
+    base = make_scenario("straight")  # followed wall y = 0 on the right, far wall y = 4, d = 1, 1.5 m/s
+    xp, stand = 8.0, 8.0
+    person = MovingBox(path=((0.0, xp, 3.8), (1.0, xp, 3.8), (3.8, xp, 1.0), (3.8 + stand, xp, 1.0),
+                             (6.6 + stand, xp, 3.8)), size=(0.4, 0.4))
+    scenario = replace(base, scene=Scene(base.scene.static, (person,)))
+    log = run_episode(scenario, "mpc", max_time=12.0 + stand)
+    assert not log.collided
+    standing = (log.t >= 3.8) & (log.t <= 3.8 + stand)
+    car = VehicleParams()
+    assert np.max(log.x[standing]) + car.front_overhang < xp - 0.2  # the bumper stayed behind them
+    assert np.max(log.y[log.t >= 3.0]) < 1.0 + 0.5  # never out round them (it starts at y = 1.8)
+    src = set(np.asarray(log.source, dtype=object)[standing])
+    assert "mpc_wait" in src and src <= {"mpc", "mpc_wait", "mpc_shifted"}, src
+    assert log.x[-1] > xp + 4.0  # and on once they had gone

@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from mpc_wall.models import mit_racecar
-from mpc_wall.safety.movers import BASELINE, COAST_TIME, MAX_GAP, Motion, MovingObjects, clusters
+from mpc_wall.safety.movers import (
+    BASELINE,
+    COAST_TIME,
+    MAX_GAP,
+    MOVER_MEMORY,
+    STAND_AFTER,
+    Motion,
+    MovingObjects,
+    clusters,
+)
 from mpc_wall.safety.rear import arc_motion
 from tests.scans import beam_angles, box_segments, segments_scan
 
@@ -78,6 +87,7 @@ def test_nothing_that_stands_moves(n_beams, speed, curvature):
     for _, pose, _, _, motion in drive(lambda t: STILL, speed, curvature, 2.0, n_beams=n_beams):
         assert _clear_of(STILL, pose, 0.3)
         flagged += int(motion.moving.sum()) + motion.ghost_x.shape[0]  # nor is anything predicted on
+        flagged += int(motion.movers.sum())  # nor taken for a person who stopped (step 6)
     assert flagged == 0
 
 
@@ -337,3 +347,70 @@ def test_in_open_space_the_beams_without_a_return_see_through_a_prediction(with_
         assert last <= 0.6 + 0.5
     else:
         assert last > 0.6 + COAST_TIME - 0.3  # (no evidence: the prediction runs its time)
+
+
+def _box_returns(x, y, cx, cy, half=0.25):
+    """Which of the rear-axle frame returns (x, y) lie on a box around (cx, cy) (world = rear-axle frame at rest)."""
+    return (np.abs(x - cx) <= half) & (np.abs(y - cy) <= half)
+
+
+def test_a_walker_who_stops_stays_a_mover_while_tracked_and_a_box_never_is():
+    # step 6: a person walks in at 1 m/s, stops 0.6 s later and stands for a second (the car at rest): once seen
+    # moving, their returns stay `movers` while they stand (no velocity, not `moving`); the standing boxes of STILL
+    # beside them never are
+    def world(t):
+        k = min(t, 0.6)
+        return np.concatenate((WALL, box_segments(2.0, -1.0 + 1.0 * k, 0.4), box_segments(4.0, -0.9, 0.4)))
+
+    standing = []
+    for t, _, x, y, motion in drive(world, 0.0, 0.0, 1.6):
+        person = _box_returns(x, y, 2.0, -1.0 + min(t, 0.6))
+        box = _box_returns(x, y, 4.0, -0.9)
+        assert not motion.movers[box].any()
+        assert motion.movers.shape == x.shape and motion.movers.dtype == bool
+        if t > 1.0:
+            standing.append((bool(motion.movers[person].all()), bool(motion.moving[person].any()),
+                             bool(motion.standing[person].all())))
+        assert not (motion.standing & motion.moving).any()
+    assert standing and all(m for m, _, _ in standing), standing  # a mover, standing ...
+    assert not any(mv for _, mv, _ in standing)  # ... not moving
+    assert all(s for _, _, s in standing)
+
+
+def test_a_mover_mark_goes_with_its_track():
+    # the walker stops, then is hidden for 0.4 s (longer than TRACK_TIMEOUT: the track is dropped) and seen again
+    # where they stand: a new track, never seen moving, has no mark. A Motion built without marks reads its moving
+    # returns as the movers
+    def world(t):
+        k = min(t, 0.6)
+        person = box_segments(2.0, -1.0 + 1.0 * k, 0.4) if not 1.0 <= t < 1.4 else np.zeros((0, 4))
+        return np.concatenate((WALL, person))
+
+    seen = {}
+    for t, _, x, y, motion in drive(world, 0.0, 0.0, 1.8):
+        person = _box_returns(x, y, 2.0, -0.4)
+        if person.any():
+            seen[round(t, 3)] = bool(motion.movers[person].all())
+    assert seen and all(v for t, v in seen.items() if 0.8 < t < 1.0)
+    assert not any(v for t, v in seen.items() if t >= 1.4)
+    m = Motion(np.zeros(3), np.zeros(3), np.array([True, False, True]))
+    assert m.movers.tolist() == [True, False, True] and not m.standing.any()
+    m = Motion(np.zeros(4), np.zeros(4), np.array([True, False, False, False]),
+               stood=np.array([0.0, 1.0, 0.05, math.inf]))
+    assert m.movers.tolist() == [True, True, True, False]
+    assert m.standing.tolist() == [False, True, False, False]  # (0.05 s: a walker's velocity failing for a scan)
+    assert not Motion.still(4).movers.any()
+
+
+def test_a_person_who_stands_for_longer_than_the_memory_is_part_of_the_scene_again():
+    # step 6's bound: seen moving until 0.6 s, then standing; a mover until MOVER_MEMORY after their last motion
+    # (standing from STAND_AFTER on), then not (the car waits for a standing person at most that long)
+    marks = []
+    for t, _, x, y, motion in drive(_walk_then(0.6), 0.0, 0.0, MOVER_MEMORY + 1.5, n_beams=541):
+        person = _box_returns(x, y, 2.0, -0.4)
+        if t > 0.9 and person.any():
+            # (most of their returns: a grazing one on a side face may fall into no candidate cluster)
+            marks.append((t, float(motion.standing[person].mean()) > 0.5, bool(motion.movers[person].any())))
+    last_moving = 0.6 + BASELINE  # (the velocity over the baseline shows motion a little longer)
+    assert all(s for t, s, _ in marks if last_moving + STAND_AFTER < t < 0.6 + MOVER_MEMORY - 0.1)
+    assert not any(m for t, _, m in marks if t > last_moving + MOVER_MEMORY + 0.1)

@@ -11,7 +11,7 @@ from mpc_wall.models import VehicleParams
 from mpc_wall.models.lidar import parse_scan
 from mpc_wall.reference import REASONS, ReferencePath, invalid_path, reference_path, stop_speed
 from mpc_wall.safety import StoppingDistance
-from tests.scans import beam_angles, corner_scan, ray_to_line, wall_scan
+from tests.scans import beam_angles, box_segments, corner_scan, ray_to_line, wall_scan
 
 VEH = VehicleParams()
 CFG = ReferenceConfig()
@@ -533,3 +533,103 @@ def test_a_return_with_no_returns_beyond_it_ends_its_wall_even_at_the_scans_own_
     assert -side * p.xy[-1, 1] > 0.5
     corner = np.array([2.5, -side * 0.3])
     assert np.min(np.hypot(*(p.xy - corner).T)) > 0.7 - TOL - 0.01
+
+
+# -- obstacles that are no wall (a person seen moving: safety.movers, Motion.movers) --------------------------------
+def _person_scan(x_person, cross_wall=False, beside=None):
+    """A wall 1 m to the right, the far wall 2.5 m to the left, a 0.4 m person on the path (d = 1) x_person [m]
+    ahead of the LiDAR; cross_wall: a wall across the whole lane at the person's near face instead (no person);
+    beside: (x, y) [m] of a person off the path as well. -> (scan, mask of the people's returns)."""
+    angles, a0, inc = beam_angles(1081)
+    segs = [(-10.0, -1.0, 20.0, -1.0), (-10.0, 2.5, 20.0, 2.5)]
+    if cross_wall:
+        segs.append((x_person - 0.2, -1.0, x_person - 0.2, 2.5))
+    else:
+        segs.extend(map(tuple, box_segments(x_person, 0.0, 0.4)))
+    if beside is not None:
+        segs.extend(map(tuple, box_segments(*beside, 0.4)))
+    scan = parse_scan(ray_to_segments(angles, segs), a0, inc, range_max=30.0)
+    person = (np.abs(scan.x - x_person) <= 0.21) & (np.abs(scan.y) <= 0.21) & (not cross_wall)
+    if beside is not None:
+        person |= (np.abs(scan.x - beside[0]) <= 0.21) & (np.abs(scan.y - beside[1]) <= 0.21)
+    return scan, person
+
+
+@pytest.mark.parametrize("method_cfg", ["offsets"], indirect=True)  # the walk ignores `obstacles`
+def test_a_person_in_the_lane_is_no_wall_the_path_stops_before_them(method_cfg):
+    scan, person = _person_scan(4.0)
+    assert person.sum() > 5
+    # as a wall: the path walks round them at d, on the side where they came from and will walk next
+    wall = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0)
+    assert wall.valid and np.max(wall.xy[:, 1]) > 0.8
+    # as an obstacle: the path stays at d from the followed wall and stops before them
+    p = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=person)
+    assert p.valid
+    assert np.max(np.abs(p.xy[:, 1])) <= TOL + 0.01
+    assert p.xy[-1, 0] < 4.0 - 0.2 - (0.5 * VEH.width + method_cfg.body_margin)
+    assert math.isfinite(p.stop_s) and p.v_max[-1] == 0.0
+    # a mask that is not one per return, marks nothing, or only returns the path does not look at (beyond
+    # max_range + 2 d) is no mask
+    far = np.zeros_like(person)
+    far[np.argmax(scan.ranges)] = True
+    assert scan.ranges.max() > method_cfg.max_range + 2.0
+    for bad in (person[:-1], np.zeros_like(person), person.astype(float), far):
+        q = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=bad)
+        assert np.array_equal(q.xy, wall.xy)
+
+
+@pytest.mark.parametrize("method_cfg", ["offsets"], indirect=True)
+def test_before_a_person_where_the_car_stands_the_path_is_one_to_wait_on(method_cfg):
+    # the person 1.4 m ahead of the LiDAR (their near face 1.2 m): the path stops where the car stands (no speed
+    # anywhere on it). A path of a wall's that leaves the car no speed is no path ("too_short": the seed's front
+    # turn drives round what blocks it); before a person, who will move, it is a valid path to wait on
+    scan, person = _person_scan(1.4)
+    p = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=person)
+    assert p.valid and np.all(p.v_max == 0.0) and math.isfinite(p.stop_s)
+    assert p.xy[-1, 0] < 1.2 - (0.5 * VEH.width + method_cfg.body_margin)
+    # the same person 0.2 m nearer: the path would be shorter than min_length: no path either way
+    scan, person = _person_scan(1.2)
+    assert reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=person).reason == "too_short"
+
+
+@pytest.mark.parametrize("method_cfg", ["offsets"], indirect=True)
+@pytest.mark.parametrize("beside", [(0.3, 1.1), (0.6, 1.2)])
+def test_a_path_a_wall_across_the_lane_ends_is_no_wait_with_a_person_beside_it(method_cfg, beside):
+    # a wall across the lane 1.2 m ahead, where the car stands: no path (the seed's front turn), also with a
+    # person standing beside the lane (off the path, left of it): what ends the path is the wall, not them
+    wall, marks = _person_scan(1.4, cross_wall=True, beside=beside)
+    assert marks.sum() > 5
+    assert reference_path(wall, -1, 1.0, VEH, method_cfg, velocity=3.0).reason == "too_short"
+    p = reference_path(wall, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=marks)
+    assert p.reason == "too_short" and not p.held
+
+
+@pytest.mark.parametrize("method_cfg", ["offsets"], indirect=True)
+def test_the_path_before_a_person_ends_within_d_of_them_and_is_held(method_cfg):
+    # the stop before a person: no nearer than the clearance rule cuts the wall's offsets, no farther than d (+ one
+    # sample); the path says it is held (a wait), and without the person marked it is not
+    scan, person = _person_scan(3.0)
+    p = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=person)
+    gap = float(np.min(np.hypot(scan.x[person] - p.xy[-1, 0], scan.y[person] - p.xy[-1, 1])))
+    body = 0.5 * VEH.width + method_cfg.body_margin
+    assert p.held and body <= gap <= 1.0 + method_cfg.point_spacing
+    assert not reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0).held
+    # the mask is read per return in the scan's order, also where far returns (beyond max_range + 2 d, left out
+    # by the path) come before the person's in it: the followed wall starting beside the car, a far wall beyond
+    angles, a0, inc = beam_angles(1081)
+    segs = [(-0.5, -1.0, 20.0, -1.0), (-10.0, 2.5, 20.0, 2.5), (-60.0, -30.0, 60.0, -30.0),
+            *map(tuple, box_segments(3.0, 0.0, 0.4))]
+    far = parse_scan(ray_to_segments(angles, segs), a0, inc, range_max=60.0)
+    first = np.flatnonzero(far.ranges > method_cfg.max_range + 2.0)
+    assert first.shape[0] > 20 and first[0] == 0
+    marks = (np.abs(far.x - 3.0) <= 0.21) & (np.abs(far.y) <= 0.21)
+    q = reference_path(far, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=marks)
+    assert q.held and np.allclose(q.xy[-1], p.xy[-1], atol=0.05)
+
+
+@pytest.mark.parametrize("method_cfg", ["walk"], indirect=True)
+def test_the_walk_follows_an_obstacle_like_a_wall(method_cfg):
+    scan, person = _person_scan(4.0)
+    a = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0)
+    b = reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=person)
+    assert np.array_equal(a.xy, b.xy)
