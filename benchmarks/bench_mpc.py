@@ -17,6 +17,7 @@ from dataclasses import replace
 import numpy as np
 
 from benchmarks.scenarios import closed_loop, inside_corner
+from mpc_wall.command import SOLVED
 from mpc_wall.config import FollowerConfig
 from mpc_wall.follower import WallFollower
 from mpc_wall.mpc_config import MPCConfig
@@ -39,7 +40,7 @@ def run_variant(name: str, n_steps: int, beams: int, duration: float, mpc_set: d
     sc = replace(inside_corner(), duration=duration)
     run = closed_loop(cfg, sc, n_beams=beams, follower=f)
     t = np.array(times[5:]) * 1e3
-    it = np.array([c.iterations for c in run.commands if c.source == "mpc"] or [0])
+    it = np.array([c.iterations for c in run.commands if c.source in SOLVED] or [0])
     it99 = int(np.percentile(it, 99))
     srcs = {c.source for c in run.commands}
     return {"name": name, "N": n_steps if ctrl != "pd" else "-", "beams": beams, "median": np.median(t),

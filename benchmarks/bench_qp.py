@@ -36,6 +36,7 @@ import numpy as np  # noqa: E402
 import scipy.linalg  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
+from mpc_wall.command import SOLVED  # noqa: E402
 from mpc_wall.mpc_config import MPCConfig  # noqa: E402
 from mpc_wall.qp import IDL, IV, NX, OSQPBackend, QPResult  # noqa: E402
 from mpc_wall.qp_backends import PIQPBackend, _submatrix  # noqa: E402
@@ -530,9 +531,9 @@ def closed_loops(n_sim: int) -> None:
     print("-" * len(head))
 
     def stats(cmds):
-        it = np.array([c.iterations for c in cmds if c.source == "mpc"] or [0])
-        st = np.array([c.solve_time for c in cmds if c.source == "mpc"] or [0.0]) * 1e3
-        non = sum(n for s_, n in collections.Counter(c.source for c in cmds).items() if s_ != "mpc")
+        it = np.array([c.iterations for c in cmds if c.source in SOLVED] or [0])
+        st = np.array([c.solve_time for c in cmds if c.source in SOLVED] or [0.0]) * 1e3
+        non = sum(n for s_, n in collections.Counter(c.source for c in cmds).items() if s_ not in SOLVED)
         return non, np.percentile(it, 99), it.max(), np.percentile(st, 99)
 
     for name, make in SCENARIOS.items():

@@ -20,6 +20,7 @@ import collections
 import numpy as np
 
 from benchmarks.scenarios import closed_loop, inside_corner
+from mpc_wall.command import SOLVED
 from mpc_wall.config import FollowerConfig
 from mpc_wall.follower import WallFollower
 from mpc_wall.mpc_config import MPCConfig
@@ -33,7 +34,7 @@ SIM_CASES = ("grid_d0.25_v0.5", "grid_d0.25_v2.0", "loop_left")
 
 def _non_mpc_steps(sources) -> int:
     """Steps not answered by a fresh MPC solution."""
-    return sum(n for s, n in collections.Counter(sources).items() if s != "mpc")
+    return sum(n for s, n in collections.Counter(sources).items() if s not in SOLVED)
 
 
 def corner_at_speed(overrides: dict) -> str:
@@ -47,7 +48,7 @@ def corner_at_speed(overrides: dict) -> str:
 def corner_iterations(overrides: dict) -> str:
     cfg = FollowerConfig(controller="mpc", velocity=1.0, mpc=MPCConfig(solver="osqp", time_limit=1.0, **overrides))
     run = closed_loop(cfg, inside_corner())
-    it = np.array([c.iterations for c in run.commands if c.source == "mpc"])
+    it = np.array([c.iterations for c in run.commands if c.source in SOLVED])
     return (f"inside corner 1 m/s, 1081 beams: iterations median {np.median(it):.0f}, "
             f"p99 {np.percentile(it, 99):.0f}, max {it.max()}")
 

@@ -20,6 +20,8 @@ if TYPE_CHECKING:  # the tracker's module imports scipy; the commands need only 
 
 SOURCES = ("pd", "front_turn", "no_wall", "invalid_scan", "no_returns",
            "mpc", "mpc_wait", "mpc_shifted", "pd_fallback", "stop", "pp", "pp_no_path", "free_arc", "reverse")
+#: the sources of a command from a fresh QP solution (the MPC tracking its path, or waiting at its end)
+SOLVED = ("mpc", "mpc_wait")
 
 
 @dataclass(frozen=True)

@@ -239,7 +239,8 @@ def seed_law(scan: Scan, wall: WallEstimate, speed: float, cfg: FollowerConfig,
 
 
 #: the command sources whose standing on a blocked arc the supervisor times and then steers out of (module
-#: docstring): not seeking ("no_wall") nor the MPC's "stop" (its solver keeps failing: when in doubt, stand)
+#: docstring): not seeking ("no_wall"), the MPC's "stop" (its solver keeps failing: when in doubt, stand) nor its
+#: "mpc_wait" (a person who stopped on its path: waited for)
 WAITING_SOURCES = ("pd", "front_turn", "mpc", "mpc_shifted", "pd_fallback", "pp", "pp_no_path")
 
 

@@ -222,7 +222,7 @@ class ReferencePath:
         stop_s: arc length of the stop point (first obstacle on the path, or the path's end within the
             reliable range) [m]; inf if none.
         held: the path ends before an obstacle that is no wall (`reference_path`'s obstacles: a person who
-            stopped): the car waits there for it to go, it is not stuck.
+            stopped), and its end is a stop (stop_s finite): the car waits there for it to go, it is not stuck.
     """
 
     xy: np.ndarray
@@ -693,7 +693,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     bearing = np.arctan2(Y, X)
     sb = side * bearing
     source = (sb >= -cfg.ahead_angle) & (sb <= cfg.sector_max) & (rho2 <= cfg.max_range ** 2)
-    held_by: _Outline | None = None  # the obstacles' samples
+    ob_s = np.zeros(0, dtype=bool)  # per outline sample: an obstacle's
     if obstacles is not None and not walk:
         ob = np.asarray(obstacles)
         if ob.shape == r_all.shape and ob.dtype == bool and ob.any():
@@ -702,9 +702,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
             hi_r = np.minimum(lo_r + 1, n - 1)
             near_r = np.where(uq - u[lo_r] <= u[hi_r] - uq, lo_r, hi_r)
             ob_s = ob[kept][near_r]
-            if ob_s.any():  # (marked returns may all lie beyond max_range + 2 d: none kept)
-                source &= ~ob_s
-                held_by = _Outline(X[ob_s], Y[ob_s])
+            source &= ~ob_s  # (marked returns may all lie beyond max_range + 2 d: none kept)
     idx = np.flatnonzero(source)
     if idx.shape[0] == 0:
         return invalid_path("no_wall")
@@ -971,7 +969,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
     # the obstacle's. A path that ends for another reason (a wall across it, a dead end) is not held, also with a
     # person beside it
     held = False
-    if held_by is not None and cx.shape[0] >= 2:
+    if ob_s.any() and cx.shape[0] >= 2:
         ex, ey = cx[-1] - cx[-2], cy[-1] - cy[-2]
         el = math.hypot(ex, ey)
         if el > 1e-9:
@@ -983,7 +981,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
                 marked = np.concatenate((ob_s, np.zeros(outline.x.shape[0] - ob_s.shape[0], dtype=bool)))
                 held = bool(marked[way[np.argmin(along[way])]])
 
-    return _finish(cx, cy, open_end and not held, outline, side, clear, body, vehicle, cfg, model, v_cap, held)
+    return _finish(cx, cy, open_end, outline, side, clear, body, vehicle, cfg, model, v_cap, held)
 
 
 def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, side: int, clear: float, body: float,
@@ -991,7 +989,8 @@ def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, s
             held: bool = False) -> ReferencePath:
     """Stages 5-6 (module docstring) of the chain (cx, cy) [m]: resample, smooth, limit the curvature, push out,
     speed profile. held: the chain ends at an obstacle (`reference_path`'s obstacles): a stop the car waits at,
-    also where it stands (never "too_short" for that)."""
+    also where it stands (never "too_short" for that); the path is held only where its end is a stop (within
+    reliable_range)."""
     # -- 5. resample, smooth, limit the curvature -----------------------------------------------------------------
     L = _arc_length(cx, cy) + np.arange(cx.shape[0]) * 1e-12
     total = min(float(L[-1]), cfg.max_length)
@@ -1076,7 +1075,7 @@ def _finish(cx: np.ndarray, cy: np.ndarray, open_end: bool, outline: _Outline, s
         v[s >= stop_s] = 0.0
     w2 = v * v + 2.0 * cfg.decel * s
     v = np.sqrt(np.maximum(np.minimum.accumulate(w2[::-1])[::-1] - 2.0 * cfg.decel * s, 0.0))
-    return ReferencePath(np.column_stack((qx, qy)), s, kappa, v, True, "ok", stop_s, held)
+    return ReferencePath(np.column_stack((qx, qy)), s, kappa, v, True, "ok", stop_s, held and math.isfinite(stop_s))
 
 
 def _walk_path(x: np.ndarray, y: np.ndarray, u: np.ndarray, rsid: np.ndarray, sid: np.ndarray, idx: np.ndarray,

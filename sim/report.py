@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpc_wall.command import SOLVED
 from mpc_wall.sim.scenarios import GRID_DISTANCES, GRID_SPEEDS, QUICK_SUITE, SUITE, grid_name, grid_names, make_scenario
 
 QUICK_GRID = ((0.5, 1.0), (0.5, 2.0), (1.0, 1.0), (1.5, 2.0))
@@ -395,8 +396,8 @@ def _mpc_vs_pd(by: Mapping, common: Sequence[str], judged: Mapping, suite: Seque
     mpc_runs = [m for m in suite if m["controller"] == "mpc" and "error" not in m]
     pd_runs = [m for m in suite if m["controller"] == "pd" and "error" not in m]
     ms, ps = _law_shares(mpc_runs), _law_shares(pd_runs)
-    fresh = ms.get("mpc", 0.0) + ms.get("mpc_wait", 0.0)  # (a wait for a person: a fresh QP solution too)
-    fb = {k: v for k, v in ms.items() if k not in ("mpc", "mpc_wait")}
+    fresh = sum(ms.get(k, 0.0) for k in SOLVED)  # (a wait for a person: a fresh QP solution too)
+    fb = {k: v for k, v in ms.items() if k not in SOLVED}
     txt = (f"- **Law shares** over the suite (scans, weighted by run length): MPC {_shares_text(ms)}; PD "
            f"{_shares_text(ps)}. The MPC answered {100.0 * fresh:.1f} % of its scans with a fresh QP solution")
     if fb:

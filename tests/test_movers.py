@@ -395,10 +395,10 @@ def test_a_mover_mark_goes_with_its_track():
     assert not any(v for t, v in seen.items() if t >= 1.4)
     m = Motion(np.zeros(3), np.zeros(3), np.array([True, False, True]))
     assert m.movers.tolist() == [True, False, True] and not m.standing.any()
-    m = Motion(np.zeros(4), np.zeros(4), np.array([True, False, False, False]),
-               stood=np.array([0.0, 1.0, 0.05, math.inf]))
-    assert m.movers.tolist() == [True, True, True, False]
-    assert m.standing.tolist() == [False, True, False, False]  # (0.05 s: a walker's velocity failing for a scan)
+    m = Motion(np.zeros(5), np.zeros(5), np.array([True, False, False, False, False]),
+               stood=np.array([0.0, 1.0, 0.05, math.inf, MOVER_MEMORY + 0.5]))
+    assert m.movers.tolist() == [True, True, True, False, False]
+    assert m.standing.tolist() == [False, True, False, False, False]  # (0.05 s: a walker's velocity failing)
     assert not Motion.still(4).movers.any()
 
 
@@ -410,7 +410,8 @@ def test_a_person_who_stands_for_longer_than_the_memory_is_part_of_the_scene_aga
         person = _box_returns(x, y, 2.0, -0.4)
         if t > 0.9 and person.any():
             # (most of their returns: a grazing one on a side face may fall into no candidate cluster)
-            marks.append((t, float(motion.standing[person].mean()) > 0.5, bool(motion.movers[person].any())))
+            marks.append((t, float(motion.standing[person].mean()) > 0.5, bool(motion.movers[person].any()),
+                          bool(motion.standing[person].any())))
     last_moving = 0.6 + BASELINE  # (the velocity over the baseline shows motion a little longer)
-    assert all(s for t, s, _ in marks if last_moving + STAND_AFTER < t < 0.6 + MOVER_MEMORY - 0.1)
-    assert not any(m for t, _, m in marks if t > last_moving + MOVER_MEMORY + 0.1)
+    assert all(s for t, s, _, _ in marks if last_moving + STAND_AFTER < t < 0.6 + MOVER_MEMORY - 0.1)
+    assert not any(m or s for t, _, m, s in marks if t > last_moving + MOVER_MEMORY + 0.1)

@@ -535,7 +535,7 @@ def test_a_return_with_no_returns_beyond_it_ends_its_wall_even_at_the_scans_own_
     assert np.min(np.hypot(*(p.xy - corner).T)) > 0.7 - TOL - 0.01
 
 
-# -- obstacles that are no wall (a person seen moving: safety.movers, Motion.movers) --------------------------------
+# -- obstacles that are no wall (a person seen moving who stopped: safety.movers, Motion.standing) --------------------------------
 def _person_scan(x_person, cross_wall=False, beside=None):
     """A wall 1 m to the right, the far wall 2.5 m to the left, a 0.4 m person on the path (d = 1) x_person [m]
     ahead of the LiDAR; cross_wall: a wall across the whole lane at the person's near face instead (no person);
@@ -625,6 +625,31 @@ def test_the_path_before_a_person_ends_within_d_of_them_and_is_held(method_cfg):
     marks = (np.abs(far.x - 3.0) <= 0.21) & (np.abs(far.y) <= 0.21)
     q = reference_path(far, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=marks)
     assert q.held and np.allclose(q.xy[-1], p.xy[-1], atol=0.05)
+
+
+@pytest.mark.parametrize("method_cfg", ["offsets"], indirect=True)
+def test_held_is_what_stands_in_the_way_nearest_ahead_of_the_end(method_cfg):
+    # held: of the outline ahead of the path's end, within `body` across its line, the nearest is the person's
+    angles, a0, inc = beam_angles(1081)
+    lane = [(-10.0, -1.0, 20.0, -1.0), (-10.0, 2.5, 20.0, 2.5)]
+
+    def path(boxes, marked):
+        segs = lane + [tuple(sg) for b in boxes for sg in box_segments(*b, 0.4)]
+        scan = parse_scan(ray_to_segments(angles, segs), a0, inc, range_max=30.0)
+        mask = np.zeros(scan.x.shape[0], dtype=bool)
+        for b in marked:
+            mask |= (np.abs(scan.x - b[0]) <= 0.21) & (np.abs(scan.y - b[1]) <= 0.21)
+        return reference_path(scan, -1, 1.0, VEH, method_cfg, velocity=3.0, obstacles=mask)
+
+    # a person a little off the path's line (their near side on it) is in the way
+    p = path([(3.0, 0.2)], [(3.0, 0.2)])
+    assert p.valid and p.held
+    # an unmarked box in the lane before the marked person ends the path: a stop, not a wait
+    q = path([(2.2, 0.0), (3.4, 0.0)], [(3.4, 0.0)])
+    assert q.valid and math.isfinite(q.stop_s) and not q.held
+    # a marked person far beyond the reliable range: the path is no stop there, so no wait either
+    r = path([(6.5, 0.0)], [(6.5, 0.0)])
+    assert r.valid and not math.isfinite(r.stop_s) and not r.held
 
 
 @pytest.mark.parametrize("method_cfg", ["walk"], indirect=True)
