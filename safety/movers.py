@@ -72,7 +72,9 @@ Per scan (`MovingObjects.update`):
    view is seen through once most of the prediction has walked off their own silhouette (~0.2-0.4 s at 1 m/s).
 
 6. A person who stops is still a person. Each return of a track's cluster carries the time since the track was
-   last seen moving (step 4; `Motion.stood` [s], inf: never): a person who stops in the lane may walk on any
+   last seen moving (step 4; `Motion.stood` [s], inf: never), once it has been seen moving on MOVER_SCANS scans
+   in a row (one false velocity on something that stands -- a box driven past, seen by a 100-beam LiDAR -- does
+   not make it a mover; a walker is seen moving on every scan): a person who stops in the lane may walk on any
    moment, and is no piece of the wall to follow round (the corridor MPC's reference path takes them for an
    obstacle to wait for: mpc_wall.reference, `obstacles`). `Motion.movers`: seen moving within MOVER_MEMORY;
    `Motion.standing`: a mover not moving now and not seen moving for STAND_AFTER (a walker whose velocity fails
@@ -162,6 +164,8 @@ SEEN_THROUGH = 0.1
 #: (step 6)
 MOVER_MEMORY = 10.0
 STAND_AFTER = BASELINE
+#: ... once seen moving on this many scans in a row [-]
+MOVER_SCANS = 3
 
 
 @dataclass
@@ -172,8 +176,9 @@ class _Track:
     u: tuple[float, float] = (0.0, 0.0)
     #: the last time it was seen moving: its returns (X, Y) in O [m], its velocity in O [m/s] and the time [s]
     moved: tuple[np.ndarray, np.ndarray, tuple[float, float], float] | None = None
-    #: the last time it was seen moving [s] (step 6; -inf: never)
+    #: the last time it was seen moving [s] once a mover (step 6; -inf: none), and the scans in a row it was
     moving_at: float = -math.inf
+    streak: int = 0
 
     @property
     def last(self) -> tuple[float, float, float, int]:
@@ -508,7 +513,11 @@ class MovingObjects:
                 vy[idx] = -s * u[0] + c * u[1]
                 moving[idx] = True
                 tr.moved = (X[idx].copy(), Y[idx].copy(), u, t)
-                tr.moving_at = t
+                tr.streak += 1
+                if tr.streak >= MOVER_SCANS or math.isfinite(tr.moving_at):
+                    tr.moving_at = t
+            else:
+                tr.streak = 0
             stood[idx] = t - tr.moving_at
         self._scans.append((t, _surface(X, Y, link)))
         self._prev = (x, y, parts)  # the reference for the next scan's registration, built when it is needed

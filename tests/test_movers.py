@@ -13,6 +13,7 @@ from mpc_wall.safety.movers import (
     COAST_TIME,
     MAX_GAP,
     MOVER_MEMORY,
+    MOVER_SCANS,
     STAND_AFTER,
     Motion,
     MovingObjects,
@@ -415,3 +416,29 @@ def test_a_person_who_stands_for_longer_than_the_memory_is_part_of_the_scene_aga
     last_moving = 0.6 + BASELINE  # (the velocity over the baseline shows motion a little longer)
     assert all(s for t, s, _, _ in marks if last_moving + STAND_AFTER < t < 0.6 + MOVER_MEMORY - 0.1)
     assert not any(m or s for t, _, m, s in marks if t > last_moving + MOVER_MEMORY + 0.1)
+
+
+@pytest.mark.parametrize(("streak", "mover"), [(1, False), (MOVER_SCANS - 1, False), (MOVER_SCANS, True)])
+def test_a_mover_is_seen_moving_on_several_scans_in_a_row(streak, mover, monkeypatch):
+    # step 6: a velocity believed on fewer than MOVER_SCANS scans in a row (a false one on something that stands:
+    # a few scans in a thousand with a 100-beam LiDAR) makes no mover; on MOVER_SCANS it does, and the object stays
+    # one while it stands. Step 4 is replaced by one that believes a velocity on `streak` scans from t = 0.5 s
+    from mpc_wall.safety import movers as movers_module
+
+    calls = {"t": []}
+
+    def fake(self, tr, X, Y, sampled):
+        t = tr.last[0]
+        calls["t"].append(t)
+        k = round((t - 0.5) / PERIOD)
+        return (0.5, 0.0) if 0 <= k < streak else None
+
+    monkeypatch.setattr(movers_module.MovingObjects, "_velocity", fake)
+    still = np.concatenate((WALL, box_segments(2.0, -0.6, 0.4)))
+    marked = []
+    for t, _, x, y, motion in drive(lambda t: still, 0.0, 0.0, 1.2):
+        box = _box_returns(x, y, 2.0, -0.6)
+        if t > 0.5 + MOVER_SCANS * PERIOD + STAND_AFTER:
+            marked.append(bool(motion.standing[box].any()))
+    assert calls["t"]  # (the tracker asked for velocities)
+    assert marked and all(m == mover for m in marked), marked
