@@ -32,6 +32,7 @@ from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-e
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law, wait_for_arc
 from mpc_wall.models.bicycle import arc_step
+from mpc_wall.models.drive import DriveQueue
 from mpc_wall.models.lidar import ScanError, beam_angles, parse_scan, sensor_limits
 from mpc_wall.perception import WallEstimate, detect_front_wall, fit_side_wall
 from mpc_wall.pursuit import pursue
@@ -83,6 +84,7 @@ class WallFollower:
         self._v_est = 0.0          # speed estimate [m/s], signed (backwards < 0); a car starts at rest
         self._speed_measured = False  # whether the last step's speed was measured (odometry) or estimated
         self._v_cmd = 0.0          # the last commanded (or applied) speed [m/s], signed
+        self._drive = DriveQueue(config.mpc.delay)  # the commands issued, acting MPCConfig.delay later
         self._speed_stamp = math.nan
 
     @property
@@ -120,6 +122,7 @@ class WallFollower:
         """Take over another follower's speed estimate (a follower rebuilt for new parameters while the car moves
         must not believe it is at rest)."""
         self._v_est, self._v_cmd, self._speed_stamp = other._v_est, other._v_cmd, other._speed_stamp
+        self._drive.copy_from(other._drive)
 
     def reconfigure(self, config: FollowerConfig) -> None:
         """Take new settings without dropping what the follower tracks: the speed estimate, the previous wall
@@ -144,6 +147,10 @@ class WallFollower:
         if config.vehicle != old.vehicle:
             self._rear = RearMemory(config.vehicle)  # its geometry (LiDAR position, overhangs) changed: start afresh
             self._movers.reset()  # its stored scans are in the old LiDAR position's frame
+        if config.mpc.delay != old.mpc.delay:
+            drive = DriveQueue(config.mpc.delay)
+            drive.copy_from(self._drive)  # the commands already issued keep their times
+            self._drive = drive
         self.config = config
         self._mpc = law
 
@@ -157,6 +164,7 @@ class WallFollower:
         self._prev_stamp = math.nan
         self._v_est = 0.0
         self._v_cmd = 0.0
+        self._drive.reset()
         self._speed_stamp = math.nan
         if self._mpc is not None:
             self._mpc.reset()
@@ -184,11 +192,12 @@ class WallFollower:
             range_min, range_max: sensor limits [m] (range_max defaults to perception.range_max).
             speed: measured speed [m/s] (odometry; signed, backwards < 0). Without it the follower estimates the
                 speed from the commands
-                (its own, or what `applied` reported went to the drive) through the actuator limits, never from
-                the configured velocity:
-                v <- v + clip(v_cmd - v, -max_decel dt, max_accel dt), dt = the time since the last scan
-                (NOMINAL_SCAN_PERIOD when the stamps do not tell: missing, equal or backwards; at most SPEED_DT_MAX),
-                starting at rest.
+                (its own, or what `applied` reported went to the drive) through the drive's model
+                (mpc_wall.models.drive), never from the configured velocity: each step's command acts
+                MPCConfig.delay after its scan's stamp, and the speed moves towards the command acting at the
+                drive's limits, v <- v + clip(v_cmd - v, -max_decel h, max_accel h) over each span h of the time
+                dt since the last scan (NOMINAL_SCAN_PERIOD when the stamps do not tell: missing, equal or
+                backwards; at most SPEED_DT_MAX), starting at rest.
         """
         cfg = self.config
         t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
@@ -294,13 +303,12 @@ class WallFollower:
         except (TypeError, ValueError):
             measured = math.nan
         self._speed_measured = math.isfinite(measured)
+        self._drive.issue(self._v_cmd)  # the last step's command as the drive got it, issued at the last stamp
+        v_model = self._drive.advance(self._v_est, self._speed_dt(t), veh)
         if math.isfinite(measured):
             self._v_est = min(max(measured, -veh.max_speed), veh.max_speed)
         else:
-            dt = self._speed_dt(t)
-            dv = self._v_cmd - self._v_est
-            v = self._v_est + max(-veh.max_decel * dt, min(veh.max_accel * dt, dv))
-            self._v_est = min(veh.max_speed, max(-veh.max_speed, v))
+            self._v_est = v_model
         self._speed_stamp = t
         return self._v_est
 

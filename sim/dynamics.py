@@ -10,7 +10,8 @@ The actuator model below is the same for both plants (DynamicsConfig.plant).
   command, delta* = delta_c + (delta - delta_c) exp(-h / tau)  (tau =
   vehicle.steering_time_constant; tau = 0: delta* = delta_c), then the slew
   limit |delta+ - delta| <= max_steering_rate h.
-* Speed: v+ = v + clip(v_c - v, -max_decel h, max_accel h), -max_speed <= v <= max_speed (negative: backing
+* Speed (models.drive, the model the follower's speed estimate assumes):
+  v+ = v + clip(v_c - v, -max_decel h, max_accel h), -max_speed <= v <= max_speed (negative: backing
   up; the VESC's speed limits are symmetric by default). Backwards (v < 0, or at rest towards a reverse
   command) the limits are mirrored: speeding up backwards at max_accel, braking at max_decel.
 * Pose: models.bicycle.arc_step_xy (arc_step on scalars), the exact circular arc for the sub-step with v
@@ -42,6 +43,7 @@ import numpy as np
 
 from mpc_wall.models import VehicleParams
 from mpc_wall.models.bicycle import arc_step_xy
+from mpc_wall.models.drive import speed_limits as _speed_limits
 from mpc_wall.models.single_track import SingleTrackParams, rk4_scalars, single_track_params
 from mpc_wall.models.validation import require_number
 
@@ -49,13 +51,6 @@ PLANTS = ("kinematic", "single_track")
 
 
 
-def _speed_limits(v: float, v_c: float, veh) -> tuple[float, float]:
-    """(lower, upper) bound of dv/dt [m/s^2] at speed v [m/s] towards the command v_c [m/s]: speeding up at
-    max_accel and braking at max_decel whichever way the car rolls (backwards: v < 0, or at rest towards a
-    reverse command)."""
-    if v < 0.0 or (v == 0.0 and v_c < 0.0):
-        return -veh.max_accel, veh.max_decel
-    return -veh.max_decel, veh.max_accel
 
 @dataclass(frozen=True)
 class DynamicsConfig:

@@ -264,11 +264,19 @@ def test_without_measured_speed_the_estimate_follows_the_commands_through_the_ac
             assert v <= max(prev_cmd, prev_v) + 1e-12  # ... nor beyond what was commanded
         prev_v, prev_cmd = v, cmd.speed
     assert prev_v == pytest.approx(min(2.0, prev_cmd), abs=0.05)  # caught up with the commands
-    # scans stop being usable: the commands are 0 and, from the scan after the first stop, the estimate brakes at
-    # max_decel (each scan is planned from the speed the previous command leads to)
+    # scans stop being usable: the commands are 0. Each command acts MPCConfig.delay after its scan (the drive's
+    # latency): over the scan period after the first stop, the last drive command acts for the delay, the stop
+    # for the rest; from the next scan on the estimate brakes at max_decel over the whole period
     f.step(np.full(100, np.nan), a0, inc, 10.0 + 0.025 * 60)
     prev_v = f.speed_estimate
-    for k in range(61, 65):
+    delay = cfg.mpc.delay
+    assert 0.0 < delay < 0.025
+    rate = veh.max_accel if prev_cmd >= prev_v else -veh.max_decel
+    v_delay = min(prev_cmd, prev_v + rate * delay) if rate > 0 else max(prev_cmd, prev_v + rate * delay)
+    f.step(np.full(100, np.nan), a0, inc, 10.0 + 0.025 * 61)
+    assert f.speed_estimate == pytest.approx(max(0.0, v_delay - veh.max_decel * (0.025 - delay)), abs=1e-9)
+    prev_v = f.speed_estimate
+    for k in range(62, 65):
         f.step(np.full(100, np.nan), a0, inc, 10.0 + 0.025 * k)
         assert f.speed_estimate == pytest.approx(max(0.0, prev_v - veh.max_decel * 0.025), abs=1e-9)
         prev_v = f.speed_estimate

@@ -81,3 +81,71 @@ def test_rk4_matches_exact_arc():
     a = arc_step(s0, 3.0, -0.25, 0.05, 0.325)
     b = rk4_step(s0, 3.0, -0.25, 0.05, 0.325)
     assert a == pytest.approx(b, abs=1e-8)
+
+
+# -- the drive's speed loop (models.drive) ------------------------------------------------
+def test_drive_speed_limits_speed_up_at_max_accel_and_brake_at_max_decel_either_way():
+    from mpc_wall.models.drive import speed_after, speed_limits
+
+    veh = mit_racecar()  # max_accel 3, max_decel 4 [m/s^2]
+    assert speed_limits(1.0, 2.0, veh) == (-4.0, 3.0)
+    assert speed_limits(-1.0, -2.0, veh) == (-3.0, 4.0)   # backwards: speeding up (more negative) at max_accel
+    assert speed_limits(0.0, -1.0, veh) == (-3.0, 4.0)    # at rest towards a reverse command
+    assert speed_after(1.0, 2.0, 0.1, veh) == pytest.approx(1.3)
+    assert speed_after(1.0, 0.0, 0.1, veh) == pytest.approx(0.6)
+    assert speed_after(-1.0, 0.0, 0.1, veh) == pytest.approx(-0.6)  # braking backwards at max_decel
+    assert speed_after(1.0, 1.05, 0.1, veh) == pytest.approx(1.05)  # reaches the command, no overshoot
+    assert speed_after(3.9, 10.0, 1.0, veh) == veh.max_speed
+
+
+def test_drive_queue_applies_each_command_latency_after_it_was_issued():
+    from mpc_wall.models.drive import DriveQueue
+
+    veh = mit_racecar()
+    q = DriveQueue(0.02)
+    q.issue(2.0)
+    v = q.advance(0.0, 0.025, veh)  # 0.02 s of the old command (rest), then 0.005 s at max_accel
+    assert v == pytest.approx(3.0 * 0.005)
+    q.issue(0.0)
+    v = q.advance(v, 0.025, veh)  # 0.02 s more speeding up, then braking for 0.005 s
+    assert v == pytest.approx(max(0.0, 3.0 * 0.025 - 4.0 * 0.005))
+    # two commands issued within one span (a span longer than the latency): each acts its share
+    q = DriveQueue(0.02)
+    q.issue(1.0)
+    v = q.advance(0.0, 0.01, veh)  # not acting yet
+    assert v == 0.0
+    q.issue(0.5)
+    v = q.advance(v, 0.3, veh)  # 1.0 acts over [0.02, 0.03], 0.5 from 0.03 (reached by then)
+    assert v == pytest.approx(0.5)
+    assert q.acting == 0.5
+    q.reset()
+    assert q.acting == 0.0 and q.advance(0.0, 1.0, veh) == 0.0
+    z = DriveQueue(0.0)  # no latency: acts at once
+    z.issue(1.0)
+    assert z.advance(0.0, 0.1, veh) == pytest.approx(0.3)
+    assert z.advance(0.3, math.nan, veh) == 0.3  # a span that is not a number: no motion
+    for bad in (-0.01, math.nan, "x", True):
+        with pytest.raises(ValueError):
+            DriveQueue(bad)
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.02, 0.06])
+def test_drive_queue_reproduces_the_simulated_drive(latency):
+    """Oracle: the simulated car (sim.dynamics, its own FIFO on the physics sub-steps) with the same latency and
+    commands reaches the same speeds at every scan (forwards: across zero the simulator's 5 ms sub-steps and
+    speed_after's one span each approximate the switch from braking to speeding up)."""
+    from mpc_wall.models.drive import DriveQueue
+    from mpc_wall.sim.dynamics import Car, CarState, DynamicsConfig
+
+    veh = mit_racecar()
+    car = Car(veh, DynamicsConfig(latency=latency))
+    car.reset(CarState(0.0, 0.0, 0.0, speed=0.0, steering=0.0))
+    q = DriveQueue(latency)
+    rng = np.random.default_rng(3)
+    v = 0.0
+    for _ in range(200):
+        cmd = float(rng.choice([0.0, 0.5, 2.0, 3.5]))
+        car.step(0.0, cmd, 0.025)
+        q.issue(cmd)
+        v = q.advance(v, 0.025, veh)
+        assert v == pytest.approx(car.state.speed, abs=1e-9)
