@@ -42,17 +42,6 @@ def speed_after(v: float, v_c: float, h: float, veh: VehicleParams) -> float:
     return max(-veh.max_speed, min(veh.max_speed, v_new))
 
 
-def _distance(v: float, v_new: float, v_c: float, h: float, veh: VehicleParams) -> float:
-    """The distance [m] over h [s] from v to v_new [m/s] under speed_after's rule: at a constant rate until the
-    command v_c is reached (or the speed limit), then at the speed reached."""
-    if v_new == v:
-        return v * h
-    lo, hi = speed_limits(v, v_c, veh)
-    rate = hi if v_new > v else lo
-    t_ramp = min(h, (v_new - v) / rate) if rate != 0.0 else h
-    return 0.5 * (v + v_new) * t_ramp + v_new * (h - t_ramp)
-
-
 class DriveQueue:
     """The commands issued to the drive and the one acting now: `issue` one, `advance` the speed by the time
     since the last advance. A pure model (no clock of its own): times are the spans given to `advance`."""
@@ -74,22 +63,15 @@ class DriveQueue:
 
     def advance(self, v: float, dt: float, veh: VehicleParams) -> float:
         """The speed [m/s] dt [s] from now, from v [m/s] now, each command acting over its share of the span."""
-        return self.travel(v, dt, veh)[0]
-
-    def travel(self, v: float, dt: float, veh: VehicleParams) -> tuple[float, float]:
-        """`advance`, and the signed distance [m] the car covers meanwhile: (speed [m/s], distance [m])."""
         left = max(0.0, float(dt)) if math.isfinite(dt) else 0.0
         pending = self._pending
-        s = 0.0
         while True:
             while pending and pending[0][0] <= TIME_EPS:
                 self.acting = pending.popleft()[1]
             if left <= 0.0:
-                return v, s
+                return v
             h = min(left, pending[0][0]) if pending else left
-            v_new = speed_after(v, self.acting, h, veh)
-            s += _distance(v, v_new, self.acting, h, veh)
-            v = v_new
+            v = speed_after(v, self.acting, h, veh)
             for item in pending:
                 item[0] -= h
             left -= h

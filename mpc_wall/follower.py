@@ -31,7 +31,6 @@ import numpy as np
 from mpc_wall.command import SOURCES, DriveCommand, Percept  # noqa: F401 - re-exported (public API)
 from mpc_wall.config import FollowerConfig
 from mpc_wall.controllers import ArcWait, bounded, clip_steering, seed_law, wait_for_arc
-from mpc_wall.ego_motion import MIN_DT, NO_MOTION, ScanPoints, SpeedFilter, match_scans
 from mpc_wall.models.bicycle import arc_step
 from mpc_wall.models.drive import DriveQueue
 from mpc_wall.models.lidar import ScanError, beam_angles, parse_scan, sensor_limits
@@ -86,8 +85,6 @@ class WallFollower:
         self._speed_measured = False  # whether the last step's speed was measured (odometry) or estimated
         self._v_cmd = 0.0          # the last commanded (or applied) speed [m/s], signed
         self._drive = DriveQueue(config.mpc.delay)  # the commands issued, acting MPCConfig.delay later
-        self._speed_filter = SpeedFilter()  # the estimate without odometry: the drive model and the scans' motion
-        self._prev_points: ScanPoints | None = None  # the last scan's returns (the scans' motion)
         self._speed_stamp = math.nan
 
     @property
@@ -126,7 +123,6 @@ class WallFollower:
         must not believe it is at rest)."""
         self._v_est, self._v_cmd, self._speed_stamp = other._v_est, other._v_cmd, other._speed_stamp
         self._drive.copy_from(other._drive)
-        self._speed_filter.copy_from(other._speed_filter)
 
     def reconfigure(self, config: FollowerConfig) -> None:
         """Take new settings without dropping what the follower tracks: the speed estimate, the previous wall
@@ -151,7 +147,6 @@ class WallFollower:
         if config.vehicle != old.vehicle:
             self._rear = RearMemory(config.vehicle)  # its geometry (LiDAR position, overhangs) changed: start afresh
             self._movers.reset()  # its stored scans are in the old LiDAR position's frame
-            self._prev_points = None  # (so are the last scan's returns)
         if config.mpc.delay != old.mpc.delay:
             drive = DriveQueue(config.mpc.delay)
             drive.copy_from(self._drive)  # the commands already issued keep their times
@@ -170,8 +165,6 @@ class WallFollower:
         self._v_est = 0.0
         self._v_cmd = 0.0
         self._drive.reset()
-        self._speed_filter.reset()
-        self._prev_points = None
         self._speed_stamp = math.nan
         if self._mpc is not None:
             self._mpc.reset()
@@ -209,15 +202,13 @@ class WallFollower:
         cfg = self.config
         t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
         dt_speed = self._speed_dt(t)
+        v_signed = self._update_speed(t, speed)
+        v = abs(v_signed)  # the laws plan from the speed's magnitude (as before backing up existed)
         rmin, rmax = sensor_limits(range_min, range_max)  # (no limit given, 0 or NaN: none but perception's)
         try:
             scan = parse_scan(ranges, angle_min, angle_increment, angle_max=angle_max,
                               range_min=rmin, range_max=min(rmax, cfg.perception.range_max))
         except ScanError:
-            scan = None
-        v_signed = self._update_speed(t, speed, scan, angle_increment)
-        v = abs(v_signed)  # the laws plan from the speed's magnitude (as before backing up existed)
-        if scan is None:
             self._rear.clear()  # no evidence of the motion in between
             self._movers.reset()
             return self._stopped("invalid_scan", t)
@@ -304,33 +295,20 @@ class WallFollower:
         dt = t - self._speed_stamp if math.isfinite(t) and math.isfinite(self._speed_stamp) else math.nan
         return min(dt, SPEED_DT_MAX) if dt > 0.0 else NOMINAL_SCAN_PERIOD  # no, equal or backward stamps
 
-    def _update_speed(self, t: float, speed: object, scan=None, increment: object = None) -> float:
-        """The car's signed speed [m/s] at this scan: the measured one, else the estimate from the commands
-        corrected by the motion between the last scan and this one (mpc_wall.ego_motion; `scan` None: unusable)."""
+    def _update_speed(self, t: float, speed: object) -> float:
+        """The car's signed speed [m/s] at this scan: the measured one, else the estimate from the commands."""
         veh = self.config.vehicle
         try:
             measured = float(speed) if speed is not None and not isinstance(speed, bool) else math.nan
         except (TypeError, ValueError):
             measured = math.nan
         self._speed_measured = math.isfinite(measured)
-        dt = self._speed_dt(t)
-        timed = (math.isfinite(t) and math.isfinite(self._speed_stamp)
-                 and MIN_DT <= t - self._speed_stamp <= SPEED_DT_MAX)  # (the scans' motion needs the true span)
         self._drive.issue(self._v_cmd)  # the last step's command as the drive got it, issued at the last stamp
-        v_model, s_model = self._drive.travel(self._v_est, dt, veh)
-        points = None
+        v_model = self._drive.advance(self._v_est, self._speed_dt(t), veh)
         if math.isfinite(measured):
             self._v_est = min(max(measured, -veh.max_speed), veh.max_speed)
-            self._speed_filter.measured(self._v_est)
         else:
-            if scan is not None and scan.n_valid > 0:  # (parse_scan has accepted the increment by then)
-                points = ScanPoints.of(scan, float(increment), veh)  # type: ignore[arg-type]
-            motion = NO_MOTION
-            if timed and points is not None and self._prev_points is not None:
-                guess = arc_step(np.zeros(3), s_model / dt, self._last_steering, dt, veh.wheelbase)
-                motion = match_scans(self._prev_points, points, (guess[0], guess[1], guess[2]))
-            self._v_est = self._speed_filter.step(v_model, s_model, dt, motion, veh)
-        self._prev_points = points  # (None with odometry: nothing to match against when it stops)
+            self._v_est = v_model
         self._speed_stamp = t
         return self._v_est
 

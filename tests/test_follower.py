@@ -311,12 +311,11 @@ def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
     for k in range(40, 80):  # a safety stop holds the drive at 0: the estimate brakes although the law asks for 2
         f.step(r, a0, inc, 0.025 * k)
         f.applied(0.0)
-    # (the corridor's walls tell nothing of the motion along them: the scans leave the model's speed, to round-off)
-    assert f.speed_estimate == pytest.approx(0.0, abs=1e-9)
+    assert f.speed_estimate == 0.0
     for bad in (math.nan, "x", True):
         f.applied(bad)  # ignored
     f.step(r, a0, inc, 0.025 * 80)
-    assert f.speed_estimate == pytest.approx(0.0, abs=1e-9)
+    assert f.speed_estimate == 0.0
     for k in range(81, 121):  # its own commands again: back up to 2 m/s
         f.step(r, a0, inc, 0.025 * k)
     assert f.speed_estimate == pytest.approx(2.0, abs=1e-6)

@@ -149,33 +149,3 @@ def test_drive_queue_reproduces_the_simulated_drive(latency):
         q.issue(cmd)
         v = q.advance(v, 0.025, veh)
         assert v == pytest.approx(car.state.speed, abs=1e-9)
-
-
-def test_drive_queue_travel_is_the_integral_of_the_speed():
-    from mpc_wall.models.drive import DriveQueue
-
-    veh = mit_racecar()
-    q = DriveQueue(0.02)
-    q.issue(1.0)
-    v, s = q.travel(0.5, 0.02, veh)  # the old command (rest) brakes for 0.02 s: 0.5 -> 0.42
-    assert v == pytest.approx(0.42) and s == pytest.approx(0.5 * (0.5 + 0.42) * 0.02)
-    v, s = q.travel(v, 0.5, veh)  # then 1.0 acts: up at 3 m/s^2 for (1 - 0.42) / 3 s, then held
-    t_ramp = (1.0 - 0.42) / 3.0
-    assert v == pytest.approx(1.0) and s == pytest.approx(0.5 * (0.42 + 1.0) * t_ramp + 1.0 * (0.5 - t_ramp))
-    q.issue(-0.5)
-    v, s = q.travel(-0.2, 0.1, veh)  # backing up: 1.0 still acts (braking) for 0.02 s, then -0.5
-    assert s == pytest.approx(sum(0.5 * (a + b) * 0.005 for a, b in _fine_speeds(-0.2, [(1.0, 0.02), (-0.5, 0.08)],
-                                                                                     veh)), abs=2e-4)
-
-
-def _fine_speeds(v, spans, veh, h=0.005):
-    """(speed before, speed after) of each h [s] sub-step of the (command, duration) spans."""
-    from mpc_wall.models.drive import speed_after
-
-    out = []
-    for cmd, dur in spans:
-        for _ in range(round(dur / h)):
-            v_new = speed_after(v, cmd, h, veh)
-            out.append((v, v_new))
-            v = v_new
-    return out
