@@ -50,8 +50,6 @@ from mpc_wall.models.validation import require_number
 PLANTS = ("kinematic", "single_track")
 
 
-
-
 @dataclass(frozen=True)
 class DynamicsConfig:
     """Actuator and integration settings.

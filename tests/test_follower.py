@@ -335,6 +335,38 @@ def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
     assert g.speed_estimate == f.speed_estimate > 0.0
 
 
+def test_commands_in_flight_survive_a_rebuild_and_a_new_delay():
+    """A command acts MPCConfig.delay after its scan: a follower that inherits the speed also inherits the commands
+    issued but not yet acting, and a reconfigured delay applies to the commands issued from then on."""
+    from dataclasses import replace
+
+    cfg = FollowerConfig(controller="pd", velocity=2.0)
+    r, a0, inc = _corridor_scan()
+    f = WallFollower(cfg)
+    for k in range(40):
+        f.step(r, a0, inc, 0.025 * k)
+    assert f.speed_estimate == pytest.approx(2.0, abs=1e-6)
+    f.applied(0.0)  # a stop, issued at the last scan's stamp
+    g = WallFollower(cfg)
+    g.inherit_speed(f)
+    for k in range(40, 44):
+        f.step(r, a0, inc, 0.025 * k)
+        g.step(r, a0, inc, 0.025 * k)
+        f.applied(0.0)
+        g.applied(0.0)
+        assert g.speed_estimate == f.speed_estimate
+    # the first scan after the stop braked only for the period's share after the delay: 4 m/s^2 x 0.005 s
+    assert f.speed_estimate == pytest.approx(2.0 - 4.0 * (0.005 + 3 * 0.025))
+    h = WallFollower(cfg)
+    for k in range(40):
+        h.step(r, a0, inc, 0.025 * k)
+    h.applied(0.0)
+    h.reconfigure(replace(cfg, mpc=replace(cfg.mpc, delay=0.0)))  # no delay from now on
+    h.step(r, a0, inc, 0.025 * 40)
+    # the stop, queued at the next scan with the new delay, acts over the whole period
+    assert h.speed_estimate == pytest.approx(2.0 - 4.0 * 0.025)
+
+
 def test_the_applied_steering_is_what_the_follower_holds_and_dead_reckons_with():
     """A safety stop may brake on another arc than the command's (SafetyVerdict.brake_steering): told so, the
     follower's "wheels now" is that angle (clipped to the limit); anything that is not a finite angle is ignored."""
