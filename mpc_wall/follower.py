@@ -195,9 +195,10 @@ class WallFollower:
                 (its own, or what `applied` reported went to the drive) through the drive's model
                 (mpc_wall.models.drive), never from the configured velocity: each step's command acts
                 MPCConfig.delay after its scan's stamp, and the speed moves towards the command acting at the
-                drive's limits, v <- v + clip(v_cmd - v, -max_decel h, max_accel h) over each span h of the time
-                dt since the last scan (backing up, the limits mirrored: models.drive.speed_limits) (NOMINAL_SCAN_PERIOD when the stamps do not tell: missing, equal or
-                backwards; at most SPEED_DT_MAX), starting at rest.
+                drive's limits, v <- v + clip(v_cmd - v, -max_decel h, max_accel h) (backing up, the limits
+                mirrored: models.drive.speed_limits) over each span h of the time dt since the last scan
+                (NOMINAL_SCAN_PERIOD when the stamps do not tell: missing, equal or backwards; at most
+                SPEED_DT_MAX), starting at rest.
         """
         cfg = self.config
         t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
