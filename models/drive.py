@@ -35,8 +35,9 @@ def speed_limits(v: float, v_c: float, veh: VehicleParams) -> tuple[float, float
 
 def speed_after(v: float, v_c: float, h: float, veh: VehicleParams) -> float:
     """The speed [m/s] after h [s] >= 0 of the command v_c [m/s] acting from speed v [m/s] (module docstring), the
-    limits taken at v: exact unless the speed crosses zero within h (a car braking to reverse), where the
-    simulator's sub-steps (5 ms) bound the difference to (max_decel - max_accel) h."""
+    limits taken at v: exact unless the speed crosses zero within h (a car braking to reverse), where it keeps the
+    braking rate past zero, at most |max_decel - max_accel| h from the exact switch (the simulator does the same
+    within each of its 5 ms sub-steps)."""
     lo, hi = speed_limits(v, v_c, veh)
     v_new = v + max(lo * h, min(hi * h, v_c - v))
     return max(-veh.max_speed, min(veh.max_speed, v_new))
