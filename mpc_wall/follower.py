@@ -24,6 +24,7 @@ speed < 0.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import replace
 
 import numpy as np
@@ -201,7 +202,7 @@ class WallFollower:
                 SPEED_DT_MAX), starting at rest.
         """
         cfg = self.config
-        t = float(stamp) if isinstance(stamp, (int, float)) and math.isfinite(stamp) else math.nan
+        t = _stamp(stamp)
         dt_speed = self._speed_dt(t)
         v_signed = self._update_speed(t, speed)
         v = abs(v_signed)  # the laws plan from the speed's magnitude (as before backing up existed)
@@ -354,6 +355,15 @@ class WallFollower:
         if delta == cmd.steering_angle and speed == cmd.speed and math.isfinite(cmd.stamp):
             return cmd
         return replace(cmd, steering_angle=delta, speed=speed, stamp=cmd.stamp if math.isfinite(cmd.stamp) else 0.0)
+
+
+def _stamp(stamp: object) -> float:
+    """A scan stamp [s] as a float: any real number (numpy's too: np.float32, np.int64), NaN if it is none (not a
+    number, a bool, not finite): the follower then takes the nominal scan period."""
+    if isinstance(stamp, bool) or not isinstance(stamp, numbers.Real):
+        return math.nan
+    t = float(stamp)
+    return t if math.isfinite(t) else math.nan
 
 
 def _beams(ranges, angle_min: float, inc: float, range_min: float, range_max: float

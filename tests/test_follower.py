@@ -414,3 +414,24 @@ def test_a_scan_with_unset_or_bad_range_limits_is_followed_like_one_without(limi
         cb = b.step(r, a0, inc, stamp=0.025 * k, speed=1.0)
         assert (ca.steering_angle, ca.speed, ca.source) == (cb.steering_angle, cb.speed, cb.source)
     assert ca.source == "mpc"
+
+
+def test_numpy_stamps_are_stamps_and_anything_else_is_none():
+    """np.float32 / np.int64 stamps (a bag read with numpy) time the speed estimate as Python floats do; a bool, a
+    string or a non-finite stamp counts as missing (the nominal period)."""
+    from mpc_wall.follower import NOMINAL_SCAN_PERIOD, _stamp
+
+    assert _stamp(np.float32(1.5)) == 1.5 and _stamp(np.int64(2)) == 2.0 and _stamp(3) == 3.0
+    for bad in (True, "1.0", None, math.nan, math.inf, np.float64(-math.inf)):
+        assert math.isnan(_stamp(bad)), bad
+    r, a0, inc = _corridor_scan()
+    speeds = {}
+    for kind in (float, np.float32, lambda t: True):
+        f = WallFollower(FollowerConfig(controller="pd", velocity=2.0, side=-1))
+        for k in range(9):
+            f.step(r, a0, inc, kind(0.25 * k))  # 0.25 s apart (exact in float32)
+        speeds[kind] = f.speed_estimate
+    vals = list(speeds.values())
+    assert vals[0] == vals[1]  # numpy stamps: the same 0.25 s spans
+    assert vals[2] < vals[0]   # no stamps: nominal 0.025 s spans, so less time to speed up in
+    assert NOMINAL_SCAN_PERIOD < 0.25
