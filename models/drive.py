@@ -45,7 +45,10 @@ def speed_after(v: float, v_c: float, h: float, veh: VehicleParams) -> float:
 
 class DriveQueue:
     """The commands issued to the drive and the one acting now: `issue` one, `advance` the speed by the time
-    since the last advance. A pure model (no clock of its own): times are the spans given to `advance`."""
+    since the last advance. A pure model (no clock of its own): times are the spans given to `advance`. A command
+    acts from its time until a later-issued one's; with one latency they act in the order issued, and after the
+    latency is lowered (`copy_from` into a queue with a shorter one) a new command due before older ones still in
+    flight supersedes them."""
 
     def __init__(self, latency: float) -> None:
         """latency: issue -> acting [s] (>= 0; 0: a command acts from the moment it is issued)."""
@@ -55,7 +58,9 @@ class DriveQueue:
         self._pending: deque[list[float]] = deque()         # [time until it acts [s], speed [m/s]], oldest first
 
     def issue(self, speed: float) -> None:
-        """A command [m/s] (finite) given to the drive now; it acts `latency` from now."""
+        """A command [m/s] given to the drive now; it acts `latency` from now. Raises ValueError if it is not a
+        finite number (nothing is queued then)."""
+        require_number("DriveQueue.issue", "speed", speed)
         if self.latency <= 0.0:
             self._pending.clear()
             self.acting = float(speed)
@@ -63,15 +68,19 @@ class DriveQueue:
             self._pending.append([self.latency, float(speed)])
 
     def advance(self, v: float, dt: float, veh: VehicleParams) -> float:
-        """The speed [m/s] dt [s] from now, from v [m/s] now, each command acting over its share of the span."""
+        """The speed [m/s] dt [s] from now, from v [m/s] now (finite), each command acting over its share of the
+        span (dt not a finite number: no time passes)."""
         left = max(0.0, float(dt)) if math.isfinite(dt) else 0.0
         pending = self._pending
         while True:
-            while pending and pending[0][0] <= TIME_EPS:
+            due = [i for i, item in enumerate(pending) if item[0] <= TIME_EPS]
+            if due:  # the latest command due acts; any issued before it will never act (a latency lowered)
+                for _ in range(due[-1]):
+                    pending.popleft()
                 self.acting = pending.popleft()[1]
             if left <= 0.0:
                 return v
-            h = min(left, pending[0][0]) if pending else left
+            h = min(left, min(item[0] for item in pending)) if pending else left
             v = speed_after(v, self.acting, h, veh)
             for item in pending:
                 item[0] -= h

@@ -60,7 +60,8 @@ class MPCConfig:
         max_decel: largest planned deceleration, positive [m/s^2] (also capped
             by vehicle.max_decel).
         delay: compute + actuation latency; the initial state is propagated by
-            it with the current command before solving [s].
+            it with the current command before solving [s]. Also, for every
+            controller, when a command acts in the speed estimate without odometry.
         integrator_substeps: RK4 sub-steps per horizon step.
 
     Solver and fallback:

@@ -43,7 +43,7 @@ import numpy as np
 
 from mpc_wall.models import VehicleParams
 from mpc_wall.models.bicycle import arc_step_xy
-from mpc_wall.models.drive import speed_limits as _speed_limits
+from mpc_wall.models.drive import speed_after, speed_limits
 from mpc_wall.models.single_track import SingleTrackParams, rk4_scalars, single_track_params
 from mpc_wall.models.validation import require_number
 
@@ -165,7 +165,7 @@ class Car:
         tau = veh.steering_time_constant if cfg.steering_lag else 0.0
         lag = math.exp(-h / tau) if tau > 0.0 else 0.0
         max_dd = veh.max_steering_rate * h
-        v_max, wheelbase = veh.max_speed, veh.wheelbase
+        wheelbase = veh.wheelbase
         queue = self._queue
         x, y, th, v, delta, t = self._x, self._y, self._th, self._v, self._delta, self._t
         dc, vc = self._target
@@ -174,9 +174,7 @@ class Car:
                 _, dc, vc = queue.popleft()
             d_star = dc + (delta - dc) * lag
             d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
-            lo, hi = _speed_limits(v, vc, veh)
-            v_new = v + max(lo * h, min(hi * h, vc - v))
-            v_new = max(-v_max, min(v_max, v_new))
+            v_new = speed_after(v, vc, h, veh)
             x, y, th = arc_step_xy(x, y, th, 0.5 * (v + v_new), 0.5 * (delta + d_new), h, wheelbase)
             delta, v = d_new, v_new
             t += h
@@ -208,7 +206,7 @@ class Car:
                 _, dc, vc = queue.popleft()
             d_star = dc + (delta - dc) * lag
             d_new = delta + max(-max_dd, min(max_dd, d_star - delta))
-            a_lo, a_hi = _speed_limits(v, vc, veh)
+            a_lo, a_hi = speed_limits(v, vc, veh)
             a = max(a_lo, min(a_hi, (vc - v * math.cos(b)) / h))
             x, y, _, v, psi, r, b = rk4_scalars(k, n_rk, x, y, delta, v, psi, r, b, (d_new - delta) / h, a, h)
             delta = d_new

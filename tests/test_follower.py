@@ -299,6 +299,8 @@ def test_a_measured_speed_overrides_the_estimate_and_missing_stamps_use_the_nomi
     assert g.speed_estimate > 0.0
     g.reset()
     assert g.speed_estimate == 0.0
+    g.step(r, a0, inc)  # nothing of the commands before the reset is still on its way to the drive
+    assert g.speed_estimate == 0.0
 
 
 def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
@@ -336,35 +338,50 @@ def test_the_estimate_follows_the_applied_speed_and_survives_a_rebuild():
 
 
 def test_commands_in_flight_survive_a_rebuild_and_a_new_delay():
-    """A command acts MPCConfig.delay after its scan: a follower that inherits the speed also inherits the commands
-    issued but not yet acting, and a reconfigured delay applies to the commands issued from then on."""
+    """A command acts MPCConfig.delay after its scan. With a delay longer than the scan period (0.06 s against
+    0.025 s) commands are in flight across scans: a follower that inherits the speed inherits them, and a
+    reconfigured delay keeps their times to act (it applies to the commands queued from then on)."""
     from dataclasses import replace
 
     cfg = FollowerConfig(controller="pd", velocity=2.0)
+    cfg = replace(cfg, mpc=replace(cfg.mpc, delay=0.06))
     r, a0, inc = _corridor_scan()
-    f = WallFollower(cfg)
-    for k in range(40):
-        f.step(r, a0, inc, 0.025 * k)
-    assert f.speed_estimate == pytest.approx(2.0, abs=1e-6)
-    f.applied(0.0)  # a stop, issued at the last scan's stamp
+
+    def ramped():
+        f = WallFollower(cfg)
+        for k in range(60):
+            f.step(r, a0, inc, 0.025 * k)
+        assert f.speed_estimate == pytest.approx(2.0, abs=1e-6)
+        f.applied(0.0)  # a stop, given at stamp 59 x 0.025 s: it acts 0.06 s later
+        return f
+
+    f = ramped()
+    f.step(r, a0, inc, 0.025 * 60)
+    f.applied(0.0)
     g = WallFollower(cfg)
-    g.inherit_speed(f)
-    for k in range(40, 44):
+    g.inherit_speed(f)  # the stop is in flight (0.035 s to go), the next one about to be queued
+    seen = []
+    for k in range(61, 66):
         f.step(r, a0, inc, 0.025 * k)
         g.step(r, a0, inc, 0.025 * k)
         f.applied(0.0)
         g.applied(0.0)
         assert g.speed_estimate == f.speed_estimate
-    # the first scan after the stop braked only for the period's share after the delay: 4 m/s^2 x 0.005 s
-    assert f.speed_estimate == pytest.approx(2.0 - 4.0 * (0.005 + 3 * 0.025))
-    h = WallFollower(cfg)
-    for k in range(40):
-        h.step(r, a0, inc, 0.025 * k)
+        seen.append(f.speed_estimate)
+    # the stop acts from stamp 59 + 0.06 s: stamps 60 and 61 still at 2 m/s, stamp 62 braked for 0.015 s
+    assert seen[0] == pytest.approx(2.0)
+    assert seen[1] == pytest.approx(2.0 - 4.0 * 0.015)
+    assert seen[2] == pytest.approx(2.0 - 4.0 * 0.04)
+    h = ramped()
+    h.step(r, a0, inc, 0.025 * 60)
     h.applied(0.0)
-    h.reconfigure(replace(cfg, mpc=replace(cfg.mpc, delay=0.0)))  # no delay from now on
-    h.step(r, a0, inc, 0.025 * 40)
-    # the stop, queued at the next scan with the new delay, acts over the whole period
-    assert h.speed_estimate == pytest.approx(2.0 - 4.0 * 0.025)
+    h.reconfigure(replace(cfg, mpc=replace(cfg.mpc, delay=0.1)))  # a longer delay for the commands from now on
+    h.step(r, a0, inc, 0.025 * 61)
+    h.applied(0.0)
+    assert h.speed_estimate == pytest.approx(2.0)
+    h.step(r, a0, inc, 0.025 * 62)
+    # the stop in flight keeps its time (stamp 59 + 0.06 s), not the new delay's (it would act at stamp 63)
+    assert h.speed_estimate == pytest.approx(2.0 - 4.0 * 0.015)
 
 
 def test_the_applied_steering_is_what_the_follower_holds_and_dead_reckons_with():
@@ -422,7 +439,8 @@ def test_numpy_stamps_are_stamps_and_anything_else_is_none():
     from mpc_wall.follower import NOMINAL_SCAN_PERIOD, _stamp
 
     assert _stamp(np.float32(1.5)) == 1.5 and _stamp(np.int64(2)) == 2.0 and _stamp(3) == 3.0
-    for bad in (True, "1.0", None, math.nan, math.inf, np.float64(-math.inf)):
+    for bad in (True, "1.0", None, math.nan, math.inf, np.float64(-math.inf), 10**400, np.timedelta64(5, "s"),
+                np.timedelta64(5, "ns"), np.datetime64("2026-12-25")):
         assert math.isnan(_stamp(bad)), bad
     r, a0, inc = _corridor_scan()
     speeds = {}

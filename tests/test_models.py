@@ -127,6 +127,38 @@ def test_drive_queue_applies_each_command_latency_after_it_was_issued():
     for bad in (-0.01, math.nan, "x", True):
         with pytest.raises(ValueError):
             DriveQueue(bad)
+    for bad in (math.nan, math.inf, "x", True, None):
+        with pytest.raises(ValueError):
+            z.issue(bad)
+    assert z.acting == 1.0  # a bad command changes nothing
+
+
+def test_a_copied_drive_queue_is_its_own():
+    """copy_from takes the pending commands by value: the two queues then advance apart."""
+    from mpc_wall.models.drive import DriveQueue
+
+    veh = mit_racecar()
+    a = DriveQueue(0.06)
+    for cmd in (1.0, 2.0):
+        a.issue(cmd)
+        a.advance(0.0, 0.025, veh)
+    b = DriveQueue(0.06)
+    b.copy_from(a)
+    va = a.advance(0.0, 0.05, veh)   # the 1.0 command acts from 0.01 s, the 2.0 one from 0.035 s
+    assert va == pytest.approx(3.0 * 0.04)
+    vb = b.advance(0.0, 0.05, veh)   # untouched by a's advance
+    assert vb == va
+    # a shorter latency: a command issued now is due before the ones still in flight, and supersedes them
+    c = DriveQueue(0.06)
+    c.issue(0.0)
+    c.advance(2.0, 0.025, veh)  # (2.0 m/s acting; the stop 0.035 s from acting)
+    d = DriveQueue(0.01)
+    d.copy_from(c)
+    d.acting = 2.0
+    d.issue(1.0)
+    v = d.advance(2.0, 0.5, veh)  # 1.0 acts from 0.01 s; the stop, issued before it, never does (the car
+    assert d.acting == 1.0         # settles at 1 m/s, not at rest)
+    assert v == pytest.approx(1.0)
 
 
 @pytest.mark.parametrize("latency", [0.0, 0.02, 0.06])
