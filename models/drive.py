@@ -58,14 +58,19 @@ class DriveQueue:
         self._pending: deque[list[float]] = deque()         # [time until it acts [s], speed [m/s]], oldest first
 
     def issue(self, speed: float) -> None:
-        """A command [m/s] given to the drive now; it acts `latency` from now. Raises ValueError if it is not a
-        finite number (nothing is queued then)."""
-        require_number("DriveQueue.issue", "speed", speed)
+        """A command [m/s] (any real number, numpy's too) given to the drive now; it acts `latency` from now.
+        Raises ValueError if it is not a finite number (nothing is queued then)."""
+        try:
+            v = math.nan if isinstance(speed, bool) else float(speed)
+        except (TypeError, ValueError, OverflowError):
+            v = math.nan
+        if not math.isfinite(v):
+            raise ValueError(f"DriveQueue.issue: speed must be a finite number, got {speed!r}")
         if self.latency <= 0.0:
             self._pending.clear()
-            self.acting = float(speed)
+            self.acting = v
         else:
-            self._pending.append([self.latency, float(speed)])
+            self._pending.append([self.latency, v])
 
     def advance(self, v: float, dt: float, veh: VehicleParams) -> float:
         """The speed [m/s] dt [s] from now, from v [m/s] now (finite), each command acting over its share of the

@@ -97,7 +97,8 @@ class WallFollower:
     def applied(self, speed: float, steering: float | None = None) -> None:
         """Tell the follower the speed [m/s] the drive was actually given after its command (a safety stop, a mux
         or teleop may have overridden it). Without odometry the speed estimate follows this, not the follower's own
-        command, as given at the last scan's stamp (it acts MPCConfig.delay after it). A reverse (negative) speed counts as such (the supervisor's back-up, or teleop backing the car
+        command, as given at the last scan's stamp (it acts MPCConfig.delay after it). A reverse (negative) speed
+        counts as such (the supervisor's back-up, or teleop backing the car
         up: the memory behind the car moves with it; the laws plan from the estimate's magnitude); a value that is
         not a finite number is ignored. steering [rad] (optional): the angle the drive was given (a safety stop
         may brake on another arc than the command's: SafetyVerdict.brake_steering); the dead reckoning, the memory
@@ -149,8 +150,8 @@ class WallFollower:
             self._rear = RearMemory(config.vehicle)  # its geometry (LiDAR position, overhangs) changed: start afresh
             self._movers.reset()  # its stored scans are in the old LiDAR position's frame
         if config.mpc.delay != old.mpc.delay:
-            # the commands queued keep their times to act (with a delay of 0 the next command acts at once and
-            # drops them); the last step's command is queued at the next scan, with the new delay
+            # the commands queued keep their times to act (a later one due first, after a lowered delay, supersedes
+            # them: models.drive.DriveQueue); the last step's command is queued at the next scan, with the new delay
             drive = DriveQueue(config.mpc.delay)
             drive.copy_from(self._drive)
             self._drive = drive

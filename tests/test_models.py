@@ -127,10 +127,12 @@ def test_drive_queue_applies_each_command_latency_after_it_was_issued():
     for bad in (-0.01, math.nan, "x", True):
         with pytest.raises(ValueError):
             DriveQueue(bad)
-    for bad in (math.nan, math.inf, "x", True, None):
+    for bad in (math.nan, math.inf, "x", True, None, 10**400):
         with pytest.raises(ValueError):
             z.issue(bad)
     assert z.acting == 1.0  # a bad command changes nothing
+    z.issue(np.float32(0.5))  # numpy's reals are speeds (a law's output computed from float32 LaserScan ranges)
+    assert z.acting == 0.5 and type(z.acting) is float
 
 
 def test_a_copied_drive_queue_is_its_own():
