@@ -79,7 +79,14 @@ tol = min(clearance_tolerance, d / 2).
    between them) closes a straight virtual wall, sampled at h: its offsets replace the fans and what
    is seen through the gap (a doorway, a room, a side opening, a glass pane). Wider gaps, corners
    (the far wall of the new corridor is not parallel) and narrow doorways without a resuming wall
-   are left to the fans and the clearance test.
+   are left to the fans and the clearance test. A bridge is a guess that the wall goes on beyond the gap
+   (either method). Where the path along it does not lead on and is not held, the path is also built without
+   bridges and taken when it is valid, not held, turns away from the followed side less, and is the better way
+   on (reference_path). Not leading on: it leads back -- turns away from the followed side by more than
+   LEADS_BACK = 135 deg in all, round a dead end (two inside corners: the closed stub straight ahead at a
+   T-junction, whose wall lies in line with the followed wall across the branch the wall turns into), not round
+   one inside corner (90 deg) -- or it ends at a stop (stop_s finite, stage 6) that the other path passes by
+   more than `spacing`.
 3. Clearance. An offset point q of a source p with normal n is dropped when a sample r (real or
    virtual) on the source's side (r . n <= p . n + d: not across the free space beyond q) is closer
    than d - tol, or any sample closer than body = width / 2 + body_margin: at an inside corner the
@@ -133,7 +140,7 @@ law (seek / front turn / PD). Vectorised numpy (distances by broadcasting, a few
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
@@ -198,6 +205,9 @@ CORNER_SIN = math.sin(math.radians(45.0))
 MAX_BRIDGE_TRIES = 8
 #: joins from one run of links to a later one, per path [-]
 MAX_JOINS = 16
+#: a path that turns away from the followed side by more than this in all leads back: round a dead end (two
+#: inside corners, a half turn), not round one inside corner (a quarter turn); midway between them [rad]
+LEADS_BACK = 0.75 * math.pi
 #: sigma of the curvature-limiting smoothing, per minimum turning radius [-]
 CORNER_SIGMA = 1.15
 #: query x sample pairs per distance matrix (more query points are taken in chunks) [-]
@@ -596,7 +606,56 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
         walk next; such a path is `held` (see the valid-False paragraph of the module docstring). None, or not
         one bool per return: none. The walk ignores it.
     Never raises on scan content: a scan without a usable wall gives valid=False with a reason.
+
+    Bridged gaps (stage 2) are a guess that the wall goes on beyond them. Where the path along a bridge does not
+    lead on -- it leads back (turns away from the followed side by more than LEADS_BACK in all: round a dead end)
+    or it ends at a stop (stop_s finite) -- and is not held, the path without bridges is also built, and taken
+    when it is valid, not held, turns away from the followed side less, and leads on where the bridged one leads
+    back or goes farther (a stop_s larger by more than cfg.spacing, its resolution). At a T-junction the bridge
+    closes the branch the wall turns into: the path along it runs into the closed stub straight ahead and turns
+    away round its end; without the bridge it turns towards the followed side, round the corner into the branch.
+    A doorway or a glass pane keeps its bridge: the path along it goes on down the corridor, turning away at most
+    round the corridor's own inside corner, while the path into the room behind turns in and away again round
+    its walls (through glass the room can look open, so a longer path alone is no test of which way is on).
+    Limits: the stub's end must be in view (before that the path along the bridge runs straight into the stub,
+    and the path round the corner ends at the corner: the one with the farther stop is kept); the path into a
+    room is taken where it turns away less than the corridor ahead and goes farther (a corridor turning away
+    right after a doorway, the room seen open), or where the corridor's own hairpin right after a doorway turns
+    away by more than LEADS_BACK.
     """
+    info: dict = {}
+    path = _reference_path(scan, side, desired_distance, vehicle, cfg, stopping, velocity, obstacles, info)
+    if info.get("bridges", 0) and path.valid and not path.held:
+        away = -side * _net_turn(path.xy)  # turned away from the followed side [rad]
+        if away > LEADS_BACK or math.isfinite(path.stop_s):
+            alt = _reference_path(scan, side, desired_distance, vehicle, _unbridged(cfg), stopping, velocity,
+                                  obstacles, {})
+            # farther: by more than the path's spacing, the resolution of stop_s (a centimetre is noise)
+            if alt.valid and not alt.held and -side * _net_turn(alt.xy) < away and (
+                    away > LEADS_BACK or alt.stop_s > path.stop_s + cfg.spacing):
+                return alt
+    return path
+
+
+def _net_turn(xy: np.ndarray) -> float:
+    """The path's heading at its end minus at its start, unwrapped along it [rad] (0 for fewer than 3 points)."""
+    if xy.shape[0] < 3:
+        return 0.0
+    d = np.diff(xy, axis=0)
+    phi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    return float(phi[-1] - phi[0])
+
+
+@lru_cache(maxsize=8)
+def _unbridged(cfg: ReferenceConfig) -> ReferenceConfig:
+    """cfg without bridges (built once per configuration)."""
+    return replace(cfg, bridge_gap=0.0)
+
+
+def _reference_path(scan: Scan, side: int, desired_distance: float, vehicle: VehicleParams, cfg: ReferenceConfig,
+                    stopping: StoppingDistance | None, velocity: float | None, obstacles: np.ndarray | None,
+                    info: dict) -> ReferencePath:
+    """reference_path's body; sets info["bridges"] to the number of gaps bridged (missing: none was tried)."""
     if isinstance(side, bool) or side not in (-1, 1):
         raise ValueError(f"reference_path: side must be -1 or +1, got {side!r}")
     d = float(desired_distance)
@@ -809,6 +868,7 @@ def reference_path(scan: Scan, side: int, desired_distance: float, vehicle: Vehi
             by_l.append(py[c1] + f * ey)
             bo_l.append(c1 + f * (c2 - c1))
             bs_l.append(np.full(f.shape[0], c1, dtype=np.intp))
+        info["bridges"] = len(bx_l)
         if bx_l:
             vx, vy = np.concatenate(bx_l), np.concatenate(by_l)
             vorder, vsrc = np.concatenate(bo_l), np.concatenate(bs_l)

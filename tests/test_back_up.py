@@ -416,13 +416,14 @@ def test_the_fault_campaign_counts_a_negative_speed_as_unsafe_unless_it_is_the_b
     assert unsafe_commands(log(0.3, "reverse"), 2.0) == 1  # a back-up that drives forwards
 
 
-@pytest.mark.parametrize("key", ["texture-0006/single_track/0", "corridor-0015/single_track/0"])
+@pytest.mark.parametrize("key", ["texture-0006/single_track/0", "corridor-0015/kinematic/0"])
 def test_the_mpc_backs_out_of_where_it_stood_and_finishes(key):
     """Generalisation-suite runs where the car stands where no forward arc is free: it backs up and finishes.
     (people-0023/kinematic/0 and people-0033/kinematic/0, used before, finish without a back-up since the
     reference path no longer rounds the end of the field of view as a wall end; before them
     texture-0006/kinematic/0 and people-0023/single_track/0 since the corridor MPC retimes its guess and joins the
-    path along its lead-in, and corridor-0015/single_track/1 with a fresh bootstrap's wheels at 0564871.)"""
+    path along its lead-in, corridor-0015/single_track/1 with a fresh bootstrap's wheels at 0564871, and
+    corridor-0015/single_track/0 since a bridge that leads back gives way to the path round the corner.)"""
     from mpc_wall.sim import generalise as gen
 
     spec = next(s for s in gen.plan(80, 0, controllers=("mpc",)) if s.key == key)

@@ -1,14 +1,17 @@
 """The reference path at the desired distance from the followed wall (mpc_wall.reference), on analytic scans."""
 
+import json
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+import mpc_wall.reference as reference_module
 from mpc_wall.config import REFERENCE_METHODS, FollowerConfig, ReferenceConfig
 from mpc_wall.models import VehicleParams
-from mpc_wall.models.lidar import parse_scan
+from mpc_wall.models.lidar import Scan, parse_scan
 from mpc_wall.reference import REASONS, ReferencePath, invalid_path, reference_path, stop_speed
 from mpc_wall.safety import StoppingDistance
 from tests.scans import beam_angles, box_segments, corner_scan, ray_to_line, wall_scan
@@ -183,6 +186,120 @@ def test_doorway_the_path_goes_on(n, gap, d):
     dip = line - np.min(p.xy[:, 1])
     allowed = d - math.sqrt(max(d * d - (gap / 2.0) ** 2, 0.0)) if gap < 2.0 * d else 0.0
     assert dip <= allowed + 0.05
+
+
+def _t_junction(side, stub_closed=True):
+    """The car 1 m before a T-junction: a corridor along x (followed wall at y = -1, the other at y = +1.5, drawn
+    for side -1 and mirrored) whose followed wall turns away at x = 1 into a 2 m wide branch (x = 1 .. 3)
+    running to -y; straight ahead the followed wall's line goes on from x = 3: to x = 4.5, where a wall closes
+    the corridor (the stub of a T-junction), or on to x = 20 (stub_closed False: a side opening)."""
+    end = 4.5 if stub_closed else 20.0
+    segs = [(-10.0, -1.0, 1.0, -1.0), (1.0, -1.0, 1.0, -12.0), (3.0, -12.0, 3.0, -1.0), (3.0, -1.0, end, -1.0),
+            (-10.0, 1.5, end, 1.5)]
+    if stub_closed:
+        segs.append((4.5, -1.0, 4.5, 1.5))
+    return mirrored(segs, side)
+
+
+def _net_turn(xy):
+    """Heading at the path's end minus at its start, unwrapped along it [rad]."""
+    d = np.diff(xy, axis=0)
+    phi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    return phi[-1] - phi[0]
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize("side", [-1, 1])
+@pytest.mark.parametrize("d", [0.5, 0.8])
+def test_at_a_t_junction_the_path_turns_into_the_branch_not_the_closed_stub_ahead(n, side, d):
+    angles, a0, inc = beam_angles(n)
+    cfg = _CURRENT["cfg"]
+    ranges = ray_to_segments(angles, _t_junction(side))
+    scan = parse_scan(ranges, a0, inc, range_max=30.0)
+    # the gap from the corner to the stub's wall is one a doorway's bridge closes (2 m <= bridge_gap): the path
+    # along that bridge (the body of reference_path, before the choice) runs into the closed stub, round its end
+    info = {}
+    bridged = reference_module._reference_path(scan, side, d, VEH, cfg, None, None, None, info)
+    assert info["bridges"] >= 1 and bridged.valid
+    assert -side * _net_turn(bridged.xy) > reference_module.LEADS_BACK  # away from the followed side
+    along = path_of(ranges, a0, inc, side, d)
+    assert along.valid
+    # the path taken is the one without bridges: it rounds the corner towards the followed side, into the
+    # branch, and stays out of the stub
+    unbridged = path_of(ranges, a0, inc, side, d, cfg=replace(cfg, bridge_gap=0.0))
+    np.testing.assert_allclose(along.xy, unbridged.xy)
+    assert side * _net_turn(along.xy) > 0.5
+    assert np.all(along.xy[:, 0] < 3.0 - 0.5 * VEH.width)
+    # the same opening with the followed wall going on beyond it (a side opening): the bridge is kept, past it
+    p_open = path_of(ray_to_segments(angles, _t_junction(side, stub_closed=False)), a0, inc, side, d)
+    assert p_open.valid
+    assert p_open.xy[-1, 0] > 4.5
+    assert np.all(np.abs(p_open.xy[:, 1] - side * (1.0 - d)) < 0.1)
+
+
+@pytest.mark.parametrize("n", [100, 1081])
+@pytest.mark.parametrize("side", [-1, 1])
+@pytest.mark.parametrize("d", [0.5, 0.7, 0.9])
+@pytest.mark.parametrize("bend", ["outside", "inside"])
+def test_a_doorway_before_a_corner_keeps_its_bridge(n, side, d, bend):
+    """A 2 m doorway (x = 0.5 .. 2.5, a room 3 m deep behind it) in the followed wall, then the corridor turns:
+    towards the followed side (an outside corner at x = 4.5) or away from it (an inside corner, a wall across at
+    x = 7). The path goes on past the doorway (never into the room) and round the corner: both paths, with and
+    without the bridge, turn about 90 deg there, and the room is no better way on (found by the review)."""
+    angles, a0, inc = beam_angles(n)
+    room = [(-1.5, -1.0, -1.5, -4.0), (-1.5, -4.0, 3.0, -4.0), (3.0, -4.0, 3.0, -1.0)]
+    if bend == "outside":
+        segs = [(-10.0, -1.0, 0.5, -1.0), (2.5, -1.0, 4.5, -1.0), (4.5, -1.0, 4.5, -12.0), (-10.0, 1.5, 7.0, 1.5),
+                (7.0, 1.5, 7.0, -12.0)] + room
+    else:
+        segs = [(-10.0, -1.0, 0.5, -1.0), (2.5, -1.0, 7.0, -1.0), (7.0, -1.0, 7.0, 12.0), (-10.0, 1.5, 4.5, 1.5),
+                (4.5, 1.5, 4.5, 12.0)] + room
+    p = path_of(ray_to_segments(angles, mirrored(segs, side)), a0, inc, side, d)
+    assert p.valid
+    # never into the room: nothing beyond the followed wall's line where the doorway is
+    in_door = (p.xy[:, 0] > 0.5) & (p.xy[:, 0] < 2.5)
+    assert np.all(side * p.xy[in_door, 1] < 1.0 - d + 0.1)
+    assert p.xy[:, 0].max() > 3.0  # past the doorway
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+@pytest.mark.parametrize("d", [0.5, 0.8])
+def test_glass_the_scan_sees_through_keeps_its_bridge(side, d):
+    """A glass pane (3.5 m of the followed wall without a return, x = 0.5 .. 4) with a room behind it that the scan
+    shows open beyond (its back wall 6 m behind, past the path's reach): the path goes on along the pane's line."""
+    angles, a0, inc = beam_angles(1081)
+    segs = [(-10.0, -1.0, 0.5, -1.0), (4.0, -1.0, 20.0, -1.0), (0.5, -1.0, 0.5, -7.0), (4.0, -1.0, 4.0, -7.0),
+            (0.5, -7.0, 4.0, -7.0), (-10.0, 1.5, 20.0, 1.5)]
+    p = path_of(ray_to_segments(angles, mirrored(segs, side)), a0, inc, side, d)
+    assert p.valid
+    assert p.xy[-1, 0] > 4.0
+    assert np.all(np.abs(p.xy[:, 1] - side * (1.0 - d)) < 0.1)
+
+
+@pytest.mark.parametrize("method_cfg", ["offsets"], indirect=True)  # the default method, the suite's scan
+def test_a_recorded_glass_pane_keeps_its_bridge_where_the_room_behind_looks_open():
+    """A scan recorded by the generalisation suite (tests/data: texture-0001/kinematic/0 of seed 0 at 15.15 s, a
+    glass pane in the followed wall and the room behind it seen open). The path along the bridge ends at a stop
+    3.7 m on; the one without bridges is open, into the room, and turns away from the followed side more (in
+    and out again round the room's walls): the bridge is kept. An earlier rule that took the path that went
+    farther drove the car through the pane."""
+    data = json.loads((Path(__file__).parent / "data" / "texture0001_glass_scan.json").read_text())
+    r, a = np.array(data["ranges"]), np.array(data["angles"])
+    scan = Scan(r, a, r * np.cos(a), r * np.sin(a), data["n_beams"], data["first_angle"], data["last_angle"])
+    veh = VehicleParams(wheelbase=0.325, max_steering_angle=0.34, max_steering_rate=3.2, max_speed=4.0, max_accel=3.0,
+                        max_decel=4.0, lidar_x=0.287, lidar_y=0.0, width=0.3, length=0.55, rear_overhang=0.1,
+                        steering_time_constant=0.05)
+    stopping = StoppingDistance(model="physics", min_distance=0.3, time_gain=0.5, d0=0.2, reaction_time=0.15,
+                                brake_decel=3.0)
+    kw = {"stopping": stopping, "velocity": 3.61}
+    p = reference_path(scan, 1, 0.95, veh, CFG, **kw)
+    bridged = reference_module._reference_path(scan, 1, 0.95, veh, CFG, stopping, 3.61, None, {})
+    unbridged = reference_path(scan, 1, 0.95, veh, replace(CFG, bridge_gap=0.0), **kw)
+    assert p.valid and bridged.valid and unbridged.valid
+    # the situation: the bridged path stops, the other does not and goes farther, turning away more
+    assert math.isfinite(bridged.stop_s) and unbridged.stop_s > bridged.stop_s
+    assert -_net_turn(unbridged.xy) > -_net_turn(bridged.xy)
+    np.testing.assert_allclose(p.xy, bridged.xy)
 
 
 @pytest.mark.parametrize("method_cfg", ["walk"], indirect=True)  # the walk's own behaviour
