@@ -201,11 +201,7 @@ def _t_junction(side, stub_closed=True):
     return mirrored(segs, side)
 
 
-def _net_turn(xy):
-    """Heading at the path's end minus at its start, unwrapped along it [rad]."""
-    d = np.diff(xy, axis=0)
-    phi = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    return phi[-1] - phi[0]
+_net_turn = reference_module._net_turn  # heading at the path's end minus at its start [rad]
 
 
 @pytest.mark.parametrize("n", [100, 1081])
